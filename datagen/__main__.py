@@ -1,0 +1,8 @@
+"""``python -m datagen <command>``: render, build, verify, inspect, export."""
+
+import sys
+
+from .cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""How maps are encoded as network inputs and outputs (one place for all nets).
+
+Depth (camera z, 0 = empty): objects of the normalised frame lie within
+radius 0.5 of the origin and cameras sit at distance 2, so z is in [1.5, 2.5].
+It is encoded as ``(z - DEPTH_OFFSET) / DEPTH_SCALE`` (about [0.08, 0.92]) and
+empty pixels as ``BACKGROUND`` (-1); a decoded pixel is valid where the
+encoding exceeds ``VALID_THRESHOLD``.
+
+RGB and texture (uint8): ``x / 127.5 - 1`` in [-1, 1]; empty texture pixels
+are -1 (black). Object coordinates are raw object-frame xyz (about
+[-0.5, 0.5]), 0 where empty.
+"""
+
+from __future__ import annotations
+
+import torch
+
+DEPTH_OFFSET = 1.4
+DEPTH_SCALE = 1.2
+BACKGROUND = -1.0
+VALID_THRESHOLD = -0.5
+
+
+def encode_depth(z: torch.Tensor) -> torch.Tensor:
+    """Camera z (any shape, 0 = empty) to the network encoding."""
+    return torch.where(z > 0, (z - DEPTH_OFFSET) / DEPTH_SCALE, torch.full_like(z, BACKGROUND))
+
+
+def decode_depth(e: torch.Tensor) -> torch.Tensor:
+    """Network encoding back to camera z, 0 where the encoding says empty."""
+    return torch.where(e > VALID_THRESHOLD, e * DEPTH_SCALE + DEPTH_OFFSET, torch.zeros_like(e))
+
+
+def encode_rgb(x: torch.Tensor) -> torch.Tensor:
+    """uint8 (or 0..255 float) colours to [-1, 1] float32."""
+    return x.float() / 127.5 - 1.0
+
+
+def decode_rgb(e: torch.Tensor) -> torch.Tensor:
+    """[-1, 1] back to uint8."""
+    return ((e.clamp(-1, 1) + 1.0) * 127.5).round().to(torch.uint8)
