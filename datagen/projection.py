@@ -7,24 +7,75 @@ floating-point rounding). Every sub-pixel keeps its nearest point (a true
 z-test), then U x U min-pooling keeps the nearest point per pixel. With a true
 z-test the min over sub-pixel minima is the min over the pixel's points, so the
 (U H) x (U W) buffer is never materialised: one scatter-min over a packed
-``(depth bits, point index)`` key gives both the depth and the winning index,
-ties going to the lowest point index. ``tests/datagen/test_projection.py``
-checks it against a materialised-buffer reference.
+``(float32 depth bits << 32 | point index)`` key gives both the depth and the
+winning index, ties going to the lowest point index (positive float32 bit
+patterns order like the numbers). ``tests/datagen/test_projection.py`` checks
+it against a materialised-buffer reference.
+
+Two implementations give the same result: a compiled loop (numba, used when
+it is importable) and plain numpy (``backend="numpy"``); a test proves them
+equal.
 """
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
-from . import camera
+log = logging.getLogger(__name__)
 
 EMPTY_KEY = np.iinfo(np.uint64).max
 #: Points closer than this to the camera plane are dropped.
 NEAR = 1e-6
 
+try:  # optional compiled fast path
+    import numba as _numba
+except Exception:  # pragma: no cover - exercised where numba is absent
+    _numba = None
 
-def _pixel_keys(points, K, extrinsics, height, width, U):
-    """Linear pixel index (over V*H*W) and packed key of every valid (view, point) pair."""
+_kernel = None
+
+
+def _get_kernel():
+    global _kernel
+    if _kernel is None and _numba is not None:
+
+        @_numba.njit(cache=True, nogil=True)
+        def kernel(pts, E, K, H, W, U, buf):  # pragma: no cover - compiled
+            V = E.shape[0]
+            P = pts.shape[0]
+            fx, sk, cx = K[0, 0], K[0, 1], K[0, 2]
+            fy, cy = K[1, 1], K[1, 2]
+            UW = U * W
+            UH = U * H
+            for v in range(V):
+                r00, r01, r02, t0 = E[v, 0, 0], E[v, 0, 1], E[v, 0, 2], E[v, 0, 3]
+                r10, r11, r12, t1 = E[v, 1, 0], E[v, 1, 1], E[v, 1, 2], E[v, 1, 3]
+                r20, r21, r22, t2 = E[v, 2, 0], E[v, 2, 1], E[v, 2, 2], E[v, 2, 3]
+                base = v * H * W
+                for i in range(P):
+                    px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
+                    z = r20 * px + r21 * py + r22 * pz + t2
+                    if not z > NEAR:
+                        continue
+                    x = r00 * px + r01 * py + r02 * pz + t0
+                    y = r10 * px + r11 * py + r12 * pz + t1
+                    yn = y / z
+                    su = np.floor(U * (fx * x / z + sk * yn + cx))
+                    sv = np.floor(U * (fy * yn + cy))
+                    if su < 0 or su >= UW or sv < 0 or sv >= UH:
+                        continue
+                    lin = base + (np.int64(sv) // U) * W + np.int64(su) // U
+                    key = (np.uint64(np.float32(z).view(np.uint32)) << np.uint64(32)) | np.uint64(i)
+                    if key < buf[lin]:
+                        buf[lin] = key
+
+        _kernel = kernel
+    return _kernel
+
+
+def _check(points, extrinsics, U):
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must be (P, 3), got {pts.shape}")
@@ -35,26 +86,27 @@ def _pixel_keys(points, K, extrinsics, height, width, U):
         raise ValueError(f"extrinsics must be (V, 4, 4), got {E.shape}")
     if int(U) != U or U < 1:
         raise ValueError(f"U must be a positive integer, got {U}")
-    U = int(U)
-    V = E.shape[0]
-    # camera-space coordinates in float64: (V, P)
-    cam = camera.to_camera(pts.astype(np.float64, copy=False), E)
-    z = cam[..., 2]
-    valid = z > NEAR
-    zs = np.where(valid, z, 1.0)
-    y = cam[..., 1] / zs
-    u = K[0, 0] * cam[..., 0] / zs + K[0, 1] * y + K[0, 2]
-    v = K[1, 1] * y + K[1, 2]
-    su = np.floor(U * u)
-    sv = np.floor(U * v)
-    valid &= (su >= 0) & (su < U * width) & (sv >= 0) & (sv < U * height)
-    vi, pi = np.nonzero(valid)
-    px = su[vi, pi].astype(np.int64) // U
-    py = sv[vi, pi].astype(np.int64) // U
-    lin = (vi * height + py) * width + px
-    zf = z[vi, pi].astype(np.float32)
-    key = (zf.view(np.uint32).astype(np.uint64) << np.uint64(32)) | pi.astype(np.uint64)
-    return V, lin, key
+    return np.ascontiguousarray(pts, dtype=np.float64), np.ascontiguousarray(E), int(U)
+
+
+def _scatter_numpy(pts, E, K, H, W, U, buf):
+    """Plain numpy version of the kernel: one view at a time, invalid points sent to a dump slot."""
+    V, P = len(E), len(pts)
+    idx = np.arange(P, dtype=np.uint64)
+    dump = V * H * W
+    for v in range(V):
+        cam = pts @ E[v, :3, :3].T + E[v, :3, 3]
+        z = cam[:, 2]
+        valid = z > NEAR
+        zs = np.where(valid, z, 1.0)
+        yn = cam[:, 1] / zs
+        su = np.floor(U * (K[0, 0] * cam[:, 0] / zs + K[0, 1] * yn + K[0, 2]))
+        sv = np.floor(U * (K[1, 1] * yn + K[1, 2]))
+        valid &= (su >= 0) & (su < U * W) & (sv >= 0) & (sv < U * H)
+        lin = (v * H + np.where(valid, sv, 0).astype(np.int64) // U) * W + np.where(valid, su, 0).astype(np.int64) // U
+        lin = np.where(valid, lin, dump)
+        key = (z.astype(np.float32).view(np.uint32).astype(np.uint64) << np.uint64(32)) | idx
+        np.minimum.at(buf, lin, key)
 
 
 def project_points(
@@ -64,6 +116,7 @@ def project_points(
     height: int,
     width: int,
     U: int = 50,
+    backend: str = "auto",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Project points into V views with the U x U buffer and a true z-test.
 
@@ -71,19 +124,27 @@ def project_points(
         points: (P, 3) object-frame positions.
         K: (3, 3) intrinsics. extrinsics: (V, 4, 4) world-to-camera.
         height, width: image size in pixels. U: sub-pixel buffer size per pixel.
+        backend: "auto" (compiled when available), "numba" or "numpy".
 
     Returns:
         depth: (V, H, W) float32 camera z of the nearest point, 0 where empty.
         index: (V, H, W) int64 index of that point into ``points``, -1 where empty.
     """
-    V, lin, key = _pixel_keys(points, K, extrinsics, height, width, U)
-    buf = np.full(V * height * width, EMPTY_KEY, dtype=np.uint64)
-    np.minimum.at(buf, lin, key)
+    pts, E, U = _check(points, extrinsics, U)
+    K = np.asarray(K, dtype=np.float64)
+    V = len(E)
+    buf = np.full(V * height * width + 1, EMPTY_KEY, dtype=np.uint64)
+    kernel = _get_kernel() if backend in ("auto", "numba") else None
+    if backend == "numba" and kernel is None:
+        raise RuntimeError("numba is not importable; use backend='numpy'")
+    if kernel is not None and len(pts):
+        kernel(pts, E, K, int(height), int(width), U, buf)
+    elif len(pts):
+        _scatter_numpy(pts, E, K, int(height), int(width), U, buf)
+    buf = buf[:-1]
     filled = buf != EMPTY_KEY
-    index = np.full(buf.shape, -1, dtype=np.int64)
-    index[filled] = (buf[filled] & np.uint64(0xFFFFFFFF)).astype(np.int64)
-    depth = np.zeros(buf.shape, dtype=np.float32)
-    depth[filled] = (buf[filled] >> np.uint64(32)).astype(np.uint32).view(np.float32)
+    index = np.where(filled, (buf & np.uint64(0xFFFFFFFF)).astype(np.int64), -1)
+    depth = np.where(filled, (buf >> np.uint64(32)).astype(np.uint32), 0).view(np.float32)
     return depth.reshape(V, height, width), index.reshape(V, height, width)
 
 
@@ -91,7 +152,7 @@ def gather(index: np.ndarray, values: np.ndarray, fill=0) -> np.ndarray:
     """Per-pixel attribute of the winning point: ``values[index]``, ``fill`` where index is -1.
 
     Args:
-        index: (..., ) int64 from :func:`project_points`.
+        index: (...) int64 from :func:`project_points`.
         values: (P, C) or (P,) per-point attribute.
     Returns:
         (..., C) or (...) array of ``values.dtype``.
