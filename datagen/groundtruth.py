@@ -17,6 +17,13 @@ Mitsuba ray casts (``agreement``):
    median depth. Pixels at real depth edges have far fewer such neighbours and
    are left alone.
 
+3. Depth at the pixel centre: the winning point is a sample somewhere in the
+   pixel's footprint, so at grazing angles its depth can differ from the
+   surface's depth at the pixel centre (what a ray cast measures) by more
+   than the tolerance. With ``plane_correction`` the point carries its
+   surface normal and the depth is taken where the pixel-centre ray meets the
+   point's tangent plane (a surfel), the change bounded by ``max_correction``.
+
 ``method="paper"`` is the plain recipe (the stored points, U = 50, no filter).
 """
 
@@ -27,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import camera
-from .projection import gather, project_points
+from .projection import gather, project_points, project_points_centred
 
 #: 8-neighbourhood offsets (dy, dx).
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -48,6 +55,12 @@ class GTConfig:
         tolerance: depth margin (object units) for the see-through test.
         votes: neighbours (of 8) that must agree before a pixel is replaced or filled.
         iterations: filter passes.
+        plane_correction: take the depth where the pixel-centre ray meets the winning
+            point's tangent plane ("dense").
+        max_correction: largest depth change (object units) the plane correction may make.
+        centre_tolerance: when set, each pixel keeps the visible-surface point (within this
+            depth of the nearest) closest to the pixel centre, not the nearest point
+            (:func:`datagen.projection.project_points_centred`); None for the nearest point.
     """
 
     method: str = "dense"
@@ -59,6 +72,9 @@ class GTConfig:
     tolerance: float = 0.01
     votes: int = 7
     iterations: int = 2
+    plane_correction: bool = True
+    max_correction: float = 0.02
+    centre_tolerance: float | None = 0.01
 
     def __post_init__(self):
         if self.method not in ("dense", "paper", "raycast"):
@@ -126,19 +142,61 @@ def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 
     return depth, index, changed
 
 
+def plane_depth(depth: np.ndarray, index: np.ndarray, points: np.ndarray, normals: np.ndarray, K: np.ndarray,
+                extrinsics: np.ndarray, max_correction: float = 0.02, min_cos: float = 0.02) -> np.ndarray:
+    """Depth where each pixel-centre ray meets its winning point's tangent plane.
+
+    Args:
+        depth, index: (V, H, W) from the projection. points, normals: (P, 3) object frame.
+        max_correction: pixels whose plane depth differs from the point's depth by more keep
+            the point's depth; so do rays within ``arccos(min_cos)`` of the plane.
+    Returns:
+        (V, H, W) float32 corrected depth (0 stays 0).
+    """
+    out = depth.copy()
+    v, y, x = np.nonzero(index >= 0)
+    if not len(v):
+        return out
+    idx = index[v, y, x]
+    R = extrinsics[v, :3, :3]
+    t = extrinsics[v, :3, 3]
+    p = np.einsum("nij,nj->ni", R, points[idx]) + t
+    n = np.einsum("nij,nj->ni", R, normals[idx])
+    # ray through the pixel centre with camera z = 1
+    dy = (y + 0.5 - K[1, 2]) / K[1, 1]
+    dx = (x + 0.5 - K[0, 2] - K[0, 1] * dy) / K[0, 0]
+    d = np.stack([dx, dy, np.ones_like(dx)], axis=1)
+    nd = (n * d).sum(1)
+    cos = np.abs(nd) / np.linalg.norm(d, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (n * p).sum(1) / nd
+    ok = (cos >= min_cos) & np.isfinite(z) & (np.abs(z - p[:, 2]) <= max_correction) & (z > 0)
+    out[v[ok], y[ok], x[ok]] = z[ok].astype(np.float32)
+    return out
+
+
 def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsics: np.ndarray,
                  height: int, width: int, U: int = 50, filter: bool = True, tolerance: float = 0.01,
-                 votes: int = 7, iterations: int = 2):
+                 votes: int = 7, iterations: int = 2, normals: np.ndarray | None = None,
+                 max_correction: float = 0.02, centre_tolerance: float | None = None):
     """Depth, texture and winning index of coloured points in V views.
 
     Args:
         points: (P, 3) object frame. colors: (P, 3) float in [0, 1].
+        normals: (P, 3) unit normals; when given, depth is taken at the pixel centre on the
+            winning point's tangent plane (:func:`plane_depth`).
     Returns:
         depth (V, H, W) float32, texture (V, H, W, 3) uint8, index (V, H, W) int64.
     """
-    depth, index = project_points(points, K, extrinsics, height, width, U)
+    if centre_tolerance is None:
+        depth, index = project_points(points, K, extrinsics, height, width, U)
+    else:
+        depth, index = project_points_centred(points, K, extrinsics, height, width, U, centre_tolerance)
     if filter:
         depth, index, _ = see_through_filter(depth, index, tolerance, votes, iterations)
+    if normals is not None:
+        depth = plane_depth(depth, index, np.asarray(points, np.float64), np.asarray(normals, np.float64), K,
+                            np.asarray(extrinsics, np.float64), max_correction)
     rgb = np.clip(np.round(np.asarray(colors, dtype=np.float32) * 255.0), 0, 255).astype(np.uint8)
     texture = gather(index, rgb)
     return depth, texture, index

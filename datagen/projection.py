@@ -75,6 +75,117 @@ def _get_kernel():
     return _kernel
 
 
+_kernel_centre = None
+
+
+def _get_centre_kernel():
+    global _kernel_centre
+    if _kernel_centre is None and _numba is not None:
+
+        @_numba.njit(cache=True, nogil=True)
+        def kernel(pts, E, K, H, W, U, zmin, tol, buf):  # pragma: no cover - compiled
+            V = E.shape[0]
+            P = pts.shape[0]
+            fx, sk, cx = K[0, 0], K[0, 1], K[0, 2]
+            fy, cy = K[1, 1], K[1, 2]
+            UW = U * W
+            UH = U * H
+            for v in range(V):
+                r00, r01, r02, t0 = E[v, 0, 0], E[v, 0, 1], E[v, 0, 2], E[v, 0, 3]
+                r10, r11, r12, t1 = E[v, 1, 0], E[v, 1, 1], E[v, 1, 2], E[v, 1, 3]
+                r20, r21, r22, t2 = E[v, 2, 0], E[v, 2, 1], E[v, 2, 2], E[v, 2, 3]
+                base = v * H * W
+                for i in range(P):
+                    px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
+                    z = r20 * px + r21 * py + r22 * pz + t2
+                    if not z > NEAR:
+                        continue
+                    x = r00 * px + r01 * py + r02 * pz + t0
+                    y = r10 * px + r11 * py + r12 * pz + t1
+                    yn = y / z
+                    u = fx * x / z + sk * yn + cx
+                    w = fy * yn + cy
+                    su = np.floor(U * u)
+                    sv = np.floor(U * w)
+                    if su < 0 or su >= UW or sv < 0 or sv >= UH:
+                        continue
+                    qx = np.int64(su) // U
+                    qy = np.int64(sv) // U
+                    lin = base + qy * W + qx
+                    if np.float32(z) > zmin[lin] + tol:
+                        continue
+                    du = u - (qx + 0.5)
+                    dv = w - (qy + 0.5)
+                    d2 = np.float32(du * du + dv * dv)
+                    key = (np.uint64(d2.view(np.uint32)) << np.uint64(32)) | np.uint64(i)
+                    if key < buf[lin]:
+                        buf[lin] = key
+
+        _kernel_centre = kernel
+    return _kernel_centre
+
+
+def _centre_numpy(pts, E, K, H, W, U, zmin, tol, buf):
+    V, P = len(E), len(pts)
+    idx = np.arange(P, dtype=np.uint64)
+    dump = V * H * W
+    for v in range(V):
+        cam = pts @ E[v, :3, :3].T + E[v, :3, 3]
+        z = cam[:, 2]
+        valid = z > NEAR
+        zs = np.where(valid, z, 1.0)
+        yn = cam[:, 1] / zs
+        u = K[0, 0] * cam[:, 0] / zs + K[0, 1] * yn + K[0, 2]
+        w = K[1, 1] * yn + K[1, 2]
+        su = np.floor(U * u)
+        sv = np.floor(U * w)
+        valid &= (su >= 0) & (su < U * W) & (sv >= 0) & (sv < U * H)
+        qx = np.where(valid, su, 0).astype(np.int64) // U
+        qy = np.where(valid, sv, 0).astype(np.int64) // U
+        lin = (v * H + qy) * W + qx
+        valid &= ~(z.astype(np.float32) > zmin[np.where(valid, lin, 0)] + np.float32(tol))
+        d2 = ((u - (qx + 0.5)) ** 2 + (w - (qy + 0.5)) ** 2).astype(np.float32)
+        key = (d2.view(np.uint32).astype(np.uint64) << np.uint64(32)) | idx
+        np.minimum.at(buf, np.where(valid, lin, dump), key)
+
+
+def project_points_centred(points: np.ndarray, K: np.ndarray, extrinsics: np.ndarray, height: int, width: int,
+                           U: int = 50, front_tolerance: float = 0.01, backend: str = "auto"):
+    """Like :func:`project_points`, but each pixel's winner is the front-surface point nearest its centre.
+
+    Pass 1 finds the nearest depth per pixel (the U x U z-buffer). Pass 2 considers only
+    the points of the pixel within ``front_tolerance`` (object units) of that depth, i.e.
+    on the visible surface, and keeps the one whose projection lies closest to the pixel
+    centre. On surfaces seen at grazing angles a pixel's footprint spans a long stretch of
+    depth; the plain nearest point sits at the footprint's near edge while a ray through
+    the centre meets the surface further away. Ties go to the lowest point index.
+
+    Returns:
+        depth (V, H, W) float32 of the chosen points (0 where empty), index (V, H, W) int64.
+    """
+    pts, E, U = _check(points, extrinsics, U)
+    K = np.asarray(K, dtype=np.float64)
+    zmin, _ = project_points(pts, K, E, height, width, U, backend)
+    V = len(E)
+    zbuf = np.where(zmin > 0, zmin, np.inf).astype(np.float32).ravel()
+    zbuf = np.concatenate([zbuf, np.full(1, np.inf, np.float32)])
+    buf = np.full(V * height * width + 1, EMPTY_KEY, dtype=np.uint64)
+    kernel = _get_centre_kernel() if backend in ("auto", "numba") else None
+    if len(pts):
+        if kernel is not None:
+            kernel(pts, E, K, int(height), int(width), U, zbuf, np.float32(front_tolerance), buf)
+        else:
+            _centre_numpy(pts, E, K, int(height), int(width), U, zbuf, front_tolerance, buf)
+    buf = buf[:-1]
+    filled = buf != EMPTY_KEY
+    index = np.where(filled, (buf & np.uint64(0xFFFFFFFF)).astype(np.int64), -1)
+    cam_z = np.zeros(index.size, np.float32)
+    vv = np.repeat(np.arange(V), height * width)[filled]
+    ii = index[filled]
+    cam_z[filled] = (np.einsum("nj,nj->n", E[vv, 2, :3], pts[ii]) + E[vv, 2, 3]).astype(np.float32)
+    return cam_z.reshape(V, height, width), index.reshape(V, height, width)
+
+
 def _check(points, extrinsics, U):
     pts = np.asarray(points)
     if pts.ndim != 2 or pts.shape[1] != 3:

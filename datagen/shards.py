@@ -73,6 +73,13 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def _is_string_column(arr) -> bool:
+    if isinstance(arr, (list, tuple)):
+        return len(arr) == 0 or isinstance(arr[0], str)
+    a = np.asarray(arr)
+    return a.dtype.kind in ("U", "O", "S")
+
+
 def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: dict | None = None,
                 compression: str | None = "gzip", compression_level: int = 1) -> dict:
     """Write one shard atomically and return ``{"file", "rows", "sha256", "bytes"}``.
@@ -100,9 +107,7 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
     try:
         with h5py.File(tmp, "w", libver="latest") as f:
             for name, arr in columns.items():
-                if len(arr) and isinstance(np.asarray(arr).flat[0], (str, np.str_)) or (
-                    isinstance(arr, (list, tuple)) and len(arr) == 0
-                ):
+                if _is_string_column(arr):
                     f.create_dataset(name, data=np.asarray(list(arr), dtype=object), dtype=STRING_DTYPE)
                     continue
                 a = np.ascontiguousarray(arr)
@@ -224,3 +229,20 @@ def read_manifest(folder: str | os.PathLike) -> dict:
 def shard_index(manifest: dict) -> list[tuple[str, int]]:
     """``[(file name, rows), ...]`` of the manifest's shards in order."""
     return [(s["file"], int(s["rows"])) for s in manifest["shards"]]
+
+
+def stack_rows(rows: list[dict], keys: list[str], categories: list[str], splits: list[str],
+               empty_shapes: dict | None = None) -> dict[str, np.ndarray]:
+    """Columns of a shard from per-model row dicts (arrays without the N axis).
+
+    ``empty_shapes`` (name -> (shape, dtype)) gives the trailing shapes when ``rows`` is empty,
+    so that a shard of zero rows still has every dataset with the right shape.
+    """
+    cols: dict[str, np.ndarray] = {"key": list(keys), "category": list(categories), "split": list(splits)}
+    if rows:
+        for name in rows[0]:
+            cols[name] = np.stack([r[name] for r in rows])
+    elif empty_shapes:
+        for name, (shape, dtype) in empty_shapes.items():
+            cols[name] = np.zeros((0,) + tuple(shape), dtype=dtype)
+    return cols

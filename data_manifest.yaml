@@ -1,0 +1,130 @@
+# Catalogue of the datasets that can be built (`python -m datagen build <name>`).
+#
+# Read by datagen.sources.load_catalogue (yaml.safe_load: plain YAML only, no
+# Python object tags). Each dataset is `defaults` with its own fields on top
+# (section by section: an entry's `render:` keys replace only those keys).
+# A build writes its own manifest.yaml from the merged entry.
+#
+# Fields of a dataset:
+#   description  what it is for.
+#   source       type: procedural | shapenet | folder | pix3d
+#                procedural: seed (library seed, make_shape(category, index, seed)),
+#                  per_category (int, or mapping category -> int) for seen categories,
+#                  per_category_unseen (int) for unseen ones.
+#                shapenet: version (auto | v1 | v2), root (null: given at build time
+#                  with --source-root), optional denylist (text file, one key per line)
+#                  and split_file (ShapeNet's official split CSV, or key,split).
+#                folder: root, extensions, category (null: parent folder name).
+#                pix3d: root (folder holding pix3d.json), drop_slightly_occluded.
+#                Relative paths are relative to this file's folder.
+#   categories   seen: trained on; unseen: evaluation only.
+#   limit        optional: at most this many models per category (int or mapping),
+#                a stable pseudo-random subset (sha256("subset/" + key)).
+#   splits       rule: sha256 | fixed-test
+#                  sha256: u = int(sha256(key).hexdigest()[:8], 16) / 2**32;
+#                    test iff u < test_fraction; val iff test_fraction <= u <
+#                    test_fraction + val_fraction; else train. key is
+#                    "<synset>/<model_id>" (ShapeNet), the relative path (folder),
+#                    "procedural/<category>/<index>" (procedural). The split of a
+#                    model depends on its key alone. Procedural categories are
+#                    split by rank of u instead: exactly round(n * test_fraction)
+#                    test models, at least 1 train and 1 test when n >= 2.
+#                  fixed-test: every model is test (Pix3D).
+#                unseen: test (all models of unseen categories are test) | sha256.
+#   render       views: input views per model; resolution: H = W in pixels;
+#                spp: Mitsuba samples per pixel; points: stored surface points per
+#                model; U: sub-pixel buffer of the ground-truth point projection;
+#                elevation_range: [lo, hi] degrees of the random input views;
+#                shard_size: models per shard; seed: render/sampling seed;
+#                gt_method: dense (see-through-corrected point projection, the
+#                default) | paper (the plain U x U projection).
+
+schema_version: 1
+
+defaults:
+  splits:
+    rule: sha256
+    test_fraction: 0.2
+    val_fraction: 0.0
+    unseen: test
+  render:
+    views: 8
+    resolution: 256
+    spp: 64
+    points: 100000
+    U: 50
+    elevation_range: [-30, 60]
+    shard_size: 64
+    seed: 0
+    gt_method: dense
+
+datasets:
+  smoke:
+    description: >-
+      Tiny procedural set for tests and smoke runs: 2 seen categories x 3 models,
+      1 unseen category x 2 test models, 32 x 32, 2 input views.
+    source: {type: procedural, seed: 0, per_category: 3, per_category_unseen: 2}
+    categories:
+      seen: [chair, table]
+      unseen: [bed]
+    render: {views: 2, resolution: 32, spp: 4, points: 2000, shard_size: 4}
+
+  demo:
+    description: >-
+      Small procedural set that builds in about 5 minutes on 2 CPU cores and makes
+      CPU training feasible: 8 seen categories x 12 models (80/20 split by hash
+      rank), 3 unseen categories x 6 test models; 64 x 64 images, 4 input views,
+      16 spp, 10,000 stored points.
+    source: {type: procedural, seed: 0, per_category: 12, per_category_unseen: 6}
+    categories:
+      seen: [airplane, bench, car, chair, lamp, sofa, table, vessel]
+      unseen: [bed, bookshelf, laptop]
+    render: {views: 4, resolution: 64, spp: 16, points: 10000, shard_size: 32}
+
+  procedural:
+    description: >-
+      Paper-shaped procedural set: the paper's 13 seen categories x 400 models
+      (80/20), its 6 unseen categories x 80 test models; 256 x 256, 8 input views.
+    source: {type: procedural, seed: 0, per_category: 400, per_category_unseen: 80}
+    categories:
+      seen: [airplane, bench, cabinet, car, chair, display, lamp, loudspeaker, rifle, sofa, table, telephone, vessel]
+      unseen: [bed, bookshelf, guitar, laptop, motorcycle, train]
+
+  shapenet13:
+    description: >-
+      The paper's multi-category experiment: ShapeNetCore (v1 or v2) 13 categories,
+      80/20 train/test split by the sha256 rule. Root given with --source-root.
+    source: {type: shapenet, version: auto, root: null}
+    categories:
+      seen: [airplane, bench, cabinet, car, chair, display, lamp, loudspeaker, rifle, sofa, table, telephone, vessel]
+
+  shapenet-chair:
+    description: >-
+      The paper's single-category experiment: ShapeNetCore chairs (03001627),
+      80/20 split by the sha256 rule. Root given with --source-root.
+    source: {type: shapenet, version: auto, root: null}
+    categories:
+      seen: [chair]
+
+  shapenet-unseen:
+    description: >-
+      The paper's 6 unseen ShapeNet categories (bed, bookshelf, guitar, laptop,
+      motorcycle, train), every model a test model (never trained on; the paper
+      does not say which models it used). Root given with --source-root.
+    source: {type: shapenet, version: auto, root: null}
+    categories:
+      unseen: [bed, bookshelf, guitar, laptop, motorcycle, train]
+
+  pix3d:
+    description: >-
+      Pix3D real images for evaluation, one row per image with its model;
+      truncated and occluded images dropped (as the paper, following 3D-LMNet),
+      slightly occluded kept. Seen: chair, sofa, table; unseen: bed, bookcase,
+      desk, misc, tool, wardrobe. views: 1 (the real photo is the input; ground
+      truth comes from the model). Root (holding pix3d.json) via --source-root.
+    source: {type: pix3d, root: null, drop_slightly_occluded: false}
+    categories:
+      seen: [chair, sofa, table]
+      unseen: [bed, bookcase, desk, misc, tool, wardrobe]
+    splits: {rule: fixed-test}
+    render: {views: 1}

@@ -1,0 +1,384 @@
+"""Dataset builds: plan, render in parallel (joblib loky or Dask), resume, record failures.
+
+The plan is a pure function of the catalogue entry and the source listing: the
+models sorted by key, cut into shards of ``shard_size``. Every model's seed
+comes from the build seed and its key (:func:`datagen.render.model_seed`), so
+the arrays do not depend on ``--jobs``, the backend or the order of work.
+
+Workers get plain data (the models of one shard and the settings), render, and
+write their shard under a temporary name that is renamed once complete; they
+never write the manifest. The parent collects results under a progress bar and
+rewrites ``manifest.yaml`` after every shard. Rerunning a build skips every
+shard whose final file exists with the planned contents (its ``plan_hash``),
+deletes leftover ``.partial`` files, and renders the rest, so an interrupted
+build ends with exactly the dataset an uninterrupted one gives.
+"""
+
+from __future__ import annotations
+
+import gc
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import camera, shards
+from .render import RenderConfig, model_seed
+
+log = logging.getLogger(__name__)
+
+PACKAGE_VERSION = "0.1.0"
+
+
+class BuildError(RuntimeError):
+    """A build cannot start or go on (bad catalogue entry, foreign output folder, ...)."""
+
+
+@dataclass
+class ShardTask:
+    """One unit of work: the models of one shard (plain data, picklable)."""
+
+    index: int
+    refs: list  # list of datagen.sources.ModelRef
+    render: dict
+    build_seed: int
+    plan_hash: str
+    out: str
+    variant: str
+    env: dict
+
+
+def mesh_for_ref(ref):
+    """The normalised Mesh of a ModelRef (procedural, or a file through datagen.mesh)."""
+    from . import mesh as meshlib
+
+    extra = dict(ref.extra) if ref.extra else {}
+    if ref.path is None:
+        from .procedural import make_shape
+
+        m = make_shape(extra.get("category", ref.category), int(extra["index"]), int(extra.get("seed", 0)))
+        return meshlib.normalise(meshlib.validate_mesh(m))
+    return meshlib.prepare_mesh(ref.path, root=ref.root)
+
+
+def parse_model_spec(spec: str):
+    """A ModelRef from a command-line spec: a mesh path, or ``procedural/<category>/<index>[/<seed>]``."""
+    from .sources import ModelRef, make_extra
+
+    p = Path(spec)
+    if spec.startswith("procedural/") and not p.exists():
+        parts = spec.split("/")
+        if len(parts) not in (3, 4):
+            raise ValueError(f"procedural spec must be procedural/<category>/<index>[/<seed>], got {spec!r}")
+        cat, idx = parts[1], int(parts[2])
+        seed = int(parts[3]) if len(parts) == 4 else 0
+        return ModelRef(key=f"procedural/{cat}/{idx}", category=cat, split="test", path=None, root=None,
+                        synset=None, extra=make_extra(category=cat, index=idx, seed=seed))
+    return ModelRef(key=p.name, category=p.parent.name or "model", split="test", path=str(p),
+                    root=str(p.parent), synset=None, extra=())
+
+
+def _plan_hash(render: dict, build_seed: int, keys: list[str]) -> str:
+    blob = json.dumps({"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION},
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def empty_shapes(cfg: RenderConfig) -> dict:
+    r, v = cfg.resolution, cfg.views
+    return {
+        "rgb": ((v, r, r, 3), np.uint8), "mask": ((v, r, r), bool), "in_extrinsic": ((v, 4, 4), np.float32),
+        "coord": ((v, r, r, 3), np.float16), "coord_mask": ((v, r, r), bool),
+        "view_depth": ((8, r, r), np.float32), "view_texture": ((8, r, r, 3), np.uint8),
+        "points": ((cfg.points, 6), np.float32),
+        "gt_off_fraction": ((), np.float32), "coord_off_fraction": ((), np.float32),
+        "silhouette_iou": ((), np.float32),
+    }
+
+
+def shard_attrs(cfg: RenderConfig, variant: str) -> dict:
+    return {
+        "K": camera.intrinsics(cfg.resolution),
+        "view_extrinsic": camera.fixed_views(),
+        "resolution": int(cfg.resolution),
+        "mitsuba_variant": variant,
+    }
+
+
+def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
+    """Render a list of ModelRefs; returns (rows, kept refs, failures [(key, reason)], stats list)."""
+    from .mesh import MeshError
+
+    rows, kept, failures, stats = [], [], [], []
+    for ref in refs:
+        try:
+            mesh = mesh_for_ref(ref)
+            row, st = render_model_safe(mesh, cfg, model_seed(build_seed, ref.key))
+        except MeshError as e:
+            failures.append((ref.key, str(e.problem)))
+        except MemoryError:
+            failures.append((ref.key, "out of memory while rendering"))
+        except Exception as e:  # a model never crashes the build
+            failures.append((ref.key, f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"))
+        else:
+            row["gt_off_fraction"] = np.float32(st.get("view_depth_vs_raycast", {}).get("off_fraction", np.nan))
+            row["coord_off_fraction"] = np.float32(st.get("coord_depth_vs_raycast", {}).get("off_fraction", np.nan))
+            row["silhouette_iou"] = np.float32(st.get("silhouette_iou", np.nan))
+            rows.append(row)
+            kept.append(ref)
+            stats.append(st)
+        if on_model is not None:
+            on_model(ref)
+        gc.collect()
+    return rows, kept, failures, stats
+
+
+def render_model_safe(mesh, cfg, seed):
+    from .render import render_model
+
+    return render_model(mesh, cfg, seed)
+
+
+def run_shard(task: ShardTask) -> dict:
+    """Worker entry point: render one shard's models and write the shard atomically."""
+    for k, v in task.env.items():
+        os.environ.setdefault(k, v)
+    from .mitsuba_render import select_variant
+
+    select_variant(task.variant)
+    cfg = RenderConfig.from_dict(task.render)
+    t0 = time.perf_counter()
+    rows, kept, failures, stats = render_rows(task.refs, cfg, task.build_seed)
+    cols = shards.stack_rows(rows, [r.key for r in kept], [r.category for r in kept], [r.split for r in kept],
+                             empty_shapes(cfg))
+    attrs = shard_attrs(cfg, task.variant)
+    attrs["plan_hash"] = task.plan_hash
+    attrs["planned_keys"] = json.dumps([r.key for r in task.refs])
+    attrs["failures"] = json.dumps(failures)
+    info = shards.write_shard(Path(task.out) / shards.shard_name(task.index), cols, attrs)
+    info.update(index=task.index, failures=failures, seconds=time.perf_counter() - t0,
+                agreement=_summarise(stats), models=len(task.refs))
+    return info
+
+
+def _summarise(stats: list[dict]) -> dict:
+    def vals(path):
+        out = []
+        for s in stats:
+            d = s
+            for p in path:
+                d = d.get(p, {}) if isinstance(d, dict) else {}
+            if isinstance(d, (int, float)) and np.isfinite(d):
+                out.append(float(d))
+        return out
+
+    summary = {}
+    for name, path in [("view_depth_off_fraction", ("view_depth_vs_raycast", "off_fraction")),
+                       ("coord_depth_off_fraction", ("coord_depth_vs_raycast", "off_fraction")),
+                       ("silhouette_iou", ("silhouette_iou",)),
+                       ("coord_mean_error", ("coord_vs_raycast", "mean_error")),
+                       ("coord_pixel_footprint", ("coord_vs_raycast", "mean_pixel_footprint"))]:
+        v = vals(path)
+        if v:
+            summary[name] = {"mean": float(np.mean(v)), "max": float(np.max(v)), "min": float(np.min(v)), "n": len(v)}
+    return summary
+
+
+def _existing_shard(path: Path, plan_hash: str) -> dict | None:
+    """Info of a complete shard with the planned contents, else None (a stale one is removed)."""
+    if not path.exists():
+        return None
+    try:
+        with shards.open_shard(path) as f:
+            ok = f.attrs.get("plan_hash") == plan_hash
+            rows = int(f.attrs.get("rows", -1))
+            failures = json.loads(f.attrs.get("failures", "[]"))
+    except shards.ShardError as e:
+        log.warning("%s; rebuilding it", e)
+        ok = False
+    if not ok:
+        log.warning("%s does not hold the planned models; rebuilding it", path)
+        path.unlink()
+        return None
+    return {"file": path.name, "rows": rows, "sha256": shards.sha256_file(path), "bytes": path.stat().st_size,
+            "failures": [tuple(x) for x in failures], "resumed": True}
+
+
+def plan(entry: dict, source_root=None, limit: int | None = None):
+    """(render config dict, build seed, shard size, refs sorted by key) of a catalogue entry."""
+    from .sources import resolve_source
+
+    render = dict(entry.get("render", {}))
+    shard_size = int(render.pop("shard_size", 16))
+    build_seed = int(render.pop("seed", entry.get("source", {}).get("seed", 0)))
+    cfg = RenderConfig.from_dict(render)
+    refs = resolve_source(entry, source_root)
+    if limit is not None:
+        per_cat: dict[str, int] = {}
+        kept = []
+        for r in sorted(refs, key=lambda r: r.key):
+            if per_cat.get(r.category, 0) < limit:
+                kept.append(r)
+                per_cat[r.category] = per_cat.get(r.category, 0) + 1
+        refs = kept
+    refs = sorted(refs, key=lambda r: r.key)
+    return cfg.to_dict(), build_seed, shard_size, refs
+
+
+def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dict, n_shards, variant_info,
+                  source_root, complete: bool) -> dict:
+    failures = []
+    agreement = {}
+    for i in sorted(done):
+        failures += [{"key": k, "reason": r} for k, r in done[i].get("failures", [])]
+        for k, v in (done[i].get("agreement") or {}).items():
+            agreement.setdefault(k, []).append(v)
+    failed = {f["key"] for f in failures}
+    counts: dict = {}
+    for r in refs:
+        if r.key in failed:
+            continue
+        c = counts.setdefault(r.category, {})
+        c[r.split] = c.get(r.split, 0) + 1
+    agg = {}
+    for k, lst in agreement.items():
+        n = sum(x["n"] for x in lst)
+        agg[k] = {"mean": float(sum(x["mean"] * x["n"] for x in lst) / n), "max": max(x["max"] for x in lst),
+                  "min": min(x["min"] for x in lst), "n": n}
+    K = camera.intrinsics(cfg_dict["resolution"])
+    return {
+        "schema_version": shards.SCHEMA_VERSION,
+        "package_version": PACKAGE_VERSION,
+        "name": name,
+        "description": entry.get("description", ""),
+        "complete": bool(complete),
+        "config": {"render": cfg_dict, "seed": build_seed, "shard_size": shard_size},
+        "conventions": {
+            "frame": "object frame, bounding box centred, unit diagonal",
+            "camera": "pinhole, OpenCV axes (x right, y down, z forward), world-to-camera [R|t]",
+            "K": K.tolist(),
+            "pixel": "pixel (u, v) covers [u, u+1) x [v, v+1); back-projection through (u+0.5, v+0.5)",
+            "depth": "camera-space z, float32, 0 = empty",
+            "fixed_views": camera.fixed_view_positions().tolist(),
+            "input_views": {"distribution": "uniform in area on the sphere band", "distance": camera.CAMERA_DISTANCE,
+                            "elevation_range": cfg_dict["elevation_range"], "seed": "per model from build seed and key"},
+        },
+        "source": {**dict(entry.get("source", {})), **({"root": str(source_root)} if source_root else {})},
+        "categories": entry.get("categories", {}),
+        "counts": counts,
+        "mitsuba": variant_info,
+        "shards_planned": int(n_shards),
+        "shards": [{k: done[i][k] for k in ("file", "rows", "sha256", "bytes")} for i in sorted(done)],
+        "failures": failures,
+        "raycast_agreement": agg,
+    }
+
+
+def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "loky", scheduler: str | None = None,
+          limit: int | None = None, catalogue=None, entry: dict | None = None, progress: bool = True) -> dict:
+    """Build (or resume) catalogue dataset ``name`` into folder ``out``; returns the manifest."""
+    from .mitsuba_render import select_variant, variant_info
+    from .sources import catalogue_entry
+
+    if entry is None:
+        entry = catalogue_entry(name, catalogue)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_dict, build_seed, shard_size, refs = plan(entry, source_root, limit)
+    if not refs:
+        raise BuildError(f"dataset {name!r}: the source lists no models")
+    chunks = [refs[i:i + shard_size] for i in range(0, len(refs), shard_size)]
+    hashes = [_plan_hash(cfg_dict, build_seed, [r.key for r in c]) for c in chunks]
+
+    mpath = out / shards.MANIFEST
+    if mpath.exists():
+        old = shards.read_manifest(out)
+        if old.get("name") != name or old.get("config", {}).get("render") != cfg_dict:
+            raise BuildError(f"{out} holds another build ({old.get('name')!r} with other settings); "
+                             "use another --out or delete it")
+    for stale in out.glob("*" + shards.PARTIAL_SUFFIX):
+        log.info("removing leftover %s", stale)
+        stale.unlink()
+    for extra in out.glob("shard-*.h5"):
+        try:
+            idx = int(extra.stem.split("-")[1])
+        except ValueError:
+            continue
+        if idx >= len(chunks):
+            log.warning("removing %s: not part of the plan", extra)
+            extra.unlink()
+
+    variant = select_variant()
+    vinfo = variant_info()
+    log.info("Mitsuba variant: %s", variant)
+    env = {k: os.environ[k] for k in ("DRJIT_LIBLLVM_PATH",) if k in os.environ}
+    env["DATAGEN_MITSUBA_VARIANT"] = variant
+
+    done: dict[int, dict] = {}
+    for i, h in enumerate(hashes):
+        info = _existing_shard(out / shards.shard_name(i), h)
+        if info is not None:
+            done[i] = info
+    todo = [ShardTask(i, chunks[i], cfg_dict, build_seed, hashes[i], str(out), variant, env)
+            for i in range(len(chunks)) if i not in done]
+    write = lambda complete: shards.write_manifest(out, make_manifest(  # noqa: E731
+        name, entry, cfg_dict, build_seed, shard_size, refs, done, len(chunks), vinfo, source_root, complete))
+    write(not todo)
+    if todo:
+        log.info("%s: %d models in %d shards, %d to render (%d done)", name, len(refs), len(chunks),
+                 sum(len(t.refs) for t in todo), len(done))
+        _run(todo, jobs, backend, scheduler, progress, done, write,
+             already=sum(len(chunks[i]) for i in done), total=len(refs))
+        write(True)
+    return shards.read_manifest(out)
+
+
+def _run(todo, jobs, backend, scheduler, progress, done, write, already, total):
+    from joblib import Parallel, delayed, parallel_config
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=total, initial=already, unit="model", disable=not progress, desc="build",
+               smoothing=0.1, dynamic_ncols=True)
+
+    def consume(results):
+        for info in results:
+            done[info["index"]] = info
+            bar.update(info["models"])
+            if info["failures"]:
+                bar.write(f"{info['file']}: {len(info['failures'])} model(s) failed: "
+                          + "; ".join(f"{k}: {r}" for k, r in info["failures"][:3]))
+            write(False)
+
+    try:
+        if backend == "loky":
+            if jobs <= 1:
+                consume(run_shard(t) for t in todo)
+            else:
+                with parallel_config(backend="loky", n_jobs=jobs):
+                    consume(Parallel(return_as="generator_unordered")(delayed(run_shard)(t) for t in todo))
+        elif backend == "dask":
+            from dask.distributed import Client, LocalCluster
+
+            cluster = None
+            if scheduler:
+                client = Client(scheduler)
+            else:
+                cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+                client = Client(cluster)
+            try:
+                with parallel_config(backend="dask", n_jobs=-1 if scheduler else max(jobs, 1)):
+                    consume(Parallel(return_as="generator_unordered")(delayed(run_shard)(t) for t in todo))
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        else:
+            raise BuildError(f"unknown backend {backend!r} (loky, dask)")
+    finally:
+        bar.close()

@@ -1,0 +1,179 @@
+"""``python -m datagen render|build|verify|inspect|export``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+log = logging.getLogger("datagen")
+
+
+def _setup_logging(verbose: bool) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+
+
+def cmd_render(args) -> int:
+    import numpy as np
+
+    from . import shards
+    from .groundtruth import GTConfig
+    from .build import empty_shapes, mesh_for_ref, parse_model_spec, shard_attrs
+    from .mesh import MeshError
+    from .mitsuba_render import select_variant, variant_info
+    from .preview import sample_preview
+    from .render import RenderConfig, render_model
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()) and not args.force:
+        print(f"error: {out} exists and is not empty (use --force to replace it)", file=sys.stderr)
+        return 2
+    cfg = RenderConfig(views=args.views, resolution=args.res, spp=args.spp, points=args.points,
+                       gt=GTConfig(method=args.gt, U=args.U))
+    try:
+        ref = parse_model_spec(args.mesh)
+        mesh = mesh_for_ref(ref)
+    except (MeshError, ValueError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    variant = select_variant()
+    log.info("Mitsuba variant %s (%s)", variant, variant_info().get("reason", ""))
+    row, stats = render_model(mesh, cfg, args.seed)
+    row["gt_off_fraction"] = np.float32(stats.get("view_depth_vs_raycast", {}).get("off_fraction", np.nan))
+    row["coord_off_fraction"] = np.float32(stats.get("coord_depth_vs_raycast", {}).get("off_fraction", np.nan))
+    row["silhouette_iou"] = np.float32(stats.get("silhouette_iou", np.nan))
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=out.name + ".partial-", dir=out.parent))
+    try:
+        cols = shards.stack_rows([row], [ref.key], [ref.category], [ref.split], empty_shapes(cfg))
+        attrs = shard_attrs(cfg, variant)
+        info = shards.write_shard(tmp / shards.shard_name(0), cols, attrs)
+        manifest = {
+            "schema_version": shards.SCHEMA_VERSION,
+            "name": "render",
+            "complete": True,
+            "config": {"render": cfg.to_dict(), "seed": int(args.seed), "shard_size": 1},
+            "source": {"type": "model", "spec": args.mesh, "path": ref.path},
+            "categories": {"seen": [ref.category]},
+            "mitsuba": variant_info(),
+            "shards": [info],
+            "failures": [],
+            "raycast_agreement": stats,
+        }
+        shards.write_manifest(tmp, manifest)
+        sample_preview({k: v for k, v in row.items()}).save(tmp / "preview.png")
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    a = stats.get("view_depth_vs_raycast", {})
+    c = stats.get("coord_depth_vs_raycast", {})
+    print(f"wrote {out}: variant {variant}, silhouette IoU {stats.get('silhouette_iou', float('nan')):.4f}, "
+          f"view_depth off {a.get('off_fraction', float('nan')):.4f}, coord off {c.get('off_fraction', float('nan')):.4f}, "
+          f"{stats['timings']['total']:.2f} s")
+    return 0
+
+
+def cmd_build(args) -> int:
+    from .build import BuildError, build
+
+    try:
+        m = build(args.name, args.out, source_root=args.source_root, jobs=args.jobs, backend=args.backend,
+                  scheduler=args.scheduler, limit=args.limit, catalogue=args.catalogue, progress=not args.quiet)
+    except BuildError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    rows = sum(s["rows"] for s in m["shards"])
+    print(f"{args.out}: {rows} models in {len(m['shards'])} shards, {len(m['failures'])} failed")
+    for f in m["failures"]:
+        print(f"  failed {f['key']}: {f['reason']}")
+    return 1 if m["failures"] else 0
+
+
+def cmd_verify(args) -> int:
+    from .verify import verify
+
+    problems = verify(args.dir, checksums=not args.no_checksums)
+    for p in problems:
+        print(p)
+    if problems:
+        print(f"{args.dir}: {len(problems)} problem(s)", file=sys.stderr)
+        return 1
+    print(f"{args.dir}: OK")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from .inspection import inspect
+
+    print(inspect(args.dir, key=args.key, png=args.png))
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .export import export
+
+    files = export(args.dir, args.key, args.out)
+    print(f"wrote {len(files)} files to {args.out}")
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m datagen", description=__doc__)
+    p.add_argument("-v", "--verbose", action="store_true")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render one model into a one-model dataset folder")
+    r.add_argument("mesh", help="a mesh file (OBJ/PLY/OFF/GLB/GLTF/STL) or procedural/<category>/<index>[/<seed>]")
+    r.add_argument("--out", required=True)
+    r.add_argument("--views", type=int, default=8)
+    r.add_argument("--res", type=int, default=256)
+    r.add_argument("--spp", type=int, default=64)
+    r.add_argument("--points", type=int, default=100_000)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--gt", choices=["dense", "paper", "raycast"], default="dense",
+                   help="ground-truth maps: see-through-corrected projection (default), the paper's plain recipe, "
+                        "or exact ray casts")
+    r.add_argument("--U", type=int, default=50, help="sub-pixel buffer size of the ground-truth projection")
+    r.add_argument("--force", action="store_true", help="replace a non-empty output folder")
+    r.set_defaults(func=cmd_render)
+
+    b = sub.add_parser("build", help="build a dataset of the catalogue (data_manifest.yaml); rerun to resume")
+    b.add_argument("name")
+    b.add_argument("--out", required=True)
+    b.add_argument("--source-root", default=None, help="ShapeNetCore / Pix3D / mesh folder root")
+    b.add_argument("--jobs", type=int, default=1)
+    b.add_argument("--backend", choices=["loky", "dask"], default="loky")
+    b.add_argument("--scheduler", default=None, help="address of a dask.distributed scheduler (tcp://host:8786)")
+    b.add_argument("--limit", type=int, default=None, help="at most N models per category")
+    b.add_argument("--catalogue", default=None, help="another catalogue file instead of data_manifest.yaml")
+    b.add_argument("--quiet", action="store_true")
+    b.set_defaults(func=cmd_build)
+
+    v = sub.add_parser("verify", help="check checksums, schema, counts, values; non-zero exit on any problem")
+    v.add_argument("dir")
+    v.add_argument("--no-checksums", action="store_true")
+    v.set_defaults(func=cmd_verify)
+
+    i = sub.add_parser("inspect", help="summary table and a picture of one sample")
+    i.add_argument("dir")
+    i.add_argument("--key", default=None)
+    i.add_argument("--png", default=None)
+    i.set_defaults(func=cmd_inspect)
+
+    e = sub.add_parser("export", help="one sample as EXR / PNG / PLY / JSON")
+    e.add_argument("dir")
+    e.add_argument("--key", required=True)
+    e.add_argument("--out", required=True)
+    e.set_defaults(func=cmd_export)
+
+    args = p.parse_args(argv)
+    _setup_logging(args.verbose)
+    return int(args.func(args) or 0)

@@ -1,0 +1,82 @@
+"""``python -m datagen export DIR --key KEY --out FOLDER``: one sample in formats other tools read.
+
+- ``view_depth_<i>.exr``: float32 OpenEXR, channel ``Z`` (camera z, 0 = empty), one per fixed view.
+- ``coord_<i>.exr``: float32 OpenEXR, channels ``X``, ``Y``, ``Z`` (object frame) and ``A``
+  (1 where valid), one per input view.
+- ``rgb_<i>.png`` (RGBA, alpha = silhouette), ``view_texture_<i>.png``.
+- ``points.ply``: binary little-endian PLY with float x, y, z and uchar red, green, blue.
+- ``cameras.json``: K, the input and fixed world-to-camera matrices and the conventions.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .inspection import read_sample
+
+
+def write_exr(path, channels: dict[str, np.ndarray]) -> None:
+    """Float32 OpenEXR with named channels (each (H, W))."""
+    import OpenEXR
+
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}) as f:
+        f.write(str(path))
+
+
+def write_ply(path, points: np.ndarray) -> None:
+    """(N, 6) xyz + rgb in [0, 1] to a binary PLY that MeshLab and Open3D open."""
+    pts = np.asarray(points, dtype=np.float32)
+    n = len(pts)
+    rec = np.empty(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    rec["x"], rec["y"], rec["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
+    if pts.shape[1] >= 6:
+        c = np.clip(np.round(pts[:, 3:6] * 255), 0, 255).astype(np.uint8)
+    else:
+        c = np.full((n, 3), 200, np.uint8)
+    rec["red"], rec["green"], rec["blue"] = c[:, 0], c[:, 1], c[:, 2]
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        f.write(rec.tobytes())
+
+
+def export(folder, key: str, out) -> list[Path]:
+    from PIL import Image
+
+    key, row, attrs = read_sample(folder, key)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for i, d in enumerate(row["view_depth"]):
+        files.append(out / f"view_depth_{i}.exr")
+        write_exr(files[-1], {"Z": d})
+    for i, (c, m) in enumerate(zip(row["coord"], row["coord_mask"])):
+        files.append(out / f"coord_{i}.exr")
+        c = c.astype(np.float32)
+        write_exr(files[-1], {"X": c[..., 0], "Y": c[..., 1], "Z": c[..., 2], "A": m.astype(np.float32)})
+    for i, (rgb, m) in enumerate(zip(row["rgb"], row["mask"])):
+        files.append(out / f"rgb_{i}.png")
+        Image.fromarray(np.dstack([rgb, m.astype(np.uint8) * 255])).save(files[-1])
+    for i, t in enumerate(row["view_texture"]):
+        files.append(out / f"view_texture_{i}.png")
+        Image.fromarray(t).save(files[-1])
+    files.append(out / "points.ply")
+    write_ply(files[-1], row["points"])
+    cams = {
+        "key": key,
+        "K": np.asarray(attrs["K"]).tolist(),
+        "resolution": int(attrs["resolution"]),
+        "input_world_to_camera": np.asarray(row["in_extrinsic"]).tolist(),
+        "fixed_world_to_camera": np.asarray(attrs["view_extrinsic"]).tolist(),
+        "conventions": "OpenCV axes (x right, y down, z forward); x_cam = R @ x_obj + t; depth = camera z; "
+                       "pixel (u, v) covers [u, u+1) x [v, v+1)",
+    }
+    files.append(out / "cameras.json")
+    files[-1].write_text(json.dumps(cams, indent=1))
+    return files

@@ -1,0 +1,75 @@
+"""``python -m datagen inspect DIR``: a summary table of a dataset and a picture of one sample."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import shards
+
+
+def find_key(folder: Path, manifest: dict, key: str | None):
+    """(shard path, row, key) of ``key`` (or of the first row when None)."""
+    for s in manifest["shards"]:
+        path = folder / s["file"]
+        with shards.open_shard(path) as f:
+            keys = shards.decode_strings(f["key"][:])
+        if key is None and keys:
+            return path, 0, keys[0]
+        if key in keys:
+            return path, keys.index(key), key
+    raise KeyError(f"{folder}: no sample with key {key!r}")
+
+
+def read_sample(folder, key: str | None = None) -> tuple[str, dict, dict]:
+    """(key, row dict of arrays, shard attrs) of one sample of a dataset folder."""
+    folder = Path(folder)
+    manifest = shards.read_manifest(folder)
+    path, r, key = find_key(folder, manifest, key)
+    with shards.open_shard(path) as f:
+        row = {}
+        for name in f:
+            v = f[name][r]
+            row[name] = v.decode() if isinstance(v, bytes) else v
+        attrs = {k: f.attrs[k] for k in f.attrs}
+    return key, row, attrs
+
+
+def inspect(folder, key: str | None = None, png: str | None = None) -> str:
+    """A text summary of the dataset; writes a picture of one sample to ``png`` when given."""
+    folder = Path(folder)
+    m = shards.read_manifest(folder)
+    lines = [f"dataset {m.get('name')!r} in {folder}: schema {m.get('schema_version')}, "
+             f"{'complete' if m.get('complete') else 'INCOMPLETE'}",
+             f"mitsuba: {m.get('mitsuba', {}).get('variant', '?')}",
+             f"render: {m.get('config', {}).get('render')}"]
+    counts = m.get("counts", {})
+    if counts:
+        lines.append(f"{'category':14s} {'train':>6s} {'val':>6s} {'test':>6s}")
+        for c, d in sorted(counts.items()):
+            lines.append(f"{c:14s} {d.get('train', 0):6d} {d.get('val', 0):6d} {d.get('test', 0):6d}")
+    total = sum(s["rows"] for s in m["shards"])
+    size = sum(s.get("bytes", 0) for s in m["shards"])
+    lines.append(f"{total} models in {len(m['shards'])} shards, {size / 1e6:.1f} MB "
+                 f"({size / max(total, 1) / 1e6:.2f} MB per model)")
+    ag = m.get("raycast_agreement", {})
+    for k, v in ag.items():
+        if isinstance(v, dict) and "mean" in v:
+            lines.append(f"ray-cast check {k}: mean {v['mean']:.4f}, max {v['max']:.4f} over {v['n']} models")
+    if m.get("failures"):
+        lines.append(f"{len(m['failures'])} failed models:")
+        lines += [f"  {f['key']}: {f['reason']}" for f in m["failures"]]
+    if png:
+        from .preview import sample_preview
+
+        key, row, _ = read_sample(folder, key)
+        sample_preview(row).save(png)
+        lines.append(f"picture of {key} written to {png}")
+    elif key is not None:
+        key, row, _ = read_sample(folder, key)
+        lines.append(f"sample {key}:")
+        for name, v in row.items():
+            a = np.asarray(v)
+            lines.append(f"  {name:18s} {str(a.shape):22s} {a.dtype}")
+    return "\n".join(lines)

@@ -1,0 +1,177 @@
+"""Render one model completely: input RGB views, ground-truth maps, ray-traced check.
+
+``render_model`` turns one normalised :class:`~datagen.meshdata.Mesh` into one
+row of a shard (the schema of docs/DESIGN.md) plus the agreement figures of
+the point-projection maps against Mitsuba ray casts. It touches no files.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import zlib
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import camera
+from .groundtruth import GTConfig, agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RenderConfig:
+    """Render settings of one model (the ``render`` block of a catalogue entry).
+
+    Attributes:
+        views: number of random input views.
+        resolution: image width = height in pixels (f = 1.875 W).
+        spp: Mitsuba samples per pixel of the RGB views.
+        points: number of stored surface points (``points`` dataset).
+        elevation_range: [lo, hi] degrees of the random input views.
+        gt: how the ground-truth maps are made (see :class:`GTConfig`).
+        raycast_check: measure the maps against Mitsuba ray casts (stored in the manifest).
+    """
+
+    views: int = 8
+    resolution: int = 256
+    spp: int = 64
+    points: int = 100_000
+    elevation_range: tuple[float, float] = camera.DEFAULT_ELEVATION_RANGE
+    gt: GTConfig = field(default_factory=GTConfig)
+    raycast_check: bool = True
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RenderConfig":
+        d = dict(d or {})
+        gt = d.pop("gt", {}) or {}
+        if "U" in d:
+            gt = {**gt, "U": d.pop("U")}
+        if "gt_method" in d:
+            gt = {**gt, "method": d.pop("gt_method")}
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(d) - known - {"shard_size", "seed"}
+        if unknown:
+            raise ValueError(f"unknown render settings: {sorted(unknown)}")
+        kw = {k: v for k, v in d.items() if k in known}
+        if "elevation_range" in kw:
+            kw["elevation_range"] = tuple(float(x) for x in kw["elevation_range"])
+        return cls(gt=GTConfig(**gt), **kw)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["elevation_range"] = [float(x) for x in self.elevation_range]
+        return d
+
+
+def model_seed(build_seed: int, key: str) -> int:
+    """The seed of one model: a function of the build seed and the model's key only.
+
+    So a model renders the same whatever shard, worker or order it lands in.
+    """
+    ss = np.random.SeedSequence([int(build_seed) & 0xFFFFFFFF, zlib.crc32(key.encode("utf-8"))])
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dict, dict]:
+    """Everything the training needs for one normalised mesh.
+
+    Args:
+        mesh: a normalised Mesh (unit bounding-box diagonal, centred).
+        config: render settings. seed: the model's seed (see :func:`model_seed`).
+        scene: an existing ``MitsubaScene`` of this mesh to reuse (else one is built).
+
+    Returns:
+        row: dict of arrays without the leading N axis: ``rgb`` (Vi,H,W,3) u8, ``mask`` (Vi,H,W)
+        bool, ``in_extrinsic`` (Vi,4,4) f32, ``coord`` (Vi,H,W,3) f16, ``coord_mask`` (Vi,H,W) bool,
+        ``view_depth`` (8,H,W) f32, ``view_texture`` (8,H,W,3) u8, ``points`` (P,6) f32.
+        stats: agreement figures and timings (plain data).
+    """
+    from . import mesh as meshlib
+    from .mitsuba_render import MitsubaScene
+
+    res = int(config.resolution)
+    K = camera.intrinsics(res)
+    gt = config.gt
+    ss = np.random.SeedSequence(seed)
+    s_views, s_points, s_dense, s_render = (int(s.generate_state(1)[0]) for s in ss.spawn(4))
+    timings = {}
+    t0 = time.perf_counter()
+
+    in_E = camera.random_views(config.views, s_views, config.elevation_range)
+    fixed_E = camera.fixed_views()
+
+    if scene is None:
+        scene = MitsubaScene(mesh, resolution=res)
+    t = time.perf_counter()
+    rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
+    timings["rgb"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    s_pos, s_col, s_nrm = meshlib.sample_surface(mesh, config.points, s_points)
+    stored = np.concatenate([s_pos, s_col], axis=1).astype(np.float32)
+    proj_nrm = None
+    if gt.method == "paper":
+        proj_xyz, proj_rgb = s_pos, s_col
+    else:
+        n_dense = projection_sample_size(surface_area(mesh), res, gt)
+        pos, col, nrm = meshlib.sample_surface(mesh, max(n_dense - config.points, 0), s_dense)
+        proj_xyz = np.concatenate([s_pos, pos])
+        proj_rgb = np.concatenate([s_col, col])
+        if gt.plane_correction:
+            proj_nrm = np.concatenate([s_nrm, nrm])
+    timings["sample"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    use_filter = gt.method != "paper" and gt.filter
+    all_E = np.concatenate([fixed_E, in_E])
+    depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,
+                                     gt.tolerance, gt.votes, gt.iterations, proj_nrm, gt.max_correction,
+                                     gt.centre_tolerance if gt.method != "paper" else None)
+    view_depth, view_texture = depth[:8], texture[:8]
+    in_depth = depth[8:]
+    timings["project"] = time.perf_counter() - t
+
+    stats = {"projection_points": int(len(proj_xyz))}
+    if config.raycast_check or gt.method == "raycast":
+        t = time.perf_counter()
+        rc_depth, rc_hit, rc_pos, _ = scene.ray_cast(all_E)
+        timings["raycast"] = time.perf_counter() - t
+        if config.raycast_check:
+            stats["view_depth_vs_raycast"] = agreement(view_depth, rc_depth[:8], rc_hit[:8])
+            stats["coord_depth_vs_raycast"] = agreement(in_depth, rc_depth[8:], rc_hit[8:])
+            inter = (mask & rc_hit[8:]).sum()
+            union = (mask | rc_hit[8:]).sum()
+            stats["silhouette_iou"] = float(inter / max(union, 1))
+        if gt.method == "raycast":
+            view_depth = np.where(rc_hit[:8], rc_depth[:8], 0).astype(np.float32)
+            in_depth = np.where(rc_hit[8:], rc_depth[8:], 0).astype(np.float32)
+
+    t = time.perf_counter()
+    coord, coord_mask = coords_from_depth(in_depth, K, in_E)
+    if config.raycast_check:
+        both = coord_mask & rc_hit[8:]
+        err = np.linalg.norm(coord - rc_pos[8:], axis=-1)[both]
+        # a pixel's footprint at the depth of each compared pixel
+        foot = (in_depth[both] / K[0, 0]) if both.any() else np.zeros(0)
+        stats["coord_vs_raycast"] = {
+            "mean_error": float(err.mean()) if err.size else float("nan"),
+            "mean_pixel_footprint": float(foot.mean()) if foot.size else float("nan"),
+            "fraction_over_0.02": float((err > 0.02).mean()) if err.size else float("nan"),
+        }
+    timings["coord"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t0
+    stats["timings"] = {k: round(v, 4) for k, v in timings.items()}
+
+    row = {
+        "rgb": rgb,
+        "mask": mask,
+        "in_extrinsic": in_E.astype(np.float32),
+        "coord": coord.astype(np.float16),
+        "coord_mask": coord_mask,
+        "view_depth": view_depth.astype(np.float32),
+        "view_texture": view_texture,
+        "points": stored.astype(np.float32),
+    }
+    return row, stats
