@@ -217,15 +217,9 @@ def plan(entry: dict, source_root=None, limit: int | None = None):
     shard_size = int(render.pop("shard_size", 16))
     build_seed = int(render.pop("seed", entry.get("source", {}).get("seed", 0)))
     cfg = RenderConfig.from_dict(render)
-    refs = resolve_source(entry, source_root)
     if limit is not None:
-        per_cat: dict[str, int] = {}
-        kept = []
-        for r in sorted(refs, key=lambda r: r.key):
-            if per_cat.get(r.category, 0) < limit:
-                kept.append(r)
-                per_cat[r.category] = per_cat.get(r.category, 0) + 1
-        refs = kept
+        entry = {**entry, "limit": int(limit)}
+    refs = resolve_source(entry, source_root)
     refs = sorted(refs, key=lambda r: r.key)
     return cfg.to_dict(), build_seed, shard_size, refs
 

@@ -433,7 +433,7 @@ def _clean_mesh(mesh: Mesh, max_faces: int | None) -> Mesh:
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     for p, v, f in checked:
-        used = v[np.unique(f)]
+        used = v[np.bincount(f.ravel(), minlength=len(v)) > 0]
         finite = np.isfinite(used).all(1)
         if not finite.all():
             raise MeshError(
@@ -460,8 +460,14 @@ def _clean_mesh(mesh: Mesh, max_faces: int | None) -> Mesh:
             f = f[good]
         if len(f) == 0:
             continue
-        used, inv = np.unique(f, return_inverse=True)
-        faces = inv.reshape(-1, 3).astype(np.int64)
+        mask = np.bincount(f.ravel(), minlength=len(v)) > 0
+        if mask.all():  # already compact (the OBJ reader's parts are)
+            used = np.arange(len(v))
+            faces = f
+        else:
+            used = np.flatnonzero(mask)
+            remap = np.cumsum(mask) - 1
+            faces = remap[f].astype(np.int64)
         uv = None
         if p.uv is not None:
             uv = np.asarray(p.uv, dtype=np.float64)
@@ -624,47 +630,62 @@ def _parse_ints(text: bytes):
         return None
 
 
-def _strip_comment(line: bytes) -> bytes:
-    i = line.find(b"#")
-    return line if i < 0 else line[:i]
+class _ObjText:
+    """The normalised bytes of an OBJ file and where each line starts and ends."""
+
+    def __init__(self, data: bytes):
+        self.data = data
+        self.buf = np.frombuffer(data, dtype=np.uint8)
+        nl = np.flatnonzero(self.buf == 10)
+        self.starts = np.concatenate([[0], nl + 1])
+        self.ends = np.concatenate([nl + 1, [len(data)]])
+
+    def line(self, i: int) -> bytes:
+        return self.data[self.starts[i] : self.ends[i]]
+
+    def show(self, i: int) -> str:
+        return _show(self.line(i))
 
 
-def _tokens_per_line(body: bytes, n_lines: int):
-    """Number of blank-separated tokens on each ``\\n``-separated line of ``body``.
+def _show(line: bytes) -> str:
+    s = line.decode("utf-8", "backslashreplace").strip()
+    return repr(s[:60] + ("..." if len(s) > 60 else ""))
 
-    Also returns the positions of the newlines (for mapping byte offsets to lines).
-    """
-    B = np.frombuffer(body, dtype=np.uint8)
-    is_nl = B == 10
+
+def _tokens_per_line(body: np.ndarray, n_lines: int):
+    """Tokens per line of ``body`` ((nbytes,) uint8, lines ended by ``\n``) and the newline positions."""
+    is_nl = body == 10
     nl_pos = np.flatnonzero(is_nl)
-    is_sep = is_nl | (B == 32)
-    tok = np.flatnonzero(~is_sep & np.concatenate([[True], is_sep[:-1]])) if len(B) else np.empty(0, np.int64)
+    is_sep = is_nl | (body == 32)
+    if len(body):
+        tok = np.flatnonzero(~is_sep[1:] & is_sep[:-1]) + 1
+        if not is_sep[0]:
+            tok = np.concatenate([[0], tok])
+    else:
+        tok = np.empty(0, np.int64)
     k = np.bincount(np.searchsorted(nl_pos, tok), minlength=n_lines)
-    return k, nl_pos, B
+    return k[:n_lines], nl_pos
 
 
-def _parse_rows(path: Path, lines: list, idx: np.ndarray, skip: int, kind: str, min_cols: int) -> np.ndarray:
-    """Numeric rows of ``v`` (min 3 values) or ``vt`` (min 1) lines.
+def _parse_rows(path: Path, txt: _ObjText, body: np.ndarray, idx: np.ndarray, kind: str, min_cols: int) -> np.ndarray:
+    """Numeric rows of ``v`` (at least 3 values) or ``vt`` (at least 1) lines.
 
-    Returns (n, min_cols) float64, or (n, 6) for ``v`` lines when every line
-    has at least 6 values (``v x y z r g b``). Missing ``vt`` values are 0.
+    ``body`` holds those lines with their keyword blanked. Returns (n,
+    min_cols) float64, or (n, 6) for ``v`` lines when every line has at least
+    6 values (``v x y z r g b``). Missing ``vt`` values are 0.
     """
-    bodies = [lines[i][skip:] for i in idx]
-    n = len(bodies)
+    n = len(idx)
     if n == 0:
         return np.empty((0, min_cols))
-    body = b"\n".join(bodies)
-    if b"#" in body:
-        bodies = [_strip_comment(b) for b in bodies]
-        body = b"\n".join(bodies)
-    k, _, _ = _tokens_per_line(body, n)
-    vals = _parse_floats(body)
+    k, _ = _tokens_per_line(body, n)
+    vals = _parse_floats(body.tobytes())
     need = 3 if kind == "v" else 1
     if vals is None or len(vals) != int(k.sum()) or (k < need).any():
-        for j, b in enumerate(bodies):
-            x = _parse_floats(b)
+        for i in idx:
+            toks = txt.line(i).split(b"#", 1)[0].split(None, 1)
+            x = _parse_floats(toks[1] if len(toks) > 1 else b"")
             if x is None or len(x) < need:
-                raise MeshError(path, f"malformed {kind} line {idx[j] + 1}: {_show(lines[idx[j]])} (truncated file?)")
+                raise MeshError(path, f"malformed {kind} line {i + 1}: {txt.show(i)} (truncated file?)")
         raise MeshError(path, f"malformed {kind} lines")
     width = 6 if (kind == "v" and (k >= 6).all()) else min_cols
     if (k == width).all():
@@ -674,11 +695,6 @@ def _parse_rows(path: Path, lines: list, idx: np.ndarray, skip: int, kind: str, 
     take = first[:, None] + cols[None, :]
     have = cols[None, :] < k[:, None]
     return np.where(have, vals[np.minimum(take, len(vals) - 1)], 0.0)
-
-
-def _show(line: bytes) -> str:
-    s = line.decode("utf-8", "backslashreplace").strip()
-    return repr(s[:60] + ("..." if len(s) > 60 else ""))
 
 
 def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[MeshPart]:
@@ -695,29 +711,17 @@ def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[
     if b"\r" in data:
         data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
     if b"\\\n" in data:
-        data = data.replace(b"\\\n", b" ")
-    if b"\t" in data:
-        data = data.replace(b"\t", b" ")
-    lines = data.split(b"\n")
+        data = data.replace(b"\\\n", b"  ")
+    if b"\t" in data or b"\f" in data or b"\v" in data:
+        data = data.replace(b"\t", b" ").replace(b"\f", b" ").replace(b"\v", b" ")
+    txt = _ObjText(data)
     buf = np.frombuffer(data + b"   ", dtype=np.uint8)
-    nl = np.flatnonzero(buf[: len(data)] == 10)
-    starts = np.concatenate([[0], nl + 1])
-    c0 = buf[starts]
-    # Lines with leading blanks: strip them in Python (rare), then reclassify.
-    lead = np.flatnonzero(c0 == 32)
-    if len(lead):
-        first3 = np.zeros((len(lines), 3), dtype=np.uint8)
-        first3[:, 0] = c0
-        first3[:, 1] = buf[starts + 1]
-        first3[:, 2] = buf[starts + 2]
-        for i in lead:
-            lines[i] = lines[i].lstrip()
-            head = (lines[i][:3] + b"   ")[:3]
-            first3[i] = np.frombuffer(head, dtype=np.uint8)
-        c0, c1, c2 = first3[:, 0], first3[:, 1], first3[:, 2]
-    else:
-        c1 = buf[starts + 1]
-        c2 = buf[starts + 2]
+    key = txt.starts.copy()  # where each line's keyword starts
+    lead = np.flatnonzero(buf[key] == 32)
+    for i in lead:  # lines with leading blanks (rare)
+        ln = txt.line(i)
+        key[i] += len(ln) - len(ln.lstrip(b" "))
+    c0, c1, c2 = buf[key], buf[key + 1], buf[key + 2]
     is_v = (c0 == ord("v")) & (c1 == 32)
     is_vt = (c0 == ord("v")) & (c1 == ord("t")) & (c2 == 32)
     is_f = (c0 == ord("f")) & (c1 == 32)
@@ -726,18 +730,42 @@ def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[
     f_idx = np.flatnonzero(is_f)
     use_idx, use_names, libs = [], [], []
     for i in np.flatnonzero((c0 == ord("u")) | (c0 == ord("m"))):
-        ln = _strip_comment(lines[i]).strip()
+        ln = txt.line(i).split(b"#", 1)[0].strip()
         if ln.startswith(b"usemtl"):
             use_idx.append(i)
             use_names.append(os.fsdecode(ln[6:].strip()) or "default")
         elif ln.startswith(b"mtllib"):
             libs.append(os.fsdecode(ln[6:].strip()))
     if len(v_idx) == 0 and len(f_idx) == 0:
-        known = is_vt.sum() + (c0 == ord("#")).sum() + (c0 == 10).sum() + (c0 == 32).sum()
-        if known < 0.5 * len(lines):
+        known = len(vt_idx) + int(np.isin(c0, (ord("#"), 10, 32, ord("g"), ord("o"), ord("s"))).sum())
+        if known < 0.5 * len(txt.starts):
             raise MeshError(path, "not an OBJ file: no vertex or face lines")
         raise MeshError(path, "no faces (and no vertices)")
-    V = _parse_rows(path, lines, v_idx, 2, "v", 3)
+
+    # Blank each line's keyword (and any inline comment), then pull out the
+    # bytes of each kind of line as one block for numpy's text parser.
+    work = np.frombuffer(data, dtype=np.uint8).copy()
+    kind = np.zeros(len(txt.starts), dtype=np.uint8)
+    kind[is_v] = 1
+    kind[is_vt] = 2
+    kind[is_f] = 3
+    for sel, width in ((is_v, 1), (is_vt, 2), (is_f, 1)):
+        ks = key[sel]
+        for j in range(width):
+            work[ks + j] = 32
+    hashes = np.flatnonzero(work == ord("#"))
+    if len(hashes):
+        line_of_hash = np.searchsorted(txt.starts, hashes, side="right") - 1
+        keep = kind[line_of_hash] != 0
+        for h, i in zip(hashes[keep], line_of_hash[keep]):
+            if work[h] == ord("#"):  # not already blanked by an earlier '#' on the line
+                work[h : txt.ends[i] - (1 if data[txt.ends[i] - 1 : txt.ends[i]] == b"\n" else 0)] = 32
+    per_byte = np.repeat(kind, txt.ends - txt.starts)
+    if len(data) and data[-1:] != b"\n":
+        work = np.concatenate([work, [10]])
+        per_byte = np.concatenate([per_byte, [kind[-1]]])
+
+    V = _parse_rows(path, txt, work[per_byte == 1], v_idx, "v", 3)
     if len(f_idx) == 0:
         raise MeshError(path, f"no faces ({len(v_idx)} vertices, no face lines)")
     if len(v_idx) == 0:
@@ -748,9 +776,12 @@ def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[
         if colors.max() > 1.0:
             colors = colors / 255.0
     V = np.ascontiguousarray(V[:, :3])
-    VT = _parse_rows(path, lines, vt_idx, 3, "vt", 2)[:, :2] if len(vt_idx) else np.empty((0, 2))
+    VT = _parse_rows(path, txt, work[per_byte == 2], vt_idx, "vt", 2)[:, :2] if len(vt_idx) else np.empty((0, 2))
+    f_body = work[per_byte == 3]
+    del work, per_byte
 
-    corners_v, corners_t, tri_line = _parse_faces(path, lines, f_idx, v_idx, vt_idx, len(V), len(VT))
+    corners_v, corners_t, tri_line = _parse_faces(path, txt, f_body, f_idx, v_idx, vt_idx, len(V), len(VT))
+    del f_body
     n_tri = len(tri_line)
     if max_faces is not None and n_tri > max_faces:
         raise MeshError(path, f"too many faces: {n_tri} triangles, more than max_faces={max_faces}")
@@ -826,91 +857,88 @@ def _obj_part(V, VT, colors, fv, ft, color, texture, name) -> MeshPart:
     )
 
 
-def _parse_faces(path, lines, f_idx, v_idx, vt_idx, nv, nvt):
+def _parse_faces(path, txt: _ObjText, body: np.ndarray, f_idx, v_idx, vt_idx, nv, nvt):
     """Vectorised face parsing.
 
-    Returns corner vertex indices (T, 3) int64, corner vt indices (T, 3) int64
-    (-1 where the face has none) and, per triangle, the index into ``f_idx``
-    of the face line it came from. Polygons are fan-triangulated.
+    ``body`` holds the face lines with their ``f`` blanked. Returns corner
+    vertex indices (T, 3) int64, corner vt indices (T, 3) int64 (-1 where the
+    face has none) and, per triangle, the index into ``f_idx`` of its face
+    line, in file order. Polygons are fan-triangulated.
     """
-    bodies = [lines[i][2:] for i in f_idx]
-    body = b"\n".join(bodies)
-    if b"#" in body:
-        bodies = [_strip_comment(b) for b in bodies]
-        body = b"\n".join(bodies)
-    L = len(bodies)
-    k, nl_pos, B = _tokens_per_line(body, L)
-    slash = B == ord("/")
-    ns = np.bincount(np.searchsorted(nl_pos, np.flatnonzero(slash)), minlength=L)
-    dbl = np.flatnonzero(slash[:-1] & slash[1:]) if len(B) > 1 else np.empty(0, np.int64)
-    nd = np.bincount(np.searchsorted(nl_pos, dbl), minlength=L)
+    L = len(f_idx)
+    k, nl_pos = _tokens_per_line(body, L)
+    slash = body == ord("/")
+    ns = np.bincount(np.searchsorted(nl_pos, np.flatnonzero(slash)), minlength=L)[:L]
+    dbl = np.flatnonzero(slash[:-1] & slash[1:]) if len(body) > 1 else np.empty(0, np.int64)
+    nd = np.bincount(np.searchsorted(nl_pos, dbl), minlength=L)[:L]
+    del slash
     # Per-line format: v | v/vt | v//vn | v/vt/vn.
     fields = np.zeros(L, dtype=np.int64)
     has_t = np.zeros(L, dtype=bool)
-    f1 = ns == 0
     f2 = (ns == k) & (nd == 0)
-    f3n = (ns == 2 * k) & (nd == k)
     f3 = (ns == 2 * k) & (nd == 0)
-    fields[f1] = 1
+    fields[ns == 0] = 1
     fields[f2] = 2
-    has_t[f2] = True
-    fields[f3n] = 2  # "v//vn": after removing slashes, two numbers per corner
+    fields[(ns == 2 * k) & (nd == k)] = 2  # "v//vn": two numbers per corner once slashes go
     fields[f3] = 3
-    has_t[f3] = True
+    has_t[f2 | f3] = True
     ok = (fields > 0) & (k >= 3)
     if not ok.all():
         j = int(np.flatnonzero(~ok)[0])
         why = "fewer than 3 vertices" if k[j] < 3 else "inconsistent v/vt/vn format"
-        raise MeshError(path, f"malformed face on line {f_idx[j] + 1}: {_show(lines[f_idx[j]])} ({why}; truncated file?)")
-    nums = _parse_ints(body.replace(b"/", b" "))
+        raise MeshError(path, f"malformed face on line {f_idx[j] + 1}: {txt.show(f_idx[j])} ({why}; truncated file?)")
+    text = body.copy()
+    text[text == ord("/")] = 32
+    nums = _parse_ints(text.tobytes())
+    del text
     expected = k * fields
     if nums is None or len(nums) != int(expected.sum()):
-        # Find the first bad line for the message.
-        for j, b in enumerate(bodies):
-            x = _parse_ints(b.replace(b"/", b" "))
-            if x is None or len(x) != expected[j]:
-                raise MeshError(
-                    path, f"malformed face on line {f_idx[j] + 1}: {_show(lines[f_idx[j]])} (truncated file?)"
-                )
+        for i, kk in zip(f_idx, expected):
+            x = _parse_ints(txt.line(i).split(b"#", 1)[0].strip()[1:].replace(b"/", b" "))
+            if x is None or len(x) != kk:
+                raise MeshError(path, f"malformed face on line {i + 1}: {txt.show(i)} (truncated file?)")
         raise MeshError(path, "malformed face lines")
+    if (nums == 0).any():
+        pos = int(np.flatnonzero(nums == 0)[0])
+        j = int(np.searchsorted(np.cumsum(expected), pos, side="right"))
+        raise MeshError(path, f"face index out of range (0) on line {f_idx[j] + 1}: {txt.show(f_idx[j])}")
     line_start = np.concatenate([[0], np.cumsum(expected)[:-1]])
-    C = int(k.sum())
-    corner_line = np.repeat(np.arange(L), k)
-    corner_first = np.concatenate([[0], np.cumsum(k)[:-1]])
-    corner_j = np.arange(C) - corner_first[corner_line]
-    base = line_start[corner_line] + corner_j * fields[corner_line]
-    cv = nums[base]
-    ct = np.where(has_t[corner_line], nums[np.minimum(base + 1, len(nums) - 1)], 0)
-    # OBJ indices: 1-based, negative = relative to the vertices read so far.
-    nv_before = np.searchsorted(v_idx, f_idx)[corner_line]
-    nvt_before = np.searchsorted(vt_idx, f_idx)[corner_line] if len(vt_idx) else np.zeros(C, np.int64)
-    cv = np.where(cv > 0, cv - 1, nv_before + cv)
-    zero_v = nums[base] == 0
-    bad = zero_v | (cv < 0) | (cv >= nv)
-    if bad.any():
-        j = int(corner_line[np.flatnonzero(bad)[0]])
-        raise MeshError(
-            path, f"face index out of range on line {f_idx[j] + 1}: {_show(lines[f_idx[j]])} ({nv} vertices)"
-        )
-    ht = has_t[corner_line]
-    raw_t = ct
-    ct = np.where(raw_t > 0, raw_t - 1, nvt_before + raw_t)
-    bad_t = ht & ((raw_t == 0) | (ct < 0) | (ct >= nvt))
-    if bad_t.any():
-        j = int(corner_line[np.flatnonzero(bad_t)[0]])
-        raise MeshError(
-            path, f"texture index out of range on line {f_idx[j] + 1}: {_show(lines[f_idx[j]])} ({nvt} vt)"
-        )
-    ct = np.where(ht, ct, -1)
-    # Fan triangulation: (0, j, j + 1) for j = 1 .. k - 2.
-    nt = k - 2
-    T = int(nt.sum())
-    tri_line = np.repeat(np.arange(L), nt)
-    tri_first = np.concatenate([[0], np.cumsum(nt)[:-1]])
-    tj = np.arange(T) - tri_first[tri_line]
-    c0 = corner_first[tri_line]
-    idx = np.stack([c0, c0 + tj + 1, c0 + tj + 2], axis=1)
-    return cv[idx], ct[idx], tri_line
+    negative = bool((nums < 0).any())
+    if negative:
+        nv_before = np.searchsorted(v_idx, f_idx)
+        nvt_before = np.searchsorted(vt_idx, f_idx) if len(vt_idx) else np.zeros(L, np.int64)
+    # One 2D gather per (corner count, format) group, then fan triangulation.
+    tris_v, tris_t, tris_line = [], [], []
+    for kk, ff in sorted(set(zip(k.tolist(), fields.tolist()))):
+        g = np.flatnonzero((k == kk) & (fields == ff))
+        block = nums[line_start[g][:, None] + np.arange(kk * ff)[None, :]].reshape(len(g), kk, ff)
+        cv = block[:, :, 0]
+        ht = has_t[g]
+        ct = block[:, :, 1] if ff >= 2 else np.zeros((len(g), kk), np.int64)
+        if negative:
+            cv = np.where(cv > 0, cv - 1, nv_before[g][:, None] + cv)
+            ct = np.where(ct > 0, ct - 1, nvt_before[g][:, None] + ct)
+        else:
+            cv = cv - 1
+            ct = ct - 1
+        bad = (cv < 0) | (cv >= nv)
+        if bad.any():
+            j = int(g[np.flatnonzero(bad.any(1))[0]])
+            raise MeshError(path, f"face index out of range on line {f_idx[j] + 1}: {txt.show(f_idx[j])} ({nv} vertices)")
+        bad_t = ht[:, None] & ((ct < 0) | (ct >= nvt))
+        if bad_t.any():
+            j = int(g[np.flatnonzero(bad_t.any(1))[0]])
+            raise MeshError(path, f"texture index out of range on line {f_idx[j] + 1}: {txt.show(f_idx[j])} ({nvt} vt)")
+        ct = np.where(ht[:, None], ct, -1)
+        fan = np.array([[0, j, j + 1] for j in range(1, kk - 1)])  # (kk - 2, 3)
+        tris_v.append(cv[:, fan].reshape(-1, 3))
+        tris_t.append(ct[:, fan].reshape(-1, 3))
+        tris_line.append(np.repeat(g, kk - 2))
+    if len(tris_v) == 1:
+        return tris_v[0], tris_t[0], tris_line[0]
+    tri_line = np.concatenate(tris_line)
+    order = np.argsort(tri_line, kind="stable")
+    return np.concatenate(tris_v)[order], np.concatenate(tris_t)[order], tri_line[order]
 
 
 def _parse_map_args(rest: str) -> str:

@@ -131,7 +131,9 @@ def probe_variant(variant: str, libllvm_path: str | None = None, timeout: float 
         return False
     ok = res.returncode == 0 and _PROBE_MARK in res.stdout
     if not ok:
-        tail = (res.stderr or "").strip().splitlines()[-1:] or [""]
+        lines = (res.stderr or "").strip().splitlines()
+        errors = [ln for ln in lines if "ERROR" in ln or "Error" in ln]
+        tail = errors[:1] or lines[-1:] or [""]
         logger.info(
             "probe of %s (libLLVM %s) failed: exit code %s, %s",
             variant,
@@ -307,6 +309,7 @@ def select_variant(prefer: str | None = None, *, use_cache: bool = True) -> str:
         name = VARIANT_ENV if forced else "prefer"
         raise ValueError(f"{name}={wanted!r} is not a supported variant; choose one of {SUPPORTED_VARIANTS}")
 
+    before = _STATE
     if wanted is None:
         if _STATE is None or not _STATE.get("auto"):
             info = _auto_decision(use_cache)
@@ -325,6 +328,8 @@ def select_variant(prefer: str | None = None, *, use_cache: bool = True) -> str:
                 info["libllvm_path"] = lib
         _STATE = info
     _activate(_STATE)
+    if _STATE is before:
+        return _STATE["variant"]
     logger.info(
         "Mitsuba variant %s (%s%s)",
         _STATE["variant"],
@@ -404,7 +409,7 @@ def _part_reflectance(part: MeshPart, where: str) -> tuple[dict, str]:
             img = np.repeat(img[..., None], 3, axis=2)
         if img.ndim != 3 or img.shape[2] not in (3, 4) or min(img.shape[:2]) < 1:
             raise ValueError(f"{where}: texture must be (h, w, 3) uint8, got {img.shape}")
-        img = np.ascontiguousarray(img[..., :3])
+        img = np.array(img[..., :3], dtype=np.uint8, order="C", copy=True)  # writable, C order
         # uint8 bitmaps are sRGB-encoded; raw=False linearises them for the sRGB output
         return {"type": "bitmap", "bitmap": mi.Bitmap(img), "raw": False, "filter_type": "bilinear"}, "texture"
     if part.vertex_colors is not None:
@@ -598,7 +603,8 @@ class MitsubaScene:
         self._params = mi.traverse(self.scene)
         self._shapes = [(s, self.part_ids[s.id()]) for s in self.scene.shapes() if s.id() in self.part_ids]
         if len(self._shapes) != len(self.part_ids):
-            raise RuntimeError(f"scene shapes {[s.id() for s in self.scene.shapes()]} do not match {list(self.part_ids)}")
+            ids = [s.id() for s in self.scene.shapes()]
+            raise RuntimeError(f"scene shapes {ids} do not match the parts {list(self.part_ids)}")
         self.n_parts = len(mesh.parts)
 
     def close(self) -> None:

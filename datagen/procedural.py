@@ -348,7 +348,7 @@ def _table(b: _Builder) -> None:
         px, pz = w / 2 - lt - inset * w * 0.5, d / 2 - lt - inset * d * 0.5
         for sx in (-1, 1):
             for sz in (-1, 1):
-                if r.random() < 2 and shape == "rect":
+                if shape == "rect":
                     b.add("legs", lk, box((lt, yl, lt), (sx * px, yl / 2, sz * pz)))
                 else:
                     b.add("legs", lk, tube((sx * px, 0, sz * pz), (sx * px, yl, sz * pz), lt / 2, n=14))
@@ -476,7 +476,7 @@ def _airplane(b: _Builder) -> None:
     fh, fc = u(0.1, 0.2), u(0.1, 0.18)
     ttail = r.random() < 0.25 and kind == "jet"
     yfin = dy[-3] + rad[-3] * 0.5
-    b.add("tail", wk, sweep(_airfoil().__mul__((1, 1)), [yfin, yfin + fh], axis="y", sx=[fc * 0.12, fc * 0.06], sy=[fc, fc * 0.6], dy=[zt, zt + fc * 0.45]))
+    b.add("tail", wk, sweep(_airfoil(), [yfin, yfin + fh], axis="y", sx=[fc * 0.12, fc * 0.06], sy=[fc, fc * 0.6], dy=[zt, zt + fc * 0.45]))
     yst = yfin + fh * 0.95 if ttail else dy[-3]
     b.add("tail", wk, sweep(_airfoil(), [-ts / 2, 0, ts / 2], axis="x", sx=[cs * 0.5, cs, cs * 0.5], sy=[cs * 0.5, cs, cs * 0.5], dx=[zt + cs * 0.4 + 0.02, zt + 0.02, zt + cs * 0.4 + 0.02], dy=yst))
     if kind == "jet":

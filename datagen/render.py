@@ -102,8 +102,19 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
     in_E = camera.random_views(config.views, s_views, config.elevation_range)
     fixed_E = camera.fixed_views()
 
-    if scene is None:
+    own_scene = scene is None
+    if own_scene:
         scene = MitsubaScene(mesh, resolution=res)
+    try:
+        return _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0)
+    finally:
+        if own_scene:
+            scene.close()
+
+
+def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0):
+    from . import mesh as meshlib
+
     t = time.perf_counter()
     rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
     timings["rgb"] = time.perf_counter() - t
@@ -138,15 +149,16 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
         t = time.perf_counter()
         rc_depth, rc_hit, rc_pos, _ = scene.ray_cast(all_E)
         timings["raycast"] = time.perf_counter() - t
+        if gt.method == "raycast":
+            view_depth = np.where(rc_hit[:8], rc_depth[:8], 0).astype(np.float32)
+            in_depth = np.where(rc_hit[8:], rc_depth[8:], 0).astype(np.float32)
+            view_texture = np.where((view_depth > 0)[..., None], view_texture, 0).astype(np.uint8)
         if config.raycast_check:
             stats["view_depth_vs_raycast"] = agreement(view_depth, rc_depth[:8], rc_hit[:8])
             stats["coord_depth_vs_raycast"] = agreement(in_depth, rc_depth[8:], rc_hit[8:])
             inter = (mask & rc_hit[8:]).sum()
             union = (mask | rc_hit[8:]).sum()
             stats["silhouette_iou"] = float(inter / max(union, 1))
-        if gt.method == "raycast":
-            view_depth = np.where(rc_hit[:8], rc_depth[:8], 0).astype(np.float32)
-            in_depth = np.where(rc_hit[8:], rc_depth[8:], 0).astype(np.float32)
 
     t = time.perf_counter()
     coord, coord_mask = coords_from_depth(in_depth, K, in_E)

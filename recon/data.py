@@ -1,0 +1,442 @@
+"""PyTorch datasets over built dataset folders and stage-2 folders.
+
+A folder is ``manifest.yaml`` plus ``shard-NNNNN.h5`` files (docs/DESIGN.md
+"Shards"; stage-2 folders: docs/ARCHITECTURE.md). :class:`BuildIndex` maps a
+global row index to (shard file, row) and knows every row's key, category and
+split. The datasets read single rows on demand:
+
+* HDF5 handles are opened lazily, in the process that reads (a DataLoader worker),
+  kept in a small LRU, never pickled, and dropped after a fork (pid check), so
+  the datasets work with ``DataLoader(num_workers > 0)``.
+* A missing or corrupt shard raises :class:`datagen.shards.ShardError` naming the
+  file and the row when the row is read; rows of other shards stay readable. A
+  shard whose string columns cannot be read at indexing time is logged; its rows
+  keep their place (split unknown, so they pass every split filter and the error
+  surfaces on access) unless ``skip_unreadable=True`` drops them.
+
+Kinds of :func:`make_dataset` (all tensors; encodings from :mod:`recon.encoding`):
+
+* ``"coord"`` (model build): ``rgb`` (3, H, W) float32 encoded, ``coord`` (3, H, W)
+  float32 raw object-frame xyz (0 where empty), ``mask`` (H, W) bool (``coord_mask``),
+  ``key`` str, ``view`` int.
+* ``"mdcn"`` / ``"mtdcn"`` (stage-2 folder): ``input`` and ``target`` (8, C, H, W)
+  float32 with C = 1 (encoded depth) or C = 4 (r, g, b, depth; encoded), from
+  ``part_*`` and ``view_*`` respectively; ``key``, ``view``.
+* ``"views"`` (stage-2 folder): the raw maps, ``part_depth`` / ``view_depth``
+  (8, H, W) float32 camera z, ``part_texture`` / ``view_texture`` (8, H, W, 3) uint8,
+  ``key``, ``category``, ``view``.
+* ``"gt_views"`` (model build): ``depth`` (8, H, W) float32, ``texture`` (8, H, W, 3)
+  uint8, ``points`` (P, 6) float32, ``key``, ``category``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import os
+from collections import Counter, OrderedDict
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from datagen.shards import ShardError, decode_strings, open_shard, read_manifest, shard_index
+
+from . import encoding
+
+log = logging.getLogger(__name__)
+
+#: Datasets of a stage-2 shard (besides ``key``, ``category``, ``split``), with dtype and shape.
+STAGE2_COLUMNS = {
+    "view": ("int32", "(N,) input view of the source row the partial views come from"),
+    "source_row": ("int64", "(N,) global row index in the source model build"),
+    "part_depth": ("float32", "(N, 8, H, W) camera z of the projected partial cloud, 0 empty"),
+    "part_texture": ("uint8", "(N, 8, H, W, 3) colour of the projected partial cloud, 0 empty"),
+    "view_depth": ("float32", "(N, 8, H, W) ground-truth depth, copied from the source"),
+    "view_texture": ("uint8", "(N, 8, H, W, 3) ground-truth texture, copied from the source"),
+}
+_STRINGS = ("key", "category", "split")
+#: Columns of a model row returned by :class:`ModelRows`.
+MODEL_COLUMNS = ("rgb", "mask", "coord", "coord_mask", "in_extrinsic", "view_depth", "view_texture", "points")
+
+
+class ShardReader:
+    """Reads single rows of a folder's shards through a per-process LRU of open files.
+
+    Picklable: open handles are never part of the state, and a reader used after
+    a fork drops the handles it inherited and reopens.
+    """
+
+    def __init__(self, folder, max_open: int = 4):
+        self.folder = Path(folder)
+        self.max_open = int(max_open)
+        self._handles: OrderedDict = OrderedDict()
+        self._pid = os.getpid()
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_handles"] = OrderedDict()
+        state["_pid"] = None
+        return state
+
+    def _file(self, name: str):
+        if self._pid != os.getpid():
+            self._handles = OrderedDict()  # inherited from the parent: never reuse
+            self._pid = os.getpid()
+        f = self._handles.get(name)
+        if f is not None:
+            self._handles.move_to_end(name)
+            return f
+        f = open_shard(self.folder / name)
+        self._handles[name] = f
+        while len(self._handles) > self.max_open:
+            _, old = self._handles.popitem(last=False)
+            try:
+                old.close()
+            except Exception:  # a broken handle must not stop the read
+                pass
+        return f
+
+    def read(self, name: str, row: int, columns, select=None) -> dict:
+        """Row ``row`` of shard ``name``: ``{column: array}`` (strings as ``str``).
+
+        ``select`` optionally maps a column to an extra index applied after the row
+        (e.g. ``{"rgb": view}`` reads one input view). Raises ShardError naming the
+        file and the row.
+        """
+        path = self.folder / name
+        try:
+            f = self._file(name)
+        except ShardError as e:
+            raise ShardError(f"{e} (reading row {row})") from e
+        out = {}
+        for col in columns:
+            if col not in f:
+                raise ShardError(f"{path}: dataset {col!r} is missing (reading row {row})")
+            ds = f[col]
+            try:
+                if select and col in select:
+                    val = ds[(int(row), select[col])]
+                else:
+                    val = ds[int(row)]
+            except (OSError, ValueError, KeyError, IndexError, RuntimeError) as e:
+                raise ShardError(f"{path}: row {row} of {col!r} is unreadable ({e})") from e
+            if isinstance(val, bytes):
+                val = val.decode()
+            out[col] = val
+        return out
+
+    def close(self) -> None:
+        for f in self._handles.values():
+            try:
+                f.close()
+            except Exception:
+                pass
+        self._handles.clear()
+
+
+class BuildIndex:
+    """Global row index of a dataset folder.
+
+    Attributes:
+        folder: the folder. manifest: its manifest (plain data).
+        files: shard file names in manifest order; rows: their row counts;
+        offsets: (S + 1,) int64 cumulative rows (``offsets[s]`` is the first global
+        index of shard s).
+        keys, categories, splits: per global row, ``str`` or None for rows of an
+        unreadable shard. errors: shard file name -> message for unreadable shards.
+        attrs: file attributes of the first readable shard (``K``, ``view_extrinsic``,
+        ``resolution``, ...). shapes: per shard, dataset name -> shape (readable shards).
+    """
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.manifest = read_manifest(self.folder)
+        entries = shard_index(self.manifest)
+        self.files = [f for f, _ in entries]
+        self.rows = [n for _, n in entries]
+        self.offsets = np.concatenate([[0], np.cumsum(self.rows, dtype=np.int64)]).astype(np.int64)
+        self.keys: list = []
+        self.categories: list = []
+        self.splits: list = []
+        self.errors: dict[str, str] = {}
+        self.attrs: dict = {}
+        self.shapes: list[dict] = []
+        for name, n in entries:
+            path = self.folder / name
+            try:
+                with open_shard(path) as f:
+                    cols = {}
+                    for c in _STRINGS:
+                        if c not in f:
+                            raise ShardError(f"{path}: dataset {c!r} is missing")
+                        cols[c] = decode_strings(f[c][()])
+                        if len(cols[c]) != n:
+                            raise ShardError(f"{path}: {c!r} has {len(cols[c])} rows, the manifest says {n}")
+                    if not self.attrs:
+                        self.attrs = {k: (v.tolist() if isinstance(v, np.ndarray) and v.ndim == 0 else v)
+                                      for k, v in f.attrs.items()}
+                    self.shapes.append({k: tuple(f[k].shape) for k in f.keys()})
+            except (ShardError, OSError, ValueError, KeyError) as e:
+                msg = str(e) if isinstance(e, ShardError) else f"{path}: unreadable ({e})"
+                log.warning("unreadable shard: %s", msg)
+                self.errors[name] = msg
+                self.shapes.append({})
+                cols = {c: [None] * n for c in _STRINGS}
+            self.keys += cols["key"]
+            self.categories += cols["category"]
+            self.splits += cols["split"]
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def locate(self, i: int) -> tuple[str, int]:
+        """Global row index -> (shard file name, row within the shard)."""
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"{self.folder}: row {i} out of range (0..{n - 1})")
+        i = int(i) % n
+        s = bisect.bisect_right(self.offsets, i) - 1
+        return self.files[s], i - int(self.offsets[s])
+
+    def shard_of(self, i: int) -> int:
+        return bisect.bisect_right(self.offsets, int(i)) - 1
+
+    def select(self, split=None, skip_unreadable: bool = False) -> np.ndarray:
+        """(M,) int64 global rows whose split is ``split`` (a name, a list of names, or
+        None / ``"all"`` for every row). Rows of unreadable shards (split unknown) are
+        kept unless ``skip_unreadable``."""
+        if split is None or split == "all":
+            wanted = None
+        else:
+            wanted = {split} if isinstance(split, str) else set(split)
+        out = []
+        for i, s in enumerate(self.splits):
+            if s is None:
+                if not skip_unreadable:
+                    out.append(i)
+            elif wanted is None or s in wanted:
+                out.append(i)
+        return np.asarray(out, dtype=np.int64)
+
+    def column_shape(self, name: str) -> tuple | None:
+        """Per-row shape of dataset ``name`` (from the first readable shard holding it)."""
+        for sh in self.shapes:
+            if name in sh:
+                return sh[name][1:]
+        return None
+
+    @property
+    def K(self) -> np.ndarray:
+        if "K" not in self.attrs:
+            raise ShardError(f"{self.folder}: no readable shard has the 'K' attribute")
+        return np.asarray(self.attrs["K"], dtype=np.float64)
+
+    @property
+    def view_extrinsic(self) -> np.ndarray:
+        if "view_extrinsic" not in self.attrs:
+            raise ShardError(f"{self.folder}: no readable shard has the 'view_extrinsic' attribute")
+        return np.asarray(self.attrs["view_extrinsic"], dtype=np.float64)
+
+
+class _ShardDataset(Dataset):
+    """Base: an index, the selected rows and a lazy reader."""
+
+    def __init__(self, folder, split="train", skip_unreadable: bool = False, max_open: int = 4):
+        self.folder = Path(folder)
+        self.index = BuildIndex(self.folder)
+        self.split = split
+        self.rows = self.index.select(split, skip_unreadable)
+        self.reader = ShardReader(self.folder, max_open)
+
+    def _read(self, g: int, columns, select=None) -> dict:
+        name, row = self.index.locate(int(g))
+        return self.reader.read(name, row, columns, select)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+class CoordDataset(_ShardDataset):
+    """2D-3D net training pairs: one item per (model, input view).
+
+    Args:
+        folder: model build folder. split: split name(s) or None for all.
+        views: ``"all"`` (every input view), ``"one"`` (input view 0 of each model),
+            ``"random"`` (one view per model, drawn once with ``seed``) or an int view.
+        seed: seeds ``views="random"``.
+    """
+
+    def __init__(self, folder, split="train", views="all", seed: int = 0, skip_unreadable: bool = False):
+        super().__init__(folder, split, skip_unreadable)
+        shape = self.index.column_shape("rgb")
+        if shape is None:
+            raise ShardError(f"{self.folder}: no readable shard with an 'rgb' dataset")
+        n_views = int(shape[0])
+        if views == "all":
+            items = [(int(g), v) for g in self.rows for v in range(n_views)]
+        elif views == "one":
+            items = [(int(g), 0) for g in self.rows]
+        elif views == "random":
+            rng = np.random.default_rng(seed)
+            items = [(int(g), int(v)) for g, v in zip(self.rows, rng.integers(0, n_views, len(self.rows)))]
+        elif isinstance(views, (int, np.integer)) and 0 <= views < n_views:
+            items = [(int(g), int(views)) for g in self.rows]
+        else:
+            raise ValueError(f"views must be 'all', 'one', 'random' or a view in 0..{n_views - 1}, got {views!r}")
+        self.items = np.asarray(items, dtype=np.int64).reshape(-1, 2)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict:
+        g, v = (int(x) for x in self.items[i])
+        sel = {c: v for c in ("rgb", "coord", "coord_mask")}
+        r = self._read(g, ("rgb", "coord", "coord_mask"), sel)
+        mask = torch.from_numpy(np.asarray(r["coord_mask"], dtype=bool))
+        coord = torch.from_numpy(r["coord"].astype(np.float32)).permute(2, 0, 1)
+        coord = torch.where(mask[None], coord, torch.zeros_like(coord)).contiguous()
+        rgb = encoding.encode_rgb(torch.from_numpy(r["rgb"]).permute(2, 0, 1)).contiguous()
+        return {"rgb": rgb, "coord": coord, "mask": mask, "key": self.index.keys[g] or "", "view": v}
+
+
+def _encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
+    """(8, H, W) z and optional (8, H, W, 3) uint8 -> (8, 1 or 4, H, W) float32 encoded."""
+    d = encoding.encode_depth(torch.from_numpy(np.asarray(depth, dtype=np.float32)))[:, None]
+    if texture is None:
+        return d.contiguous()
+    t = encoding.encode_rgb(torch.from_numpy(np.asarray(texture)).permute(0, 3, 1, 2))
+    return torch.cat([t, d], dim=1).contiguous()
+
+
+class Stage2Dataset(_ShardDataset):
+    """Completion-net items over a stage-2 folder (one item per stage-2 row).
+
+    ``kind``: ``"mdcn"`` (input/target (8, 1, H, W) encoded depth), ``"mtdcn"``
+    (input/target (8, 4, H, W), channels r, g, b, depth, encoded) or ``"views"``
+    (the raw maps, see the module docstring).
+    """
+
+    KINDS = ("mdcn", "mtdcn", "views")
+
+    def __init__(self, folder, split="train", kind: str = "mdcn", skip_unreadable: bool = False):
+        if kind not in self.KINDS:
+            raise ValueError(f"kind must be one of {self.KINDS}, got {kind!r}")
+        super().__init__(folder, split, skip_unreadable)
+        self.kind = kind
+
+    def __getitem__(self, i: int) -> dict:
+        g = int(self.rows[i])
+        cols = ["part_depth", "view_depth", "view"]
+        if self.kind != "mdcn":
+            cols += ["part_texture", "view_texture"]
+        r = self._read(g, cols)
+        key = self.index.keys[g] or ""
+        view = int(r["view"])
+        if self.kind == "views":
+            return {
+                "part_depth": torch.from_numpy(r["part_depth"]),
+                "part_texture": torch.from_numpy(r["part_texture"]),
+                "view_depth": torch.from_numpy(r["view_depth"]),
+                "view_texture": torch.from_numpy(r["view_texture"]),
+                "key": key, "category": self.index.categories[g] or "", "view": view,
+            }
+        tex = self.kind == "mtdcn"
+        return {
+            "input": _encode_views(r["part_depth"], r["part_texture"] if tex else None),
+            "target": _encode_views(r["view_depth"], r["view_texture"] if tex else None),
+            "key": key, "view": view,
+        }
+
+
+class GTViewsDataset(_ShardDataset):
+    """Ground truth for evaluation, one item per model: ``depth`` (8, H, W) float32,
+    ``texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32 (xyz object frame, rgb
+    in [0, 1]), ``key``, ``category``."""
+
+    def __getitem__(self, i: int) -> dict:
+        g = int(self.rows[i])
+        r = self._read(g, ("view_depth", "view_texture", "points"))
+        return {
+            "depth": torch.from_numpy(r["view_depth"]),
+            "texture": torch.from_numpy(r["view_texture"]),
+            "points": torch.from_numpy(r["points"]),
+            "key": self.index.keys[g] or "",
+            "category": self.index.categories[g] or "",
+        }
+
+
+class ModelRows:
+    """Raw numpy rows of a model build, by position within the selected split.
+
+    ``rows[i]`` is a dict of the arrays of the shard schema (``rgb`` (Vi, H, W, 3) uint8,
+    ``mask`` (Vi, H, W) bool, ``coord`` (Vi, H, W, 3) float16, ``coord_mask``,
+    ``in_extrinsic`` (Vi, 4, 4) float32, ``view_depth`` (8, H, W) float32,
+    ``view_texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32) plus ``key``,
+    ``category``, ``split`` (str) and ``row`` (the global row index).
+    :meth:`read` reads only some columns.
+    """
+
+    def __init__(self, folder, split=None, skip_unreadable: bool = False):
+        self.folder = Path(folder)
+        self.index = BuildIndex(self.folder)
+        self.rows = self.index.select(split, skip_unreadable)
+        self.reader = ShardReader(self.folder)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def read(self, i: int, columns=MODEL_COLUMNS) -> dict:
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"{self.folder}: item {i} out of range (0..{len(self) - 1})")
+        g = int(self.rows[i])
+        name, row = self.index.locate(g)
+        out = self.reader.read(name, row, columns)
+        out.update(key=self.index.keys[g], category=self.index.categories[g],
+                   split=self.index.splits[g], row=g)
+        return out
+
+    def __getitem__(self, i: int) -> dict:
+        return self.read(i)
+
+    @property
+    def K(self) -> np.ndarray:
+        return self.index.K
+
+    @property
+    def view_extrinsic(self) -> np.ndarray:
+        return self.index.view_extrinsic
+
+    @property
+    def n_views(self) -> int:
+        """Input views per model (from the ``rgb`` dataset's shape)."""
+        shape = self.index.column_shape("rgb")
+        if shape is None:
+            raise ShardError(f"{self.folder}: no readable shard with an 'rgb' dataset")
+        return int(shape[0])
+
+
+def make_dataset(kind: str, folder, split="train", views="all", seed: int = 0, **kw) -> Dataset:
+    """The dataset of ``kind`` over ``folder`` restricted to ``split``.
+
+    Args:
+        kind: ``"coord"`` or ``"gt_views"`` (model build folder); ``"mdcn"``,
+            ``"mtdcn"`` or ``"views"`` (stage-2 folder). Items: see the module docstring.
+        folder: dataset folder. split: split name, list of names, or None for all.
+        views: for ``"coord"``: ``"all"``, ``"one"`` (view 0), ``"random"`` or an int.
+        seed: for ``views="random"``.
+        kw: ``skip_unreadable`` (drop rows of shards unreadable at indexing time).
+    """
+    if kind == "coord":
+        return CoordDataset(folder, split, views, seed, **kw)
+    if kind in Stage2Dataset.KINDS:
+        return Stage2Dataset(folder, split, kind, **kw)
+    if kind == "gt_views":
+        return GTViewsDataset(folder, split, **kw)
+    raise ValueError(f"unknown dataset kind {kind!r}: expected coord, gt_views, mdcn, mtdcn or views")
+
+
+def split_counts(folder) -> dict[str, int]:
+    """Rows per split of a folder (``None`` counts rows of unreadable shards)."""
+    return dict(Counter(BuildIndex(folder).splits))

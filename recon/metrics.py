@@ -1,0 +1,269 @@
+"""Point-cloud metrics: Chamfer distance (two conventions), F-score, ICP alignment.
+
+Conventions (docs/DESIGN.md, "Metrics"):
+
+* :func:`chamfer` is the paper's number: mean **Euclidean** (not squared)
+  nearest-neighbour distance from prediction to ground truth, plus the same
+  from ground truth to prediction, **times 100** (the authors' code).
+* :func:`chamfer_squared` is the other common convention: mean **squared**
+  distance both ways, summed, **not scaled** (object units squared). Its
+  values are not comparable with :func:`chamfer`; never put both in one column.
+* :func:`fscore`: precision = fraction of predicted points closer than ``t``
+  (strictly) to the ground truth, recall = fraction of ground-truth points
+  closer than ``t`` to the prediction, ``F = 2PR / (P + R)``, 0 when both are 0
+  (the authors' thresholds 0.005, 0.008, 0.01, 0.02 in object units).
+* :func:`icp`: point-to-point ICP as in the authors' evaluation (taken by them
+  from 3D-LMNet: at most 1000 iterations, tolerance 1e-10 on the change of the
+  mean error, 6000 random points), aligning the prediction onto the ground truth.
+
+All distances are in object units (the normalised frame: bounding-box diagonal 1).
+Nearest neighbours use ``scipy.spatial.cKDTree`` with ``workers=-1``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+log = logging.getLogger(__name__)
+
+#: The authors' F-score thresholds (object units).
+FSCORE_THRESHOLDS = (0.005, 0.008, 0.01, 0.02)
+#: Scale of :func:`chamfer` (paper convention: x100).
+CHAMFER_SCALE = 100.0
+
+
+def _points(x, name) -> np.ndarray:
+    """(N, 3) float64 copy-free view of the xyz columns; raise on bad shape or non-finite values."""
+    a = np.asarray(x)
+    if a.ndim != 2 or a.shape[1] < 3:
+        raise ValueError(f"{name} must be (N, 3) (extra columns such as rgb are ignored), got shape {a.shape}")
+    a = a[:, :3].astype(np.float64, copy=False)
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} contains non-finite coordinates")
+    return a
+
+
+def _tree(points) -> cKDTree:
+    return cKDTree(points, balanced_tree=False)
+
+
+def nn_distances(a, b, tree_b: cKDTree | None = None) -> np.ndarray:
+    """Euclidean distance from each point of ``a`` to its nearest point of ``b``.
+
+    Args:
+        a: (N, 3) float. b: (M, 3) float, M >= 1 (extra columns ignored).
+        tree_b: optional prebuilt ``cKDTree`` of ``b`` (then ``b`` is not re-read).
+    Returns:
+        (N,) float64 distances, object units (not squared).
+    """
+    a = _points(a, "a")
+    if tree_b is None:
+        b = _points(b, "b")
+        if b.shape[0] == 0:
+            raise ValueError("nn_distances: b is empty")
+        tree_b = _tree(b)
+    if a.shape[0] == 0:
+        return np.zeros(0)
+    d, _ = tree_b.query(a, k=1, workers=-1)
+    return d
+
+
+def _both_ways(pred, gt):
+    """Distances pred->gt and gt->pred; None for both when pred is empty."""
+    pred = _points(pred, "pred")
+    gt = _points(gt, "gt")
+    if gt.shape[0] == 0:
+        raise ValueError("gt is empty")
+    if pred.shape[0] == 0:
+        return None, None
+    return nn_distances(pred, gt), nn_distances(gt, pred)
+
+
+def _chamfer_from(d_pg, d_gp) -> float:
+    return CHAMFER_SCALE * (float(d_pg.mean()) + float(d_gp.mean()))
+
+
+def _chamfer_sq_from(d_pg, d_gp) -> float:
+    return float(np.mean(d_pg**2)) + float(np.mean(d_gp**2))
+
+
+def _fscore_from(d_pg, d_gp, thresholds) -> dict:
+    out = {}
+    for t in thresholds:
+        p = float(np.mean(d_pg < t))
+        r = float(np.mean(d_gp < t))
+        out[float(t)] = 0.0 if p + r == 0 else 2.0 * p * r / (p + r)
+    return out
+
+
+def chamfer(pred, gt) -> float:
+    """Paper Chamfer distance: ``100 * (mean_pred min_gt |p - g| + mean_gt min_pred |g - p|)``.
+
+    Euclidean, not squared; object units times 100.
+
+    Args:
+        pred: (N, 3) float. gt: (M, 3) float, non-empty (extra columns ignored).
+    Returns:
+        float; ``nan`` when ``pred`` is empty (a warning is logged).
+    """
+    d_pg, d_gp = _both_ways(pred, gt)
+    if d_pg is None:
+        log.warning("chamfer: empty prediction, returning nan")
+        return float("nan")
+    return _chamfer_from(d_pg, d_gp)
+
+
+def chamfer_squared(pred, gt) -> float:
+    """Squared Chamfer distance: ``mean_pred min_gt |p - g|^2 + mean_gt min_pred |g - p|^2``.
+
+    Object units squared, **not** scaled by 100 (unlike :func:`chamfer`).
+
+    Returns:
+        float; ``nan`` when ``pred`` is empty.
+    """
+    d_pg, d_gp = _both_ways(pred, gt)
+    if d_pg is None:
+        log.warning("chamfer_squared: empty prediction, returning nan")
+        return float("nan")
+    return _chamfer_sq_from(d_pg, d_gp)
+
+
+def fscore(pred, gt, thresholds=FSCORE_THRESHOLDS) -> dict:
+    """F-score at each distance threshold.
+
+    Precision: fraction of ``pred`` points with distance to ``gt`` strictly below
+    ``t``; recall: fraction of ``gt`` points with distance to ``pred`` below ``t``;
+    ``F = 2PR / (P + R)``, 0 when both are 0 (an empty prediction scores 0).
+
+    Returns:
+        dict ``{threshold (float): F (float in [0, 1])}``.
+    """
+    d_pg, d_gp = _both_ways(pred, gt)
+    if d_pg is None:
+        return {float(t): 0.0 for t in thresholds}
+    return _fscore_from(d_pg, d_gp, thresholds)
+
+
+def _kabsch(a, b):
+    """Rotation R and translation t minimising sum |R a_i + t - b_i|^2 (proper rotation: det R = +1)."""
+    ca = a.mean(axis=0)
+    cb = b.mean(axis=0)
+    H = (a - ca).T @ (b - cb)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.eye(3)
+    D[2, 2] = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ D @ U.T
+    return R, cb - R @ ca
+
+
+def icp(source, target, max_iterations=1000, tolerance=1e-10, sample=6000, seed=0):
+    """Point-to-point ICP aligning ``source`` onto ``target`` (rigid, no scale).
+
+    As the authors' evaluation: at most ``sample`` random points of each cloud
+    (seeded), nearest neighbours from ``source`` to ``target``, a Kabsch (SVD)
+    step with a reflection guard, stop when the mean nearest-neighbour distance
+    changes by less than ``tolerance`` or after ``max_iterations``. The target's
+    KD-tree is built once.
+
+    Args:
+        source: (N, 3) float, e.g. the prediction. target: (M, 3) float, e.g. the ground truth.
+        max_iterations, tolerance: stopping rule. sample: points used per cloud
+            (None: all). seed: seed of the subsampling.
+
+    Returns:
+        R: (3, 3) float64 rotation, t: (3,) float64 translation, and
+        ``aligned``: (N, 3) float64 ``source @ R.T + t`` (all source points).
+        Identity when either cloud has fewer than 3 points.
+    """
+    src = _points(source, "source")
+    tgt = _points(target, "target")
+    R_tot = np.eye(3)
+    t_tot = np.zeros(3)
+    if src.shape[0] < 3 or tgt.shape[0] < 3:
+        log.warning("icp: fewer than 3 points (source %d, target %d): identity", src.shape[0], tgt.shape[0])
+        return R_tot, t_tot, src.copy()
+    rng = np.random.default_rng(seed)
+    if sample is not None and src.shape[0] > sample:
+        src_s = src[rng.choice(src.shape[0], sample, replace=False)]
+    else:
+        src_s = src
+    if sample is not None and tgt.shape[0] > sample:
+        tgt_s = tgt[rng.choice(tgt.shape[0], sample, replace=False)]
+    else:
+        tgt_s = tgt
+    tree = cKDTree(tgt_s)
+    cur = src_s.copy()
+    prev_error = 0.0
+    it = 0
+    for it in range(1, int(max_iterations) + 1):
+        d, idx = tree.query(cur, k=1, workers=-1)
+        R, t = _kabsch(cur, tgt_s[idx])
+        cur = cur @ R.T + t
+        R_tot = R @ R_tot
+        t_tot = R @ t_tot + t
+        err = float(d.mean())
+        if abs(prev_error - err) < tolerance:
+            break
+        prev_error = err
+    log.debug("icp: %d iterations, mean error %.6g", it, prev_error)
+    return R_tot, t_tot, src @ R_tot.T + t_tot
+
+
+_icp_align = icp  # evaluate_cloud's ``icp`` flag shadows the name
+
+
+def evaluate_cloud(pred, gt, icp=True, thresholds=FSCORE_THRESHOLDS, icp_sample=6000, icp_seed=0) -> dict:
+    """All metrics of one predicted cloud against its ground truth.
+
+    Args:
+        pred: (N, 3 or 6) float predicted cloud (object frame; rgb ignored).
+        gt: (M, 3 or 6) float ground-truth cloud, non-empty.
+        icp: also align ``pred`` onto ``gt`` with :func:`icp` and report the aligned figures.
+        thresholds: F-score thresholds.
+
+    Returns:
+        dict with ``cd`` (:func:`chamfer`, x100 Euclidean), ``cd_sq``
+        (:func:`chamfer_squared`, unscaled), ``f@<t>`` for each threshold
+        (e.g. ``f@0.005``), the same after ICP as ``cd_icp``, ``cd_sq_icp``,
+        ``f_icp@<t>`` (nan when ``icp`` is False), ``n_pred``, ``n_gt`` and
+        ``empty_pred`` (bool). An empty prediction never raises: its distances
+        are nan and its F-scores 0, with ``empty_pred`` True, so that callers can
+        count it rather than silently average it.
+    """
+    pred_xyz = _points(pred, "pred")
+    gt_xyz = _points(gt, "gt")
+    if gt_xyz.shape[0] == 0:
+        raise ValueError("evaluate_cloud: gt is empty")
+    out = {"n_pred": int(pred_xyz.shape[0]), "n_gt": int(gt_xyz.shape[0]),
+           "empty_pred": pred_xyz.shape[0] == 0}
+    tree_gt = _tree(gt_xyz)
+
+    def block(p, suffix):
+        if p.shape[0] == 0:
+            out["cd" + suffix] = float("nan")
+            out["cd_sq" + suffix] = float("nan")
+            for t in thresholds:
+                out[f"f{suffix}@{t:g}"] = 0.0
+            return
+        d_pg = nn_distances(p, None, tree_b=tree_gt)
+        d_gp = nn_distances(gt_xyz, None, tree_b=_tree(p))
+        out["cd" + suffix] = _chamfer_from(d_pg, d_gp)
+        out["cd_sq" + suffix] = _chamfer_sq_from(d_pg, d_gp)
+        for t, f in _fscore_from(d_pg, d_gp, thresholds).items():
+            out[f"f{suffix}@{t:g}"] = f
+
+    block(pred_xyz, "")
+    if icp and pred_xyz.shape[0]:
+        _, _, aligned = _icp_align(pred_xyz, gt_xyz, sample=icp_sample, seed=icp_seed)
+        block(aligned, "_icp")
+    elif icp:
+        block(pred_xyz, "_icp")
+    else:
+        out["cd_icp"] = float("nan")
+        out["cd_sq_icp"] = float("nan")
+        for t in thresholds:
+            out[f"f_icp@{t:g}"] = float("nan")
+    return out

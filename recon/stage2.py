@@ -1,0 +1,425 @@
+"""``python -m recon stage2``: the completion nets' training data from a good and a bad 2D-3D net.
+
+The paper's scheme (supplementary, "two-stage training"): the completion nets are
+trained on partial views made by a 2D-3D net from *training* images, but at test
+time they see partial views made from *test* images, where the net is worse. A
+"bad" net B (trained on 1 view per model) makes the training inputs and a "good"
+net G (8 views per model) the test inputs, so that B on train looks like G on test.
+
+For every source model row and chosen input view: the net predicts the object
+coordinates of the input RGB, the input silhouette ``mask`` selects the pixels,
+:func:`recon.geometry.joint_texture_shape_mapping` turns them into a coloured
+partial cloud coloured by the input RGB, and :func:`recon.geometry.joint_projection`
+(U = 5) renders it into the 8 fixed views: ``part_depth``, ``part_texture``. The
+ground truth ``view_depth`` / ``view_texture`` of the model is copied beside it.
+
+Rows: the train split gives one stage-2 row per (model, input view) (``train_views
+="all"``, the default: eight times more completion-net training data than one view
+per model, and every input pose the 2D-3D net was trained on); the other splits
+(val, test) give one row per model from input view 0 (``eval_views="one"``, the
+paper's one input image per test model). Train rows use the bad net, the others
+the good net.
+
+The manifest records the source folder, the run folders and the measured gap
+(``gap``): for the partial views of train-with-B, train-with-G (measured, not
+written) and each evaluation split with G: the mean absolute depth error of
+``part_depth`` against ``view_depth`` on pixels non-empty in both, the fraction
+of ground-truth pixels covered, the fraction of partial pixels where the ground
+truth is empty, and the 2D-3D net's mean absolute coordinate error. ``with_scheme``
+is test(G) minus train(B) and ``without_scheme`` test(G) minus train(G): the
+scheme works when the first is nearer zero than the second.
+
+Shards are written atomically (:func:`datagen.shards.write_shard`) and the
+manifest last, so a folder with a manifest is complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from datagen import shards
+from datagen.shards import ShardError
+
+from . import encoding, geometry
+from .data import MODEL_COLUMNS, STAGE2_COLUMNS, ModelRows
+
+log = logging.getLogger(__name__)
+
+STAGE2_SCHEMA_VERSION = 1
+_READ = ("rgb", "mask", "coord", "coord_mask", "view_depth", "view_texture")
+assert set(_READ) <= set(MODEL_COLUMNS)
+
+
+def load_net(run_dir, device):
+    """A trained 2D-3D net in eval mode and its metadata: ``recon.train.load_run``.
+
+    The model maps encoded RGB (B, 3, H, W) float32 to raw object coordinates
+    (B, 3, H, W).
+    """
+    from .train import load_run  # imported on use: training code is not needed to read data
+
+    return load_run(run_dir, device)
+
+
+class GapMeter:
+    """Accumulates the partial-view error figures of one (split, net) pair."""
+
+    def __init__(self):
+        self.abs_sum = 0.0
+        self.n_both = 0
+        self.n_gt = 0
+        self.n_covered = 0
+        self.n_part = 0
+        self.n_spurious = 0
+        self.coord_abs = 0.0
+        self.n_coord = 0
+        self.rows = 0
+
+    def add(self, part_depth, view_depth, pred_coord=None, gt_coord=None, coord_mask=None) -> None:
+        """(B, 8, H, W) partial and GT depth; optional (B, 3, H, W) predicted / GT coords and (B, H, W) mask."""
+        p = np.asarray(part_depth, dtype=np.float64)
+        g = np.asarray(view_depth, dtype=np.float64)
+        pv, gv = p > 0, g > 0
+        both = pv & gv
+        self.abs_sum += float(np.abs(p - g)[both].sum())
+        self.n_both += int(both.sum())
+        self.n_gt += int(gv.sum())
+        self.n_covered += int(both.sum())
+        self.n_part += int(pv.sum())
+        self.n_spurious += int((pv & ~gv).sum())
+        self.rows += p.shape[0]
+        if pred_coord is not None:
+            m = np.asarray(coord_mask, dtype=bool)[:, None].repeat(3, axis=1)
+            d = np.abs(np.asarray(pred_coord, np.float64) - np.asarray(gt_coord, np.float64))
+            self.coord_abs += float(d[m].sum())
+            self.n_coord += int(m.sum())
+
+    def figures(self) -> dict:
+        def ratio(a, b):
+            return float(a / b) if b else None
+
+        return {
+            "rows": int(self.rows),
+            "depth_mae": ratio(self.abs_sum, self.n_both),
+            "coverage": ratio(self.n_covered, self.n_gt),
+            "spurious": ratio(self.n_spurious, self.n_part),
+            "coord_l1": ratio(self.coord_abs, self.n_coord),
+        }
+
+
+def _difference(a: dict | None, b: dict | None) -> dict | None:
+    if not a or not b:
+        return None
+    out = {}
+    for k in ("depth_mae", "coverage", "spurious", "coord_l1"):
+        out[k] = None if a.get(k) is None or b.get(k) is None else float(a[k] - b[k])
+    return out
+
+
+def _plain(x):
+    """Metadata as plain YAML-safe data (unknown objects become strings)."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return x
+    if isinstance(x, np.generic):
+        return x.item()
+    return str(x)
+
+
+def _views_of(mode: str, n_views: int) -> list[int]:
+    if mode == "all":
+        return list(range(n_views))
+    if mode == "one":
+        return [0]
+    raise ValueError(f"views must be 'all' or 'one', got {mode!r}")
+
+
+class _Writer:
+    """Buffers stage-2 rows and writes a shard every ``rows_per_shard`` rows."""
+
+    def __init__(self, out: Path, rows_per_shard: int, attrs: dict):
+        self.out, self.n, self.attrs = out, rows_per_shard, attrs
+        self.buf: dict[str, list] = {c: [] for c in ("key", "category", "split", *STAGE2_COLUMNS)}
+        self.entries: list[dict] = []
+
+    def add(self, **row) -> None:
+        for k, v in row.items():
+            self.buf[k].append(v)
+        if len(self.buf["key"]) >= self.n:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.buf["key"]:
+            return
+        cols = {}
+        for k, v in self.buf.items():
+            if k in ("key", "category", "split"):
+                cols[k] = list(v)
+            else:
+                cols[k] = np.stack(v).astype(STAGE2_COLUMNS[k][0])
+        path = self.out / shards.shard_name(len(self.entries))
+        self.entries.append(shards.write_shard(path, cols, self.attrs))
+        self.buf = {k: [] for k in self.buf}
+
+
+def _predict(model, rgb_u8: np.ndarray, device) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 predicted coords on ``device``."""
+    x = torch.from_numpy(np.ascontiguousarray(rgb_u8)).permute(0, 3, 1, 2).to(device)
+    with torch.no_grad():
+        y = model(encoding.encode_rgb(x))
+    if y.shape != (x.shape[0], 3) + tuple(x.shape[2:]):
+        raise ValueError(f"the 2D-3D net returned {tuple(y.shape)}, expected {(x.shape[0], 3) + tuple(x.shape[2:])}")
+    return y.float()
+
+
+def _partial_views(coords, rgb_u8, mask, K, E, U, device):
+    """Predicted coords (B, 3, H, W) + uint8 RGB (B, H, W, 3) + mask (B, H, W) -> numpy
+    part_depth (B, 8, H, W) float32, part_texture (B, 8, H, W, 3) uint8."""
+    H, W = mask.shape[1:]
+    rgb = torch.from_numpy(np.ascontiguousarray(rgb_u8)).permute(0, 3, 1, 2).to(device)
+    m = torch.from_numpy(np.ascontiguousarray(mask, dtype=bool)).to(device)
+    pts, cols, valid = geometry.joint_texture_shape_mapping(coords, rgb, m)
+    depth, tex, _ = geometry.joint_projection(pts, cols, K, E, H, W, U=U, valid=valid)
+    return depth.cpu().numpy(), tex.cpu().numpy()
+
+
+def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_size: int = 16,
+                rows_per_shard: int = 32, train_views: str = "all", eval_views: str = "one",
+                measure_good_on_train: bool = True, overwrite: bool = False, progress: bool = False) -> dict:
+    """Write a stage-2 folder from a model build and two 2D-3D runs; return its manifest.
+
+    Args:
+        data: model build folder (manifest + shards).
+        good_run, bad_run: run folders of the good (G) and bad (B) 2D-3D nets, loaded
+            with :func:`load_net`. B makes the train rows, G the val/test rows.
+        out: output folder (created; must not hold a stage-2 folder unless ``overwrite``).
+        U: sub-pixel buffer size of the joint projection. device: torch device.
+        batch_size: input views per network call. rows_per_shard: stage-2 rows per shard.
+        train_views, eval_views: ``"all"`` input views or ``"one"`` (view 0) for the
+            train split and for the other splits.
+        measure_good_on_train: also run G on the train inputs to measure the gap
+            without the scheme (figures only; nothing written).
+        progress: show a tqdm bar.
+
+    Returns:
+        The manifest (plain data) also written to ``out/manifest.yaml``; ``gap`` holds
+        the figures described in the module docstring.
+    """
+    data, out = Path(data), Path(out)
+    if out.resolve() == data.resolve():
+        raise ValueError(f"out {out} must differ from the source folder")
+    if int(U) != U or U < 1:
+        raise ValueError(f"U must be a positive integer, got {U}")
+    if batch_size < 1 or rows_per_shard < 1:
+        raise ValueError("batch_size and rows_per_shard must be positive")
+    existing = list(out.glob("shard-*.h5*")) + ([out / shards.MANIFEST] if (out / shards.MANIFEST).exists() else [])
+    if existing and not overwrite:
+        raise FileExistsError(f"{out}: already holds a dataset (pass overwrite=True / --overwrite)")
+    out.mkdir(parents=True, exist_ok=True)
+    for p in existing:
+        p.unlink()
+    device = torch.device(device)
+
+    src = ModelRows(data, split=None)
+    K = src.K
+    E = src.view_extrinsic
+    n_views = src.n_views
+    res = src.index.attrs.get("resolution")
+    nets, metas = {}, {}
+    nets["good"], metas["good"] = load_net(good_run, device)
+    if Path(bad_run).resolve() == Path(good_run).resolve():
+        nets["bad"], metas["bad"] = nets["good"], metas["good"]
+    else:
+        nets["bad"], metas["bad"] = load_net(bad_run, device)
+    for m in nets.values():
+        m.eval()
+
+    # work: (position in src, view, split, role); unreadable-shard rows (split None) are tried
+    # as train rows and end up as failures when their shard cannot be read.
+    jobs = []
+    for i in range(len(src)):
+        split = src.index.splits[int(src.rows[i])]
+        tv = _views_of(train_views if split in ("train", None) else eval_views, n_views)
+        jobs.append((i, split, tv))
+    total = sum(len(v) * (2 if s in ("train", None) and measure_good_on_train else 1) for _, s, v in jobs)
+
+    attrs = {"K": K, "view_extrinsic": E, "U": int(U), "kind": "stage2",
+             "stage2_schema_version": STAGE2_SCHEMA_VERSION}
+    if res is not None:
+        attrs["resolution"] = res
+    writer = _Writer(out, rows_per_shard, attrs)
+    meters: dict[str, GapMeter] = {}
+    failures = []
+    counts: dict[str, int] = {}
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, disable=not progress, desc="stage2", unit="view")
+    pending: list[dict] = []
+
+    def run_batch(batch):
+        rgb = np.stack([b["rgb"] for b in batch])
+        mask = np.stack([b["mask"] for b in batch])
+        gt_coord = np.stack([b["coord"] for b in batch]).astype(np.float32).transpose(0, 3, 1, 2)
+        cmask = np.stack([b["coord_mask"] for b in batch])
+        vd = np.stack([b["view_depth"] for b in batch])
+        train = [b["split"] in ("train", None) for b in batch]
+        roles = ["bad" if t else "good" for t in train]
+        passes = sorted(set(roles)) + (["good_on_train"] if measure_good_on_train and any(train) else [])
+        for p in passes:
+            if p == "good_on_train":
+                sel = [j for j, t in enumerate(train) if t]
+                net = nets["good"]
+            else:
+                sel = [j for j, r in enumerate(roles) if r == p]
+                net = nets[p]
+            coords = _predict(net, rgb[sel], device)
+            pd, pt = _partial_views(coords, rgb[sel], mask[sel], K, E, U, device)
+            c = coords.cpu().numpy()
+            for jj, j in enumerate(sel):
+                b = batch[j]
+                split = b["split"] or "train"
+                name = f"{split}_good" if p in ("good", "good_on_train") else f"{split}_bad"
+                meters.setdefault(name, GapMeter()).add(pd[jj:jj + 1], vd[j:j + 1], c[jj:jj + 1],
+                                                        gt_coord[j:j + 1], cmask[j:j + 1])
+                if p == "good_on_train":
+                    continue
+                writer.add(key=b["key"], category=b["category"], split=split, view=b["view"],
+                           source_row=b["row"], part_depth=pd[jj], part_texture=pt[jj],
+                           view_depth=b["view_depth"], view_texture=b["view_texture"])
+                counts[split] = counts.get(split, 0) + 1
+            bar.update(len(sel))
+
+    try:
+        for i, split, views in jobs:
+            try:
+                r = src.read(i, _READ)
+            except ShardError as e:
+                g = int(src.rows[i])
+                log.warning("stage2: skipping source row %d: %s", g, e)
+                failures.append({"row": g, "key": src.index.keys[g], "reason": str(e)})
+                bar.update(len(views) * (2 if split in ("train", None) and measure_good_on_train else 1))
+                continue
+            for v in views:
+                pending.append({"rgb": r["rgb"][v], "mask": r["mask"][v], "coord": r["coord"][v],
+                                "coord_mask": r["coord_mask"][v], "view_depth": r["view_depth"],
+                                "view_texture": r["view_texture"], "key": r["key"], "category": r["category"],
+                                "split": r["split"], "view": v, "row": r["row"]})
+                if len(pending) >= batch_size:
+                    run_batch(pending)
+                    pending = []
+        if pending:
+            run_batch(pending)
+        writer.flush()
+    finally:
+        bar.close()
+
+    figures = {k: m.figures() for k, m in sorted(meters.items())}
+    eval_split = "test" if "test_good" in figures else ("val" if "val_good" in figures else None)
+    ref = figures.get(f"{eval_split}_good") if eval_split else None
+    gap = {
+        "definition": {
+            "depth_mae": "mean |part_depth - view_depth| over pixels non-empty in both (object units)",
+            "coverage": "fraction of non-empty view_depth pixels that are non-empty in part_depth",
+            "spurious": "fraction of non-empty part_depth pixels where view_depth is empty",
+            "coord_l1": "mean absolute error of the predicted object coordinates on coord_mask pixels",
+            "with_scheme": f"{eval_split}_good minus train_bad",
+            "without_scheme": f"{eval_split}_good minus train_good (train_good is measured, not written)",
+        },
+        "figures": figures,
+        "with_scheme": _difference(ref, figures.get("train_bad")),
+        "without_scheme": _difference(ref, figures.get("train_good")),
+    }
+    src_manifest = src.index.manifest
+    manifest = {
+        "schema_version": shards.SCHEMA_VERSION,
+        "stage2_schema_version": STAGE2_SCHEMA_VERSION,
+        "kind": "stage2",
+        "package_version": _package_version(),
+        "source": {
+            "data": str(data.resolve()),
+            "data_manifest_sha256": shards.sha256_file(data / shards.MANIFEST),
+            "good_run": str(Path(good_run).resolve()),
+            "bad_run": str(Path(bad_run).resolve()),
+            "good_meta": _plain(metas["good"]),
+            "bad_meta": _plain(metas["bad"]),
+        },
+        "config": {"U": int(U), "batch_size": int(batch_size), "rows_per_shard": int(rows_per_shard),
+                   "train_views": train_views, "eval_views": eval_views,
+                   "measure_good_on_train": bool(measure_good_on_train), "device": str(device)},
+        "layout": ("train split: one row per (model, input view) from the bad net; other splits: "
+                   "one row per model (views per eval_views) from the good net"),
+        "columns": {k: v[1] for k, v in STAGE2_COLUMNS.items()},
+        "categories": _plain(src_manifest.get("categories", [])),
+        "conventions": "docs/DESIGN.md",
+        "rows": counts,
+        "gap": gap,
+        "shards": writer.entries,
+        "failures": failures,
+    }
+    shards.write_manifest(out, manifest)
+    log.info("stage2: wrote %d rows in %d shards to %s", sum(counts.values()), len(writer.entries), out)
+    return manifest
+
+
+def _package_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("densepc")
+    except Exception:
+        return "unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m recon stage2", description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", required=True, help="model build folder (manifest.yaml + shards)")
+    p.add_argument("--good", required=True, help="run folder of the good 2D-3D net (val/test rows)")
+    p.add_argument("--bad", required=True, help="run folder of the bad 2D-3D net (train rows)")
+    p.add_argument("--out", required=True, help="stage-2 output folder")
+    p.add_argument("--U", type=int, default=5, help="sub-pixel buffer size of the joint projection (default 5)")
+    p.add_argument("--batch-size", type=int, default=16, help="input views per network call (default 16)")
+    p.add_argument("--rows-per-shard", type=int, default=32, help="stage-2 rows per shard (default 32)")
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
+                   help="torch device (default cuda when available, else cpu)")
+    p.add_argument("--train-views", choices=("all", "one"), default="all",
+                   help="input views per train model (default all)")
+    p.add_argument("--eval-views", choices=("all", "one"), default="one",
+                   help="input views per val/test model (default one: view 0)")
+    p.add_argument("--no-good-on-train", action="store_true",
+                   help="skip measuring the good net on train (the gap without the scheme)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        m = make_stage2(args.data, args.good, args.bad, args.out, U=args.U, device=args.device,
+                        batch_size=args.batch_size, rows_per_shard=args.rows_per_shard,
+                        train_views=args.train_views, eval_views=args.eval_views,
+                        measure_good_on_train=not args.no_good_on_train, overwrite=args.overwrite,
+                        progress=True)
+    except (ShardError, FileExistsError, ValueError) as e:
+        print(f"stage2: error: {e}", file=sys.stderr)
+        return 1
+    except ImportError as e:
+        print(f"stage2: error: cannot load the 2D-3D nets (recon.train.load_run): {e}", file=sys.stderr)
+        return 1
+    print(f"stage2: {sum(m['rows'].values())} rows, {len(m['shards'])} shards -> {args.out}")
+    for k, v in m["gap"]["figures"].items():
+        print(f"  {k:12s} " + "  ".join(f"{n}={v[n]:.4f}" if v[n] is not None else f"{n}=-" for n in
+                                        ("depth_mae", "coverage", "spurious", "coord_l1")))
+    if m["failures"]:
+        print(f"  {len(m['failures'])} source rows failed (see manifest)")
+    return 0

@@ -1,0 +1,713 @@
+"""``python -m recon train coord|mdcn|mtdcn``: train the 2D-3D net, MDCN or MTDCN.
+
+A run folder holds:
+
+* ``config.json``: the resolved :class:`TrainConfig`, the net kind and size,
+  the data folder and the sha256 of its ``manifest.yaml``;
+* ``loss.csv``: one row per epoch (``scope=epoch``: mean train loss, test loss
+  when a ``test`` split exists) and, with ``--log-every N``, one row every N
+  steps (``scope=step``: mean train loss since the previous row);
+* ``checkpoints/last.ckpt``: everything needed to resume (weights, Adam state,
+  scheduler, RNG states, position in the epoch), written at every epoch end
+  and every ``--save-every`` steps;
+* ``model.ckpt`` at the end: the weights and the meta that rebuild the net
+  (:func:`load_run`).
+
+Rerunning the same command resumes from ``last.ckpt`` and ends with the same
+weights, bit for bit, as an uninterrupted run on the same machine: the order
+of the training items in epoch ``e`` is a permutation drawn from a generator
+seeded with ``(seed, e)``, the global RNGs are reseeded from ``(seed, e, rank)``
+at the start of every epoch, and a mid-epoch checkpoint stores the RNG states
+and the number of batches done.
+
+Launched through ``torchrun`` (``WORLD_SIZE > 1``) it runs DistributedDataParallel:
+each rank takes every ``WORLD_SIZE``-th item of the epoch's permutation (as
+``DistributedSampler`` does), ``--batch-size`` is the global batch, rank 0
+writes all files. Mid-epoch resume under DDP restores rank 0's RNG stream only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from recon import checkpoint as ck
+from recon.nets import NET_KINDS, NET_SIZES, build_net, check_size
+
+log = logging.getLogger(__name__)
+
+KINDS = tuple(NET_KINDS)
+
+#: per preset: schedule and per-kind (lr, batch size)
+PRESETS: dict[str, dict] = {
+    # the paper's supplementary material; batch sizes are global (4 GPUs in the paper)
+    "paper": {"epochs": 200, "decay_epochs": 100,
+              "lr": {"coord": 0.0009, "mdcn": 0.0012, "mtdcn": 0.0008},
+              "batch_size": {"coord": 64, "mdcn": 128, "mtdcn": 48}},
+    # small nets for a few minutes on 2 CPU cores (batch of mdcn/mtdcn = sets of 8 views)
+    "cpu-small": {"epochs": 20, "decay_epochs": 10,
+                  "lr": {"coord": 2e-3, "mdcn": 2e-3, "mtdcn": 2e-3},
+                  "batch_size": {"coord": 16, "mdcn": 4, "mtdcn": 4}},
+}
+
+#: config fields that must agree between a run and its resumption
+_RESUME_KEYS = ("preset", "net_size", "epochs", "decay_epochs", "lr", "batch_size", "betas",
+                "views", "seed", "coord_loss", "background_weight", "amp", "amp_dtype")
+
+_CSV_FIELDS = ["scope", "epoch", "step", "lr", "train_loss", "test_loss", "test_masked_l1", "seconds"]
+
+
+@dataclass
+class TrainConfig:
+    """Training settings; ``None`` fields are filled from the preset by :func:`resolve_config`."""
+
+    preset: str = "cpu-small"
+    """``paper`` (the paper's nets and schedule) or ``cpu-small`` (small nets, short schedule)."""
+    net_size: dict | None = None
+    """``build_net`` size arguments (n_down, base, max_channels, dropout_inner); None: the preset's,
+    with ``n_down`` fitted to the data resolution for ``cpu-small``."""
+    epochs: int | None = None
+    """Length of the schedule in epochs."""
+    decay_epochs: int | None = None
+    """The learning rate decays linearly towards zero over the last ``decay_epochs`` epochs."""
+    lr: float | None = None
+    """Initial Adam learning rate."""
+    batch_size: int | None = None
+    """Global batch size (items: images for coord, 8-view sets for mdcn/mtdcn)."""
+    betas: tuple[float, float] = (0.5, 0.999)
+    """Adam betas (the paper's)."""
+    views: str = "all"
+    """coord: ``all`` input views of each object are items, or ``one`` (the first) per object."""
+    seed: int = 0
+    """Seeds weights, shuffling, dropout and the datasets."""
+    device: str = "auto"
+    """``auto`` (CUDA when available), ``cpu`` or ``cuda``."""
+    amp: bool = False
+    """Mixed precision with ``torch.autocast`` on CUDA (ignored on CPU)."""
+    amp_dtype: str = "bfloat16"
+    """Autocast dtype: ``bfloat16`` or ``float16`` (with a GradScaler)."""
+    workers: int = 0
+    """DataLoader worker processes."""
+    resume: bool = True
+    """Continue from ``checkpoints/last.ckpt`` when it exists."""
+    log_every: int = 0
+    """Write a ``scope=step`` row to loss.csv every N steps (0: epoch rows only)."""
+    save_every: int = 0
+    """Also write ``last.ckpt`` every N steps (0: at epoch ends only)."""
+    max_steps: int | None = None
+    """Stop for good after this many optimizer steps (the schedule still spans ``epochs``)."""
+    max_epochs: int | None = None
+    """Stop (without writing model.ckpt) once this many epochs are done; rerun to continue."""
+    coord_loss: str = "masked"
+    """coord net: ``masked`` (L1 on object pixels + ``background_weight`` x L1 elsewhere) or ``plain`` L1."""
+    background_weight: float = 0.1
+    """Weight of the background term of the masked coord loss."""
+    evaluate: bool = True
+    """Compute the loss on the ``test`` split (when there is one) after every epoch."""
+    quiet: bool = False
+    """No progress bar (it is also off when stderr is not a terminal)."""
+
+
+def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] | None = None) -> TrainConfig:
+    """A copy of ``config`` with every ``None`` field filled from its preset.
+
+    ``resolution`` (H, W) of the data fits ``n_down`` of the ``cpu-small`` net
+    (the largest power of two dividing both, at most 8 halvings) and is checked
+    against the net size.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if config.preset not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {config.preset!r}")
+    p = PRESETS[config.preset]
+    c = dataclasses.replace(config)
+    if c.net_size is None:
+        size = dict(NET_SIZES[config.preset])
+        if config.preset == "cpu-small" and resolution is not None:
+            k = 0
+            while k < 8 and resolution[0] % 2 ** (k + 1) == 0 and resolution[1] % 2 ** (k + 1) == 0:
+                k += 1
+            size["n_down"] = max(1, k)
+        c.net_size = size
+    else:
+        c.net_size = dict(c.net_size)
+    c.epochs = p["epochs"] if c.epochs is None else c.epochs
+    c.decay_epochs = p["decay_epochs"] if c.decay_epochs is None else c.decay_epochs
+    c.lr = p["lr"][kind] if c.lr is None else c.lr
+    c.batch_size = p["batch_size"][kind] if c.batch_size is None else c.batch_size
+    c.betas = tuple(float(b) for b in c.betas)
+    for name in ("epochs", "batch_size"):
+        if getattr(c, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(c, name)}")
+    if not 0 <= c.decay_epochs <= c.epochs:
+        raise ValueError(f"decay_epochs must be in [0, epochs={c.epochs}], got {c.decay_epochs}")
+    if c.lr <= 0:
+        raise ValueError(f"lr must be > 0, got {c.lr}")
+    if c.views not in ("all", "one"):
+        raise ValueError(f"views must be 'all' or 'one', got {c.views!r}")
+    if c.coord_loss not in ("masked", "plain"):
+        raise ValueError(f"coord_loss must be 'masked' or 'plain', got {c.coord_loss!r}")
+    if c.amp_dtype not in ("bfloat16", "float16"):
+        raise ValueError(f"amp_dtype must be 'bfloat16' or 'float16', got {c.amp_dtype!r}")
+    if c.device not in ("auto", "cpu", "cuda"):
+        raise ValueError(f"device must be auto, cpu or cuda, got {c.device!r}")
+    if resolution is not None:
+        check_size(resolution[0], resolution[1], c.net_size["n_down"],
+                   what=f"training data for preset {c.preset!r}")
+    return c
+
+
+def lr_factor(epoch: int, epochs: int, decay_epochs: int) -> float:
+    """Learning-rate multiplier of (0-based) ``epoch``: 1, then linear towards 0
+    over the last ``decay_epochs`` epochs (pix2pix's rule: the last epoch gets
+    ``1 / (decay_epochs + 1)``)."""
+    return min(1.0, (epochs - epoch) / (decay_epochs + 1))
+
+
+def _mix(*ints: int) -> int:
+    """A 63-bit seed from a tuple of ints (stable across runs and machines)."""
+    h = hashlib.sha256(",".join(str(int(i)) for i in ints).encode()).digest()
+    return int.from_bytes(h[:8], "little") & ((1 << 63) - 1)
+
+
+def seed_everything(seed: int) -> None:
+    """Seed torch (CPU and CUDA), numpy and Python's ``random``."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % (1 << 32))
+    random.seed(seed)
+
+
+class EpochSampler(Sampler[int]):
+    """Item order of one epoch: a permutation drawn from a generator seeded with
+    ``(seed, epoch)`` (or the identity when ``shuffle`` is off), padded to a
+    multiple of ``world`` by repeating its head and split round-robin across
+    ranks like ``DistributedSampler``; ``start`` items of this rank's share are
+    skipped (mid-epoch resume)."""
+
+    def __init__(self, n: int, seed: int, shuffle: bool = True, rank: int = 0, world: int = 1):
+        if n < 1:
+            raise ValueError("EpochSampler: the dataset is empty")
+        self.n, self.seed, self.shuffle, self.rank, self.world = n, seed, shuffle, rank, world
+        self.epoch, self.start = 0, 0
+
+    def set_epoch(self, epoch: int, start: int = 0) -> None:
+        self.epoch, self.start = epoch, start
+
+    def order(self) -> list[int]:
+        """This rank's full item order for the current epoch."""
+        if self.shuffle:
+            g = torch.Generator().manual_seed(_mix(self.seed, self.epoch))
+            perm = torch.randperm(self.n, generator=g).tolist()
+        else:
+            perm = list(range(self.n))
+        total = math.ceil(self.n / self.world) * self.world
+        perm = (perm * math.ceil(total / self.n))[:total]
+        return perm[self.rank::self.world]
+
+    def __iter__(self):
+        return iter(self.order()[self.start:])
+
+    def __len__(self) -> int:
+        return math.ceil(self.n / self.world) - self.start
+
+
+def loss_fn(kind: str, pred: torch.Tensor, batch: dict, coord_loss: str = "masked",
+            background_weight: float = 0.1) -> torch.Tensor:
+    """Training loss (a scalar).
+
+    coord: ``pred`` and ``batch["coord"]`` (B, 3, H, W) raw xyz, ``batch["mask"]``
+    (B, H, W) bool; ``masked``: mean |error| over object pixels plus
+    ``background_weight`` x mean |error| over the others; ``plain``: mean |error|.
+    mdcn / mtdcn: mean |pred - batch["target"]| over all pixels (encoded values).
+    """
+    if kind == "coord":
+        err = (pred - batch["coord"]).abs()
+        if coord_loss == "plain":
+            return err.mean()
+        m = batch["mask"].unsqueeze(1).expand_as(err).to(err.dtype)
+        obj = (err * m).sum() / m.sum().clamp_min(1.0)
+        bg = (err * (1 - m)).sum() / (1 - m).sum().clamp_min(1.0)
+        return obj + background_weight * bg
+    return (pred - batch["target"]).abs().mean()
+
+
+def net_input(kind: str, batch: dict) -> torch.Tensor:
+    """The network input of a batch: ``rgb`` for coord, ``input`` otherwise."""
+    return batch["rgb"] if kind == "coord" else batch["input"]
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+
+
+def _sha256(path: Path) -> str | None:
+    if not path.is_file():
+        return None
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _open_datasets(kind: str, data, config: TrainConfig) -> tuple[Dataset, Dataset | None, str, str | None]:
+    """(train set, test set or None, data description, manifest sha256)."""
+    if isinstance(data, dict):
+        if "train" not in data:
+            raise ValueError("train: a dict of datasets must have a 'train' entry")
+        return data["train"], data.get("test"), "<in-memory datasets>", None
+    folder = Path(data)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"train: data folder {folder} does not exist")
+    from recon.data import make_dataset  # the shard reader; imported only when reading folders
+
+    train_set = make_dataset(kind, folder, "train", config.views, config.seed)
+    test_set = None
+    if config.evaluate:
+        try:
+            test_set = make_dataset(kind, folder, "test", config.views, config.seed)
+        except (ValueError, KeyError, FileNotFoundError) as e:
+            log.info("no test split in %s (%s): not evaluating", folder, e)
+        if test_set is not None and len(test_set) == 0:
+            test_set = None
+    return train_set, test_set, str(folder.resolve()), _sha256(folder / "manifest.yaml")
+
+
+def _item_shape(kind: str, item: dict) -> tuple[tuple[int, int], int | None]:
+    x = net_input(kind, item)
+    want = NET_KINDS[kind][0]
+    if kind == "coord":
+        if x.dim() != 3 or x.shape[0] != want:
+            raise ValueError(f"train: coord items need 'rgb' of shape (3, H, W), got {tuple(x.shape)}")
+        return (int(x.shape[1]), int(x.shape[2])), None
+    if x.dim() != 4 or x.shape[1] != want:
+        raise ValueError(f"train: {kind} items need 'input' of shape (V, {want}, H, W), got {tuple(x.shape)}")
+    return (int(x.shape[2]), int(x.shape[3])), int(x.shape[0])
+
+
+def net_spec(kind: str, config: TrainConfig, views: int | None) -> dict:
+    """The ``build_net`` keyword arguments of a resolved config."""
+    spec = dict(config.net_size)
+    if views is not None:
+        spec["views"] = views
+    return spec
+
+
+class _Dist:
+    """The distributed context (single process when WORLD_SIZE <= 1)."""
+
+    def __init__(self, device_opt: str):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        want_cuda = device_opt == "cuda" or (device_opt == "auto" and torch.cuda.is_available())
+        if want_cuda and not torch.cuda.is_available():
+            raise RuntimeError("train: --device cuda but no CUDA device is available")
+        if want_cuda:
+            self.device = torch.device("cuda", self.local_rank if self.world > 1 else torch.cuda.current_device())
+            torch.cuda.set_device(self.device)
+        else:
+            self.device = torch.device("cpu")
+        self.initialised_here = False
+        if self.world > 1:
+            import torch.distributed as dist
+
+            if not dist.is_initialized():
+                dist.init_process_group(backend="nccl" if want_cuda else "gloo")
+                self.initialised_here = True
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def all_sum(self, values: list[float]) -> list[float]:
+        if self.world == 1:
+            return values
+        import torch.distributed as dist
+
+        t = torch.tensor(values, dtype=torch.float64, device=self.device)
+        dist.all_reduce(t)
+        return t.tolist()
+
+    def barrier(self) -> None:
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()
+
+    def close(self) -> None:
+        if self.initialised_here:
+            import torch.distributed as dist
+
+            dist.destroy_process_group()
+
+
+def _read_rows(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _write_rows(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=_CSV_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+@torch.no_grad()
+def evaluate(kind: str, model: nn.Module, loader: DataLoader, config: TrainConfig,
+             device: torch.device, dist: _Dist | None = None) -> dict:
+    """Mean loss per item over ``loader`` (and, for coord, the masked L1: mean
+    |error| over object pixels and channels), in eval mode."""
+    was_training = model.training
+    model.eval()
+    tot_loss = tot_items = err_sum = err_cnt = 0.0
+    for batch in loader:
+        batch = _to_device(batch, device)
+        pred = model(net_input(kind, batch)).float()
+        n = pred.shape[0]
+        tot_loss += float(loss_fn(kind, pred, batch, config.coord_loss, config.background_weight)) * n
+        tot_items += n
+        if kind == "coord":
+            m = batch["mask"].unsqueeze(1).expand_as(pred)
+            err_sum += float((pred - batch["coord"]).abs()[m].sum())
+            err_cnt += float(m.sum())
+    if dist is not None:
+        tot_loss, tot_items, err_sum, err_cnt = dist.all_sum([tot_loss, tot_items, err_sum, err_cnt])
+    model.train(was_training)
+    out = {"test_loss": tot_loss / max(tot_items, 1.0)}
+    if kind == "coord":
+        out["test_masked_l1"] = err_sum / max(err_cnt, 1.0)
+    return out
+
+
+def _config_dict(kind: str, cfg: TrainConfig, data_desc: str, manifest_sha: str | None, spec: dict) -> dict:
+    d = dataclasses.asdict(cfg)
+    d["betas"] = list(cfg.betas)
+    return {"kind": kind, "config": d, "net": spec, "data": data_desc, "data_manifest_sha256": manifest_sha,
+            "torch_version": torch.__version__}
+
+
+def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None:
+    now = dataclasses.asdict(cfg)
+    now["betas"] = list(cfg.betas)
+    old = stored.get("config", {})
+    bad = [k for k in _RESUME_KEYS if json.dumps(old.get(k)) != json.dumps(now.get(k))]
+    if stored.get("kind") != kind:
+        bad.insert(0, "kind")
+    if bad:
+        detail = ", ".join(f"{k}: {old.get(k, stored.get(k))!r} -> {now.get(k, kind)!r}" for k in bad)
+        raise ValueError(f"train: {path} was made with other settings ({detail}); "
+                         "use the same settings to resume or --no-resume to start over")
+
+
+def train(kind: str, data, out: str | os.PathLike, config: TrainConfig | None = None) -> dict:
+    """Train the net of ``kind`` on ``data`` into the run folder ``out``.
+
+    Args:
+        kind: ``"coord"``, ``"mdcn"`` or ``"mtdcn"``.
+        data: a build folder read with ``recon.data.make_dataset`` (split
+            ``train``; ``test`` is evaluated when present), or a dict
+            ``{"train": Dataset, "test": Dataset}`` of datasets with the same items.
+        out: the run folder (created).
+        config: :class:`TrainConfig`; presets fill its ``None`` fields.
+
+    Returns a summary dict: ``finished`` (the schedule or ``max_steps`` ended),
+    ``epochs_done``, ``step``, ``train_loss`` (mean of the last epoch),
+    ``test_loss`` / ``test_masked_l1`` (last evaluation, if any), ``seconds``,
+    ``model`` (path of model.ckpt or None) and the run folder.
+    """
+    config = TrainConfig() if config is None else config
+    if kind not in KINDS:
+        raise ValueError(f"train: kind must be one of {KINDS}, got {kind!r}")
+    out = Path(out)
+    dist = _Dist(config.device)
+    try:
+        return _train(kind, data, out, config, dist)
+    finally:
+        dist.close()
+
+
+def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict:
+    device = dist.device
+    train_set, test_set, data_desc, manifest_sha = _open_datasets(kind, data, config)
+    if len(train_set) == 0:
+        raise ValueError(f"train: the train split of {data_desc} is empty")
+    resolution, views = _item_shape(kind, train_set[0])
+    cfg = resolve_config(kind, config, resolution)
+    if cfg.batch_size % dist.world:
+        raise ValueError(f"train: batch size {cfg.batch_size} is not divisible by WORLD_SIZE={dist.world}")
+    per_rank = cfg.batch_size // dist.world
+    spec = net_spec(kind, cfg, views)
+    use_amp = cfg.amp and device.type == "cuda"
+    if cfg.amp and not use_amp:
+        log.warning("--amp needs CUDA; training in float32 on %s", device)
+    amp_dtype = getattr(torch, cfg.amp_dtype)
+
+    ckpt_dir = out / "checkpoints"
+    last_path = ckpt_dir / "last.ckpt"
+    csv_path = out / "loss.csv"
+    resuming = cfg.resume and last_path.is_file()
+    state_t, state_m = ck.load_checkpoint(last_path) if resuming else ({}, {})
+    if resuming:
+        stored = json.loads((out / "config.json").read_text()) if (out / "config.json").is_file() \
+            else {"kind": state_m.get("kind"), "config": state_m.get("config", {})}
+        _check_resume(stored, kind, cfg, out)
+    if dist.main:
+        out.mkdir(parents=True, exist_ok=True)
+        ckpt_dir.mkdir(exist_ok=True)
+        (out / "config.json").write_text(json.dumps(_config_dict(kind, cfg, data_desc, manifest_sha, spec),
+                                                    indent=2) + "\n")
+    dist.barrier()
+
+    seed_everything(cfg.seed)
+    model = build_net(kind, **spec).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=cfg.betas)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda e: lr_factor(e, cfg.epochs, cfg.decay_epochs))
+    scaler = torch.amp.GradScaler("cuda") if use_amp and cfg.amp_dtype == "float16" else None
+
+    epoch, batch_done, step, elapsed = 0, 0, 0, 0.0
+    acc = {"epoch_sum": 0.0, "epoch_n": 0, "log_sum": 0.0, "log_n": 0}
+    rows: list[dict] = []
+    if resuming:
+        model.load_state_dict(ck.tensors_to_state_dict(state_t, "model."))
+        opt.load_state_dict(ck.tensors_to_optimizer(state_t, state_m["optimizer"], "optim."))
+        sched.load_state_dict(state_m["scheduler"])
+        if scaler is not None and state_m.get("scaler"):
+            scaler.load_state_dict(state_m["scaler"])
+        epoch, batch_done, step = state_m["epoch"], state_m["batch"], state_m["step"]
+        elapsed, acc = state_m["elapsed"], dict(state_m["accum"])
+        rows = _read_rows(csv_path)[:state_m["loss_rows"]]
+        log.info("resuming %s from epoch %d, batch %d, step %d", out, epoch, batch_done, step)
+    if dist.main:
+        _write_rows(csv_path, rows)
+
+    net = model
+    if dist.world > 1:
+        net = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None)
+
+    sampler = EpochSampler(len(train_set), cfg.seed, True, dist.rank, dist.world)
+    pin = device.type == "cuda"
+    loader_gen = torch.Generator()
+    loader = DataLoader(train_set, batch_size=per_rank, sampler=sampler, num_workers=cfg.workers,
+                        pin_memory=pin, generator=loader_gen, drop_last=False)
+    batches_per_epoch = math.ceil(math.ceil(len(train_set) / dist.world) / per_rank)
+    test_loader = None
+    if test_set is not None and cfg.evaluate:
+        test_loader = DataLoader(test_set, batch_size=per_rank, num_workers=cfg.workers, pin_memory=pin,
+                                 sampler=EpochSampler(len(test_set), cfg.seed, False, dist.rank, dist.world))
+
+    def save_last(ep: int, bdone: int) -> None:
+        if not dist.main:
+            return
+        opt_t, opt_m = ck.optimizer_to_tensors(opt.state_dict(), "optim.")
+        rng_t, rng_m = ck.rng_state()
+        tensors = {**ck.state_dict_to_tensors(model.state_dict(), "model."), **opt_t, **rng_t}
+        meta = {"kind": kind, "net": spec, "epoch": ep, "batch": bdone, "step": step,
+                "elapsed": elapsed + (time.perf_counter() - t0), "accum": acc, "loss_rows": len(rows),
+                "optimizer": {**opt_m, "lr": cfg.lr, "betas": list(cfg.betas)},
+                "scheduler": ck.scheduler_state(sched), "scaler": scaler.state_dict() if scaler else None,
+                "rng": rng_m, "config": dataclasses.asdict(cfg) | {"betas": list(cfg.betas)},
+                "world_size": dist.world}
+        ck.save_checkpoint(last_path, tensors, meta)
+
+    t0 = time.perf_counter()
+    show_bar = not cfg.quiet and dist.main and sys.stderr.isatty()
+    stopped_by_steps = cfg.max_steps is not None and step >= cfg.max_steps
+    last_eval: dict = {}
+    train_loss = None
+    if rows:
+        ep_rows = [r for r in rows if r["scope"] == "epoch"]
+        if ep_rows:
+            train_loss = float(ep_rows[-1]["train_loss"])
+    model.train()
+    while epoch < cfg.epochs and not stopped_by_steps:
+        if cfg.max_epochs is not None and epoch >= cfg.max_epochs:
+            break
+        if batch_done == 0:
+            seed_everything(_mix(cfg.seed, epoch, dist.rank))
+        else:
+            ck.set_rng_state(state_t, state_m["rng"])
+        sampler.set_epoch(epoch, batch_done * per_rank)
+        loader_gen.manual_seed(_mix(cfg.seed, epoch, 1 + dist.rank))
+        lr_now = opt.param_groups[0]["lr"]
+        bar = None
+        if show_bar:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(loader) + batch_done, initial=batch_done, desc=f"{kind} epoch {epoch + 1}/{cfg.epochs}",
+                       leave=False, dynamic_ncols=True)
+        for batch in loader:
+            batch = _to_device(batch, device)
+            with torch.autocast(device_type=device.type, dtype=amp_dtype, enabled=use_amp):
+                pred = net(net_input(kind, batch))
+            loss = loss_fn(kind, pred.float(), batch, cfg.coord_loss, cfg.background_weight)
+            opt.zero_grad(set_to_none=True)
+            if scaler is not None:
+                scaler.scale(loss).backward()
+                scaler.step(opt)
+                scaler.update()
+            else:
+                loss.backward()
+                opt.step()
+            lv = float(loss.detach())
+            if not math.isfinite(lv):
+                raise FloatingPointError(f"train: loss became {lv} at epoch {epoch + 1}, step {step + 1}")
+            step += 1
+            batch_done += 1
+            acc["epoch_sum"] += lv
+            acc["epoch_n"] += 1
+            acc["log_sum"] += lv
+            acc["log_n"] += 1
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{lv:.4f}")
+            if cfg.log_every and step % cfg.log_every == 0:
+                mean = dist.all_sum([acc["log_sum"], acc["log_n"]])
+                rows.append({"scope": "step", "epoch": epoch + 1, "step": step, "lr": lr_now,
+                             "train_loss": mean[0] / max(mean[1], 1), "test_loss": "", "test_masked_l1": "",
+                             "seconds": round(elapsed + time.perf_counter() - t0, 3)})
+                acc["log_sum"], acc["log_n"] = 0.0, 0
+                if dist.main:
+                    _write_rows(csv_path, rows)
+                log.info("epoch %d step %d loss %.5f", epoch + 1, step, rows[-1]["train_loss"])
+            if cfg.save_every and step % cfg.save_every == 0:
+                save_last(epoch, batch_done)
+            if cfg.max_steps is not None and step >= cfg.max_steps:
+                stopped_by_steps = True
+                break
+        if bar is not None:
+            bar.close()
+        if batch_done < batches_per_epoch:        # stopped by max_steps inside the epoch
+            save_last(epoch, batch_done)
+            break
+        tot = dist.all_sum([acc["epoch_sum"], acc["epoch_n"]])
+        train_loss = tot[0] / max(tot[1], 1)
+        sched.step()
+        epoch += 1
+        batch_done = 0
+        last_eval = evaluate(kind, net, test_loader, cfg, device, dist) if test_loader is not None else {}
+        rows.append({"scope": "epoch", "epoch": epoch, "step": step, "lr": lr_now, "train_loss": train_loss,
+                     "test_loss": last_eval.get("test_loss", ""),
+                     "test_masked_l1": last_eval.get("test_masked_l1", ""),
+                     "seconds": round(elapsed + time.perf_counter() - t0, 3)})
+        acc = {"epoch_sum": 0.0, "epoch_n": 0, "log_sum": acc["log_sum"], "log_n": acc["log_n"]}
+        if dist.main:
+            _write_rows(csv_path, rows)
+        save_last(epoch, 0)
+        log.info("epoch %d/%d step %d lr %.3g train %.5f%s", epoch, cfg.epochs, step, lr_now, train_loss,
+                 "".join(f" {k} {v:.5f}" for k, v in last_eval.items()))
+
+    finished = epoch >= cfg.epochs or stopped_by_steps
+    model_path = None
+    if finished and dist.main:
+        model_path = out / "model.ckpt"
+        ck.save_checkpoint(model_path, ck.state_dict_to_tensors(model.state_dict(), "model."),
+                           {"kind": kind, "net": spec, "epoch": epoch, "step": step,
+                            "config": dataclasses.asdict(cfg) | {"betas": list(cfg.betas)},
+                            "data": data_desc, "data_manifest_sha256": manifest_sha})
+    dist.barrier()
+    return {"run": str(out), "kind": kind, "finished": finished, "epochs_done": epoch, "step": step,
+            "train_loss": train_loss, **last_eval, "seconds": elapsed + time.perf_counter() - t0,
+            "model": str(model_path) if model_path else None}
+
+
+def load_run(run_dir: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[nn.Module, dict]:
+    """The trained net of a run folder (its ``model.ckpt``; or a ``.ckpt`` file
+    written by :func:`train`) in eval mode on ``device``, and the checkpoint meta
+    (``kind``, ``net`` (build_net arguments), ``epoch``, ``step``, ``config``, ...)."""
+    path = Path(run_dir)
+    if path.is_dir():
+        path = path / "model.ckpt"
+        if not path.is_file():
+            raise FileNotFoundError(f"load_run: {path} does not exist (is the run finished?)")
+    tensors, meta = ck.load_checkpoint(path)
+    if meta.get("kind") not in KINDS or not isinstance(meta.get("net"), dict):
+        raise ck.CheckpointError(f"{path}: not a trained-net checkpoint (no kind/net in its meta)")
+    model = build_net(meta["kind"], **meta["net"])
+    try:
+        model.load_state_dict(ck.tensors_to_state_dict(tensors, "model."))
+    except RuntimeError as e:
+        raise ck.CheckpointError(f"{path}: weights do not fit the net {meta['kind']} {meta['net']}: {e}") from e
+    return model.to(device).eval(), meta
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("kind", choices=KINDS, help="coord: the 2D-3D net; mdcn / mtdcn: the completion nets")
+    p.add_argument("--data", required=True, help="dataset folder (manifest.yaml + shards)")
+    p.add_argument("--out", required=True, help="run folder")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="cpu-small", help="net size and schedule")
+    p.add_argument("--epochs", type=int, help="schedule length (default: the preset's)")
+    p.add_argument("--decay-epochs", type=int, help="linear LR decay over the last N epochs (default: preset)")
+    p.add_argument("--max-epochs", type=int, help="stop after N epochs without finishing (rerun to continue)")
+    p.add_argument("--max-steps", type=int, help="end training after N optimizer steps")
+    p.add_argument("--batch-size", type=int, help="global batch size (default: the preset's)")
+    p.add_argument("--lr", type=float, help="initial learning rate (default: the preset's)")
+    p.add_argument("--n-down", type=int, help="override the net's number of down layers")
+    p.add_argument("--base", type=int, help="override the net's first-level channels")
+    p.add_argument("--views", choices=("all", "one"), default="all", help="coord: input views per object")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--amp", action="store_true", help="mixed precision (CUDA)")
+    p.add_argument("--amp-dtype", choices=("bfloat16", "float16"), default="bfloat16")
+    p.add_argument("--workers", type=int, default=0, help="DataLoader workers")
+    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="continue from checkpoints/last.ckpt when present")
+    p.add_argument("--log-every", type=int, default=0, help="loss.csv row every N steps")
+    p.add_argument("--save-every", type=int, default=0, help="also write last.ckpt every N steps")
+    p.add_argument("--coord-loss", choices=("masked", "plain"), default="masked")
+    p.add_argument("--background-weight", type=float, default=0.1, help="background weight of the masked loss")
+    p.add_argument("--no-eval", action="store_true", help="do not evaluate the test split")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv=None) -> int:
+    """Entry point of ``python -m recon train``."""
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    size = None
+    if args.n_down is not None or args.base is not None:
+        size = dict(NET_SIZES[args.preset])
+        if args.n_down is not None:
+            size["n_down"] = args.n_down
+        if args.base is not None:
+            size["base"] = args.base
+    cfg = TrainConfig(preset=args.preset, net_size=size, epochs=args.epochs, decay_epochs=args.decay_epochs,
+                      lr=args.lr, batch_size=args.batch_size, views=args.views, seed=args.seed,
+                      device=args.device, amp=args.amp, amp_dtype=args.amp_dtype, workers=args.workers,
+                      resume=args.resume, log_every=args.log_every, save_every=args.save_every,
+                      max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss,
+                      background_weight=args.background_weight, evaluate=not args.no_eval, quiet=args.quiet)
+    try:
+        res = train(args.kind, args.data, args.out, cfg)
+    except (ValueError, FileNotFoundError, ck.CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(res, indent=2))
+    return 0

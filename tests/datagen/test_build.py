@@ -1,0 +1,209 @@
+"""Dataset builds: determinism across jobs and backends, resume after SIGKILL, failures, verify."""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from datagen import shards
+from datagen.build import build
+from datagen.verify import verify
+from tests import meshfixtures
+
+TINY_RENDER = {"views": 2, "resolution": 32, "spp": 4, "points": 1000, "shard_size": 3, "seed": 5}
+
+
+def write_catalogue(path: Path, folder_root: Path | None = None) -> Path:
+    data = {
+        "schema_version": 1,
+        "defaults": {"splits": {"rule": "sha256", "test_fraction": 0.2, "val_fraction": 0.0, "unseen": "test"},
+                     "render": {"U": 50, "elevation_range": [-30, 60], "gt_method": "dense"}},
+        "datasets": {
+            "tiny": {"description": "tiny procedural set", "source": {"type": "procedural", "seed": 1, "per_category": 3,
+                                                                      "per_category_unseen": 1},
+                     "categories": {"seen": ["chair", "car"], "unseen": ["bed"]}, "render": dict(TINY_RENDER)},
+        },
+    }
+    if folder_root is not None:
+        data["datasets"]["meshes"] = {
+            "description": "a folder of meshes", "source": {"type": "folder", "root": str(folder_root)},
+            "categories": {"seen": ["good", "bad"]}, "render": dict(TINY_RENDER)}
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def read_all(folder: Path) -> dict:
+    m = shards.read_manifest(folder)
+    out = {}
+    for s in m["shards"]:
+        with shards.open_shard(folder / s["file"]) as f:
+            keys = shards.decode_strings(f["key"][:])
+            for i, k in enumerate(keys):
+                out[k] = {name: f[name][i] for name in f if name not in ("key", "category", "split")}
+    return out
+
+
+def assert_same_dataset(a: Path, b: Path, bitwise: bool = True):
+    ma, mb = shards.read_manifest(a), shards.read_manifest(b)
+    assert [s["rows"] for s in ma["shards"]] == [s["rows"] for s in mb["shards"]]
+    if bitwise:
+        assert [s["sha256"] for s in ma["shards"]] == [s["sha256"] for s in mb["shards"]]
+    ra, rb = read_all(a), read_all(b)
+    assert sorted(ra) == sorted(rb)
+    for k in ra:
+        for name in ra[k]:
+            np.testing.assert_array_equal(ra[k][name], rb[k][name], err_msg=f"{k} {name}")
+
+
+@pytest.fixture(scope="module")
+def catalogue(tmp_path_factory):
+    return write_catalogue(tmp_path_factory.mktemp("cat") / "catalogue.yaml")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, catalogue):
+    out = tmp_path_factory.mktemp("ref") / "tiny"
+    build("tiny", out, catalogue=catalogue, jobs=1, progress=False)
+    return out
+
+
+def test_reference_build_is_sound(reference):
+    m = shards.read_manifest(reference)
+    assert m["complete"] and not m["failures"]
+    assert sum(s["rows"] for s in m["shards"]) == 7
+    assert len(m["shards"]) == 3  # 7 models, 3 per shard
+    assert verify(reference) == []
+    splits = {}
+    for k, c in m["counts"].items():
+        splits[k] = c
+    assert splits["bed"] == {"test": 1}
+    assert m["mitsuba"]["variant"] in ("llvm_ad_rgb", "scalar_rgb")
+    assert not list(reference.glob("*.partial"))
+
+
+def test_jobs_do_not_change_the_dataset(tmp_path, catalogue, reference):
+    out = tmp_path / "j2"
+    build("tiny", out, catalogue=catalogue, jobs=2, progress=False)
+    assert_same_dataset(reference, out)
+
+
+def test_dask_local_cluster_gives_the_same_dataset(tmp_path, catalogue, reference):
+    pytest.importorskip("dask.distributed")
+    out = tmp_path / "dask"
+    build("tiny", out, catalogue=catalogue, jobs=2, backend="dask", progress=False)
+    assert_same_dataset(reference, out)
+
+
+def test_sigkill_and_resume_gives_the_same_dataset(tmp_path, catalogue, reference):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "datagen", "build", "tiny", "--out", str(out), "--catalogue", str(catalogue),
+           "--quiet"]
+    rng = random.Random(1)
+    kills = 0
+    for attempt in range(6):
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        time.sleep(rng.uniform(1.0, 5.0))
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+            kills += 1
+        else:
+            break
+    assert kills >= 1
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert not list(out.glob("*.partial"))
+    assert verify(out) == []
+    assert_same_dataset(reference, out)
+
+
+def test_rerun_of_a_complete_build_renders_nothing(reference, catalogue):
+    before = {p.name: p.stat().st_mtime_ns for p in reference.glob("shard-*.h5")}
+    build("tiny", reference, catalogue=catalogue, progress=False)
+    after = {p.name: p.stat().st_mtime_ns for p in reference.glob("shard-*.h5")}
+    assert before == after
+
+
+def test_broken_meshes_are_recorded_and_good_ones_built(tmp_path):
+    root = tmp_path / "meshes"
+    (root / "good").mkdir(parents=True)
+    (root / "bad").mkdir(parents=True)
+    meshfixtures.write_box_obj(root / "good", "box", size=0.7)
+    meshfixtures.write_textured_obj(root / "good", "tex")
+    (root / "bad" / "empty.obj").write_bytes(b"")
+    (root / "bad" / "garbage.obj").write_bytes(os.urandom(2000))
+    (root / "bad" / "nan.obj").write_text("v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    cat = write_catalogue(tmp_path / "cat.yaml", folder_root=root)
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "datagen", "build", "meshes", "--out", str(out), "--catalogue",
+                        str(cat), "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 1, r.stderr  # some models failed
+    m = shards.read_manifest(out)
+    failed = {f["key"]: f["reason"] for f in m["failures"]}
+    assert set(failed) == {"bad/empty.obj", "bad/garbage.obj", "bad/nan.obj"}
+    assert all(reason and "\n" not in reason for reason in failed.values())
+    assert sum(s["rows"] for s in m["shards"]) == 2
+    assert verify(out) == []
+    assert "failed bad/nan.obj" in r.stdout
+
+
+def test_verify_catches_byte_flips_and_truncation(tmp_path, reference):
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(reference, bad)
+    shard = bad / "shard-00001.h5"
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    problems = verify(bad)
+    assert problems and all("shard-00001.h5" in p for p in problems)
+    # truncation
+    s2 = bad / "shard-00002.h5"
+    s2.write_bytes(s2.read_bytes()[:1000])
+    problems = verify(bad)
+    assert any("shard-00002.h5" in p and ("truncated" in p or "not a readable" in p) for p in problems)
+    # a deleted shard
+    (bad / "shard-00000.h5").unlink()
+    problems = verify(bad)
+    assert any("shard-00000.h5: shard file is missing" in p for p in problems)
+    r = subprocess.run([sys.executable, "-m", "datagen", "verify", str(bad)], capture_output=True, text=True)
+    assert r.returncode == 1 and "shard-00001.h5" in r.stdout
+
+
+def test_verify_without_checksums_still_finds_corrupt_rows(tmp_path, reference):
+    """A flipped byte inside compressed data is caught by the per-chunk checksums, naming the row."""
+    import shutil
+
+    import h5py
+
+    bad = tmp_path / "rows"
+    shutil.copytree(reference, bad)
+    shard = bad / "shard-00000.h5"
+    with h5py.File(shard, "r") as f:
+        ds = f["view_depth"]
+        offset = ds.id.get_chunk_info(1).byte_offset
+    data = bytearray(shard.read_bytes())
+    data[offset + 10] ^= 0x55
+    shard.write_bytes(bytes(data))
+    problems = verify(bad, checksums=False)
+    assert any("shard-00000.h5: row 1" in p and "view_depth" in p for p in problems), problems
+
+
+def test_manifest_is_plain_yaml(reference):
+    text = (reference / "manifest.yaml").read_text()
+    assert "!!python" not in text
+    yaml.safe_load(text)
+
+
+def test_foreign_manifest_is_refused(tmp_path):
+    (tmp_path / "manifest.yaml").write_text("shards: !!python/object/apply:os.system ['echo pwned']\n")
+    with pytest.raises(shards.ShardError, match="not plain YAML"):
+        shards.read_manifest(tmp_path)

@@ -1,0 +1,226 @@
+"""Checkpoint format: exact round trips, and refusal (without running code) of foreign,
+truncated and tampered files."""
+
+import os
+import pickle
+import random
+
+import numpy as np
+import pytest
+import torch
+
+from recon import checkpoint as ck
+from recon.nets import build_net
+
+
+def _all_dtypes():
+    g = torch.Generator().manual_seed(0)
+    return {
+        "f32": torch.randn(3, 4, generator=g),
+        "f64": torch.randn(5, generator=g, dtype=torch.float64),
+        "f16": torch.randn(2, 2, generator=g).half(),
+        "bf16": torch.randn(7, generator=g).bfloat16(),
+        "i64": torch.tensor([-(2**62), 0, 2**62 + 5]),
+        "i32": torch.arange(-3, 3, dtype=torch.int32),
+        "i16": torch.tensor([-7, 7], dtype=torch.int16),
+        "i8": torch.tensor([-128, 127], dtype=torch.int8),
+        "u8": torch.arange(256, dtype=torch.uint8),
+        "bool": torch.tensor([[True, False], [False, True]]),
+        "scalar": torch.tensor(3.25),
+        "empty": torch.zeros(0, 3),
+        "noncontig": torch.arange(12.0).reshape(3, 4).t(),
+        "special": torch.tensor([float("nan"), float("inf"), -float("inf"), -0.0]),
+    }
+
+
+def test_round_trip_all_dtypes(tmp_path):
+    ts = _all_dtypes()
+    meta = {"kind": "coord", "betas": (0.5, 0.999), "nested": {"a": [1, 2.5, None, True]}, "s": "é"}
+    p = ck.save_checkpoint(tmp_path / "a.ckpt", ts, meta)
+    got, m = ck.load_checkpoint(p)
+    assert m == meta and isinstance(m["betas"], tuple)
+    assert set(got) == set(ts)
+    for k, t in ts.items():
+        assert got[k].dtype == t.dtype and got[k].shape == t.shape, k
+        # bitwise equality (nan and -0.0 included)
+        assert torch.equal(got[k].reshape(-1).view(torch.uint8) if t.numel() else got[k],
+                           t.contiguous().reshape(-1).view(torch.uint8) if t.numel() else t), k
+    assert [f.name for f in tmp_path.iterdir()] == ["a.ckpt"]  # no temporary left
+
+
+def test_layout(tmp_path):
+    p = ck.save_checkpoint(tmp_path / "b.ckpt", {"x": torch.arange(4, dtype=torch.int32)}, {})
+    raw = p.read_bytes()
+    assert raw[:8] == ck.MAGIC
+    hlen = int.from_bytes(raw[8:16], "little")
+    import hashlib
+    import json
+    header = json.loads(raw[16:16 + hlen])
+    assert header["tensors"]["x"] == {"dtype": "int32", "shape": [4], "offset": 0, "nbytes": 16}
+    assert raw[16 + hlen:16 + hlen + 16] == np.arange(4, dtype="<i4").tobytes()
+    assert raw[-32:] == hashlib.sha256(raw[:-32]).digest()
+
+
+def test_model_round_trip_reproduces_outputs(tmp_path):
+    torch.manual_seed(0)
+    net = build_net("mtdcn", n_down=3, base=8, max_channels=32, dropout_inner=1)
+    net.train()
+    net(torch.randn(2, 8, 4, 16, 16))  # move BN running stats away from their init
+    net.eval()
+    p = ck.save_checkpoint(tmp_path / "m.ckpt", ck.state_dict_to_tensors(net.state_dict()), {"kind": "mtdcn"})
+    tensors, _ = ck.load_checkpoint(p)
+    torch.manual_seed(123)
+    net2 = build_net("mtdcn", n_down=3, base=8, max_channels=32, dropout_inner=1)
+    net2.load_state_dict(ck.tensors_to_state_dict(tensors))
+    net2.eval()
+    x = torch.randn(1, 8, 4, 16, 16)
+    with torch.no_grad():
+        assert torch.equal(net(x), net2(x))
+
+
+def test_optimizer_round_trip_continues_exactly(tmp_path):
+    def make():
+        torch.manual_seed(0)
+        net = build_net("coord", n_down=2, base=4, max_channels=8, dropout_inner=0)
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3, betas=(0.5, 0.999))
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda e: 1.0 / (e + 1))
+        return net, opt, sched
+
+    x = torch.randn(2, 3, 8, 8)
+
+    def step(net, opt):
+        loss = net(x).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    net, opt, sched = make()
+    for _ in range(3):
+        step(net, opt)
+        sched.step()
+    opt_t, opt_m = ck.optimizer_to_tensors(opt.state_dict())
+    p = ck.save_checkpoint(tmp_path / "o.ckpt", {**ck.state_dict_to_tensors(net.state_dict()), **opt_t},
+                           {"optimizer": opt_m, "scheduler": ck.scheduler_state(sched)})
+    tensors, meta = ck.load_checkpoint(p)
+    net2, opt2, sched2 = make()
+    net2.load_state_dict(ck.tensors_to_state_dict(tensors))
+    opt2.load_state_dict(ck.tensors_to_optimizer(tensors, meta["optimizer"]))
+    sched2.load_state_dict(meta["scheduler"])
+    assert opt2.param_groups[0]["betas"] == (0.5, 0.999)
+    assert opt2.param_groups[0]["lr"] == opt.param_groups[0]["lr"]
+    for _ in range(2):
+        step(net, opt)
+        sched.step()
+        step(net2, opt2)
+        sched2.step()
+    for a, b in zip(net.state_dict().values(), net2.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_rng_round_trip(tmp_path):
+    torch.manual_seed(5)
+    np.random.seed(5)
+    random.seed(5)
+    np.random.randn()  # leaves a cached gaussian in numpy's state
+    t, m = ck.rng_state()
+    p = ck.save_checkpoint(tmp_path / "r.ckpt", t, {"rng": m})
+    want = (torch.rand(4), np.random.randn(3), random.random(), random.gauss(0, 1))
+    torch.rand(10)
+    np.random.rand(10)
+    random.random()
+    tensors, meta = ck.load_checkpoint(p)
+    ck.set_rng_state(tensors, meta["rng"])
+    got = (torch.rand(4), np.random.randn(3), random.random(), random.gauss(0, 1))
+    assert torch.equal(want[0], got[0])
+    assert np.array_equal(want[1], got[1])
+    assert want[2:] == got[2:]
+
+
+class _Marker:
+    """Unpickling this object creates a file: proof that code ran."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def test_pickle_is_refused_and_runs_nothing(tmp_path):
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "evil.ckpt"
+    evil.write_bytes(pickle.dumps({"model": _Marker(str(marker))}))
+    with pytest.raises(ck.CheckpointError, match="evil.ckpt.*magic"):
+        ck.load_checkpoint(evil)
+    assert not marker.exists()
+    # the same payload behind our magic bytes is still never unpickled
+    evil2 = tmp_path / "evil2.ckpt"
+    payload = pickle.dumps(_Marker(str(marker)))
+    evil2.write_bytes(ck.MAGIC + len(payload).to_bytes(8, "little") + payload + b"\0" * 32)
+    with pytest.raises(ck.CheckpointError, match="bad header"):
+        ck.load_checkpoint(evil2)
+    assert not marker.exists()
+    # a real torch.save file
+    ts = tmp_path / "torch.pt"
+    torch.save({"w": torch.zeros(2)}, ts)
+    with pytest.raises(ck.CheckpointError, match="not a checkpoint of this format"):
+        ck.load_checkpoint(ts)
+
+
+def test_foreign_and_missing(tmp_path):
+    junk = tmp_path / "junk.ckpt"
+    junk.write_bytes(os.urandom(1000))
+    with pytest.raises(ck.CheckpointError, match="junk.ckpt"):
+        ck.load_checkpoint(junk)
+    empty = tmp_path / "empty.ckpt"
+    empty.write_bytes(b"")
+    with pytest.raises(ck.CheckpointError, match="truncated"):
+        ck.load_checkpoint(empty)
+    with pytest.raises(ck.CheckpointError, match="cannot read"):
+        ck.load_checkpoint(tmp_path / "nope.ckpt")
+
+
+def test_truncated(tmp_path):
+    p = ck.save_checkpoint(tmp_path / "t.ckpt", {"w": torch.randn(100)}, {"epoch": 3})
+    raw = p.read_bytes()
+    hlen = int.from_bytes(raw[8:16], "little")
+    for cut in (3, 8, 12, 16, 16 + hlen // 2, 16 + hlen + 5, len(raw) - 33, len(raw) - 1):
+        q = tmp_path / f"cut{cut}.ckpt"
+        q.write_bytes(raw[:cut])
+        with pytest.raises(ck.CheckpointError, match=rf"cut{cut}\.ckpt.*(truncated|bad header)"):
+            ck.load_checkpoint(q)
+    q = tmp_path / "long.ckpt"
+    q.write_bytes(raw + b"x")
+    with pytest.raises(ck.CheckpointError, match="trailing"):
+        ck.load_checkpoint(q)
+
+
+def test_tampered(tmp_path):
+    p = ck.save_checkpoint(tmp_path / "x.ckpt", {"w": torch.zeros(64)}, {"epoch": 3})
+    raw = bytearray(p.read_bytes())
+    hlen = int.from_bytes(raw[8:16], "little")
+    for name, pos in (("data", 16 + hlen + 10), ("digest", len(raw) - 1)):
+        bad = bytearray(raw)
+        bad[pos] ^= 0x01
+        q = tmp_path / f"{name}.ckpt"
+        q.write_bytes(bytes(bad))
+        with pytest.raises(ck.CheckpointError, match="checksum mismatch"):
+            ck.load_checkpoint(q)
+    # a header edit that keeps valid JSON of the same length: caught by the digest
+    text = bytes(raw[16:16 + hlen]).replace(b'"epoch":3', b'"epoch":9')
+    assert text != bytes(raw[16:16 + hlen])
+    bad = raw[:16] + text + raw[16 + hlen:]
+    q = tmp_path / "header.ckpt"
+    q.write_bytes(bytes(bad))
+    with pytest.raises(ck.CheckpointError, match="checksum mismatch"):
+        ck.load_checkpoint(q)
+
+
+def test_bad_inputs_to_save(tmp_path):
+    with pytest.raises(TypeError, match="not a tensor"):
+        ck.save_checkpoint(tmp_path / "a.ckpt", {"w": np.zeros(3)}, {})
+    with pytest.raises(TypeError, match="plain JSON"):
+        ck.save_checkpoint(tmp_path / "a.ckpt", {}, {"obj": object()})
+    with pytest.raises(TypeError, match="unsupported dtype"):
+        ck.save_checkpoint(tmp_path / "a.ckpt", {"c": torch.zeros(2, dtype=torch.complex64)}, {})
+    assert not list(tmp_path.iterdir())

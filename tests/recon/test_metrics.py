@@ -1,0 +1,156 @@
+"""Chamfer, F-score and ICP against hand-computed values and brute-force references."""
+
+import math
+
+import numpy as np
+import pytest
+
+from recon import metrics
+
+# gt: two points; pred: two points just off them and one stray point.
+GT = np.array([[0, 0, 0], [1, 0, 0]], np.float64)
+PRED = np.array([[0, 0, 0.003], [1, 0, 0.009], [0, 3, 0]], np.float64)
+# pred -> gt distances: 0.003, 0.009, 3 (the stray point's nearest gt is the origin)
+# gt -> pred distances: 0.003, 0.009
+# chamfer = 100 * ((0.003 + 0.009 + 3) / 3 + (0.003 + 0.009) / 2) = 100 * (1.004 + 0.006) = 101.0
+# squared = (9e-6 + 8.1e-5 + 9) / 3 + (9e-6 + 8.1e-5) / 2 = 3.00003 + 0.000045 = 3.000075
+# F@0.005: precision 1/3, recall 1/2 -> 2 (1/6) / (5/6) = 0.4
+# F@0.01: precision 2/3, recall 1 -> 2 (2/3) / (5/3) = 0.8
+# F@0.002: precision 0, recall 0 -> 0
+# F@0.009: strict "< t": 0.009 does not count -> same as F@0.005 = 0.4
+
+
+def brute_nn(a, b):
+    return np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)).min(axis=1)
+
+
+def test_hand_computed_chamfer_and_fscore():
+    assert metrics.chamfer(PRED, GT) == pytest.approx(101.0, abs=1e-9)
+    assert metrics.chamfer_squared(PRED, GT) == pytest.approx(3.000075, abs=1e-12)
+    f = metrics.fscore(PRED, GT, thresholds=(0.002, 0.005, 0.009, 0.01))
+    assert f == pytest.approx({0.002: 0.0, 0.005: 0.4, 0.009: 0.4, 0.01: 0.8})
+    np.testing.assert_allclose(metrics.nn_distances(PRED, GT), [0.003, 0.009, 3.0])
+    # chamfer is symmetric in its two terms
+    assert metrics.chamfer(GT, PRED) == pytest.approx(101.0, abs=1e-9)
+    # extra columns (rgb) are ignored
+    assert metrics.chamfer(np.hstack([PRED, np.ones((3, 3))]), GT) == pytest.approx(101.0, abs=1e-9)
+
+
+def test_identical_clouds():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(500, 3))
+    assert metrics.chamfer(a, a) == 0.0
+    assert all(v == 1.0 for v in metrics.fscore(a, a).values())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_kdtree_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-0.5, 0.5, size=(700, 3)).astype(np.float32)
+    b = rng.normal(scale=0.2, size=(400, 3))
+    dab, dba = brute_nn(a.astype(np.float64), b), brute_nn(b, a.astype(np.float64))
+    np.testing.assert_allclose(metrics.nn_distances(a, b), dab, rtol=1e-12, atol=1e-15)
+    assert metrics.chamfer(a, b) == pytest.approx(100 * (dab.mean() + dba.mean()), rel=1e-12)
+    assert metrics.chamfer_squared(a, b) == pytest.approx((dab**2).mean() + (dba**2).mean(), rel=1e-12)
+    for t, f in metrics.fscore(a, b, thresholds=(0.01, 0.05, 0.1)).items():
+        p, r = (dab < t).mean(), (dba < t).mean()
+        assert f == pytest.approx(0.0 if p + r == 0 else 2 * p * r / (p + r), rel=1e-12)
+
+
+def rotation(axis, degrees):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    a = math.radians(degrees)
+    Kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(a) * Kx + (1 - math.cos(a)) * Kx @ Kx
+
+
+def lumpy_cloud(n, seed):
+    """Points on a non-symmetric surface: an ellipsoid with two small spheres stuck to it."""
+    rng = np.random.default_rng(seed)
+
+    def shell(m, radii, centre):
+        d = rng.normal(size=(m, 3))
+        return d / np.linalg.norm(d, axis=1, keepdims=True) * radii + centre
+
+    return np.concatenate([
+        shell(n // 2, [0.3, 0.15, 0.08], [0, 0, 0]),
+        shell(n // 4, 0.06, [0.22, 0.12, 0.0]),
+        shell(n - n // 2 - n // 4, 0.05, [-0.1, -0.05, 0.1]),
+    ])
+
+
+@pytest.mark.parametrize("n,sample", [(5000, 6000), (5000, None)])
+def test_icp_recovers_known_motion(n, sample):
+    target = lumpy_cloud(n, 0)
+    R_true = rotation([1, 2, 0.5], 10)
+    t_true = np.array([0.05, -0.03, 0.02]) / np.linalg.norm([0.05, -0.03, 0.02]) * 0.05
+    source = target @ R_true.T + t_true  # source = motion applied to target
+    R, t, aligned = metrics.icp(source, target, sample=sample)
+    # ICP must undo the motion: R = R_true^T, t = -R_true^T t_true
+    np.testing.assert_allclose(R, R_true.T, atol=1e-3)
+    np.testing.assert_allclose(t, -R_true.T @ t_true, atol=1e-3)
+    np.testing.assert_allclose(aligned, target, atol=1e-3)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_icp_subsampled_on_dense_clouds():
+    """Independent 6000-point samples of two 40k clouds: the motion is still recovered closely."""
+    target = lumpy_cloud(40_000, 1)
+    R_true = rotation([0, 1, 0], 10)
+    t_true = np.array([0.0, 0.0, 0.05])
+    source = lumpy_cloud(40_000, 2) @ R_true.T + t_true  # another sample of the same shape
+    R, t, aligned = metrics.icp(source, target)
+    np.testing.assert_allclose(R, R_true.T, atol=1e-2)
+    np.testing.assert_allclose(t, -R_true.T @ t_true, atol=2e-3)
+    assert metrics.chamfer(aligned, target) < 0.5 * metrics.chamfer(source, target)
+
+
+def test_kabsch_never_reflects():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(50, 3))
+    b = a * [1, 1, -1]  # a mirror image: the best proper rotation, not the reflection
+    R, _ = metrics._kabsch(a, b)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+
+
+def test_evaluate_cloud():
+    target = lumpy_cloud(3000, 4)
+    pred = target @ rotation([0, 0, 1], 8).T + [0.03, 0, 0]
+    out = metrics.evaluate_cloud(pred, target)
+    for key in ("cd", "cd_icp", "cd_sq", "cd_sq_icp", "n_pred", "n_gt", "empty_pred"):
+        assert key in out
+    for t in metrics.FSCORE_THRESHOLDS:
+        assert f"f@{t:g}" in out and f"f_icp@{t:g}" in out
+    assert out["cd"] == pytest.approx(metrics.chamfer(pred, target))
+    assert out["cd_sq"] == pytest.approx(metrics.chamfer_squared(pred, target))
+    assert out["f@0.01"] == pytest.approx(metrics.fscore(pred, target)[0.01])
+    assert out["cd_icp"] < 1e-6 and out["f_icp@0.005"] == 1.0
+    assert out["n_pred"] == 3000 and out["n_gt"] == 3000 and out["empty_pred"] is False
+    no = metrics.evaluate_cloud(pred, target, icp=False)
+    assert no["cd"] == out["cd"] and math.isnan(no["cd_icp"])
+
+
+def test_empty_prediction_never_raises():
+    gt = lumpy_cloud(100, 5)
+    empty = np.zeros((0, 3), np.float32)
+    out = metrics.evaluate_cloud(empty, gt)
+    assert out["empty_pred"] is True and out["n_pred"] == 0
+    assert math.isnan(out["cd"]) and math.isnan(out["cd_icp"]) and math.isnan(out["cd_sq"])
+    assert out["f@0.01"] == 0.0 and out["f_icp@0.01"] == 0.0
+    assert math.isnan(metrics.chamfer(empty, gt))
+    assert metrics.fscore(empty, gt) == {t: 0.0 for t in metrics.FSCORE_THRESHOLDS}
+    R, t, aligned = metrics.icp(empty, gt)
+    assert aligned.shape == (0, 3) and np.array_equal(R, np.eye(3))
+
+
+def test_bad_inputs_raise():
+    gt = lumpy_cloud(100, 6)
+    with pytest.raises(ValueError, match="gt is empty"):
+        metrics.evaluate_cloud(gt, np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="pred must be"):
+        metrics.chamfer(np.zeros((5, 2)), gt)
+    bad = gt.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="gt contains non-finite"):
+        metrics.chamfer(gt, bad)

@@ -1,0 +1,251 @@
+"""Training: presets, schedule, sampler, losses, run folder, exact resume, CLI.
+
+The datasets here are small in-memory stand-ins with the items of
+``recon.data.make_dataset`` (the real reader is tested with its own module).
+"""
+
+import csv
+import json
+import sys
+import types
+
+import pytest
+import torch
+from torch.utils.data import Dataset
+
+from recon import checkpoint as ck
+from recon import train as tr
+
+
+class CoordItems(Dataset):
+    """Items like make_dataset("coord"): rgb (3,H,W), coord (3,H,W) 0 off-mask, mask (H,W) bool."""
+
+    def __init__(self, n, res=16, seed=0):
+        g = torch.Generator().manual_seed(seed)
+        yy, xx = torch.meshgrid(torch.linspace(-1, 1, res), torch.linspace(-1, 1, res), indexing="ij")
+        self.items = []
+        for _ in range(n):
+            c = torch.rand(2, generator=g) * 0.6 - 0.3
+            r = 0.4 + 0.4 * torch.rand(1, generator=g)
+            mask = (xx - c[0]) ** 2 + (yy - c[1]) ** 2 < r**2
+            coord = torch.stack([xx * 0.5, yy * 0.5, (r**2 - (xx - c[0]) ** 2 - (yy - c[1]) ** 2).clamp_min(0)])
+            coord = coord * mask
+            rgb = torch.where(mask, torch.stack([xx, yy, -xx]), torch.full((3, res, res), -1.0))
+            self.items.append({"rgb": rgb.float(), "coord": coord.float(), "mask": mask})
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
+
+
+class ViewItems(Dataset):
+    """Items like make_dataset("mdcn"|"mtdcn"): input / target (8, C, H, W)."""
+
+    def __init__(self, n, channels, res=16, seed=0):
+        g = torch.Generator().manual_seed(seed)
+        self.items = []
+        for _ in range(n):
+            coarse = torch.rand(8 * channels, 1, 4, 4, generator=g) * 1.6 - 0.8
+            target = torch.nn.functional.interpolate(coarse, size=(res, res), mode="bilinear",
+                                                     align_corners=True).reshape(8, channels, res, res)
+            keep = torch.rand(8, 1, res, res, generator=g) > 0.5
+            self.items.append({"input": torch.where(keep, target, torch.full_like(target, -1.0)),
+                               "target": target})
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
+
+
+TINY = {"n_down": 3, "base": 4, "max_channels": 16, "dropout_inner": 1}
+
+
+def _cfg(**kw):
+    base = dict(net_size=TINY, epochs=2, decay_epochs=1, batch_size=4, lr=2e-3, seed=3, quiet=True,
+                device="cpu")
+    base.update(kw)
+    return tr.TrainConfig(**base)
+
+
+def _weights(run):
+    t, _ = ck.load_checkpoint(run / "model.ckpt")
+    return t
+
+
+@pytest.fixture(scope="module")
+def coord_data():
+    return {"train": CoordItems(10, seed=1), "test": CoordItems(3, seed=2)}
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_presets():
+    p = tr.resolve_config("coord", tr.TrainConfig(preset="paper"), (256, 256))
+    assert (p.lr, p.batch_size, p.epochs, p.decay_epochs, p.betas) == (0.0009, 64, 200, 100, (0.5, 0.999))
+    assert p.net_size == {"n_down": 8, "base": 64, "max_channels": 512, "dropout_inner": 3}
+    assert (tr.resolve_config("mdcn", tr.TrainConfig(preset="paper")).lr,
+            tr.resolve_config("mdcn", tr.TrainConfig(preset="paper")).batch_size) == (0.0012, 128)
+    m = tr.resolve_config("mtdcn", tr.TrainConfig(preset="paper"))
+    assert (m.lr, m.batch_size) == (0.0008, 48)
+    s = tr.resolve_config("coord", tr.TrainConfig(), (64, 64))
+    assert s.net_size["n_down"] == 6
+    assert tr.resolve_config("coord", tr.TrainConfig(), (32, 32)).net_size["n_down"] == 5
+    with pytest.raises(ValueError, match="not a positive multiple"):
+        tr.resolve_config("coord", tr.TrainConfig(preset="paper"), (64, 64))
+    with pytest.raises(ValueError, match="coord_loss"):
+        tr.resolve_config("coord", tr.TrainConfig(coord_loss="l2"))
+
+
+def test_lr_schedule():
+    f = [tr.lr_factor(e, 200, 100) for e in range(200)]
+    assert f[:100] == [1.0] * 100
+    assert f[100] == pytest.approx(100 / 101) and f[199] == pytest.approx(1 / 101)
+    assert all(a > b for a, b in zip(f[100:], f[101:]))
+    assert [tr.lr_factor(e, 4, 0) for e in range(4)] == [1.0] * 4
+
+
+def test_sampler():
+    s = tr.EpochSampler(10, seed=7)
+    s.set_epoch(0)
+    a = list(s)
+    s.set_epoch(0)
+    assert list(s) == a and sorted(a) == list(range(10))
+    s.set_epoch(1)
+    assert list(s) != a
+    s.set_epoch(0, start=4)
+    assert list(s) == a[4:] and len(s) == 6
+    shards = [tr.EpochSampler(10, 7, rank=r, world=2) for r in range(2)]
+    got = []
+    for sh in shards:
+        sh.set_epoch(0)
+        got += list(sh)
+    assert sorted(got) == list(range(10))
+    odd = [tr.EpochSampler(9, 7, rank=r, world=2) for r in range(2)]
+    assert [len(o) for o in odd] == [5, 5]
+
+
+def test_losses_known_answer():
+    pred = torch.zeros(1, 3, 2, 2)
+    tgt = torch.zeros(1, 3, 2, 2)
+    tgt[0, :, 0, 0] = 0.3           # object pixel, error 0.3 in each channel
+    pred[0, :, 1, 1] = 0.2          # background pixel predicted 0.2
+    mask = torch.zeros(1, 2, 2, dtype=torch.bool)
+    mask[0, 0, 0] = True
+    b = {"coord": tgt, "mask": mask}
+    assert float(tr.loss_fn("coord", pred, b, "plain")) == pytest.approx((0.9 + 0.6) / 12)
+    assert float(tr.loss_fn("coord", pred, b, "masked", 0.1)) == pytest.approx(0.3 + 0.1 * 0.6 / 9)
+    v = {"target": torch.ones(1, 8, 1, 2, 2)}
+    assert float(tr.loss_fn("mdcn", torch.zeros(1, 8, 1, 2, 2), v)) == pytest.approx(1.0)
+
+
+def test_run_folder_and_load_run(tmp_path, coord_data):
+    run = tmp_path / "run"
+    res = tr.train("coord", coord_data, run, _cfg(log_every=2))
+    assert res["finished"] and res["epochs_done"] == 2 and res["step"] == 6
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["kind"] == "coord" and cfg["config"]["batch_size"] == 4 and cfg["net"] == TINY
+    rows = list(csv.DictReader(open(run / "loss.csv")))
+    assert [r["scope"] for r in rows] == ["step", "epoch", "step", "step", "epoch"]
+    ep = [r for r in rows if r["scope"] == "epoch"]
+    assert float(ep[0]["lr"]) == pytest.approx(2e-3) and float(ep[1]["lr"]) == pytest.approx(1e-3)
+    assert all(float(r["test_masked_l1"]) > 0 for r in ep)
+    assert (run / "checkpoints" / "last.ckpt").is_file()
+    model, meta = tr.load_run(run)
+    assert not model.training and meta["kind"] == "coord" and meta["step"] == 6
+    # the loaded model reproduces the evaluation logged at the end
+    loader = torch.utils.data.DataLoader(coord_data["test"], batch_size=4)
+    ev = tr.evaluate("coord", model, loader, tr.resolve_config("coord", _cfg()), torch.device("cpu"))
+    assert ev["test_loss"] == pytest.approx(float(ep[-1]["test_loss"]), rel=1e-6)
+
+
+def test_resume_is_bit_exact(tmp_path, coord_data):
+    full = tmp_path / "full"
+    tr.train("coord", coord_data, full, _cfg())
+    # 'killed' after epoch 1, then the same command again
+    part = tmp_path / "part"
+    r1 = tr.train("coord", coord_data, part, _cfg(max_epochs=1))
+    assert not r1["finished"] and r1["epochs_done"] == 1 and not (part / "model.ckpt").exists()
+    r2 = tr.train("coord", coord_data, part, _cfg())
+    assert r2["finished"] and r2["step"] == 6
+    # stopped in the middle of epoch 2 (step 5 of 6) by max_steps, then continued
+    mid = tmp_path / "mid"
+    r3 = tr.train("coord", coord_data, mid, _cfg(max_steps=5))
+    assert r3["finished"] and r3["step"] == 5
+    _, m = ck.load_checkpoint(mid / "checkpoints" / "last.ckpt")
+    assert (m["epoch"], m["batch"]) == (1, 2)
+    tr.train("coord", coord_data, mid, _cfg())
+    want = _weights(full)
+    for run in (part, mid):
+        got = _weights(run)
+        assert set(got) == set(want)
+        for k in want:
+            assert torch.equal(got[k], want[k]), (run.name, k)
+    rows = lambda r: [(x["epoch"], x["step"], x["train_loss"]) for x in csv.DictReader(open(r / "loss.csv"))]
+    assert rows(part) == rows(full) == rows(mid)
+    # a different seed gives different weights (the comparison above is not vacuous)
+    other = tmp_path / "other"
+    tr.train("coord", coord_data, other, _cfg(seed=4))
+    assert not all(torch.equal(_weights(other)[k], want[k]) for k in want)
+
+
+def test_resume_refuses_other_settings(tmp_path, coord_data):
+    run = tmp_path / "r"
+    tr.train("coord", coord_data, run, _cfg(max_epochs=1))
+    with pytest.raises(ValueError, match="lr"):
+        tr.train("coord", coord_data, run, _cfg(lr=1e-3))
+    res = tr.train("coord", coord_data, run, _cfg(lr=1e-3, resume=False, epochs=1, decay_epochs=0))
+    assert res["finished"] and res["step"] == 3
+
+
+@pytest.mark.parametrize("kind,c", [("mdcn", 1), ("mtdcn", 4)])
+def test_multiview_training_learns(tmp_path, kind, c):
+    data = {"train": ViewItems(4, c, seed=1)}
+    res = tr.train(kind, data, tmp_path / kind, _cfg(epochs=20, decay_epochs=5, batch_size=2, lr=5e-3,
+                                                     net_size=dict(TINY, dropout_inner=0)))
+    rows = [r for r in csv.DictReader(open(tmp_path / kind / "loss.csv")) if r["scope"] == "epoch"]
+    assert float(rows[-1]["train_loss"]) < 0.6 * float(rows[0]["train_loss"])
+    model, meta = tr.load_run(tmp_path / kind)
+    assert meta["net"]["views"] == 8
+    assert model(torch.zeros(1, 8, c, 16, 16)).shape == (1, 8, c, 16, 16)
+    assert res["finished"]
+
+
+def test_cli(tmp_path, monkeypatch, coord_data):
+    calls = []
+
+    def make_dataset(kind, folder, split, views, seed):
+        calls.append((kind, split, views, seed))
+        if split == "test":
+            raise ValueError("no test split")
+        return coord_data["train"]
+
+    monkeypatch.setitem(sys.modules, "recon.data", types.SimpleNamespace(make_dataset=make_dataset))
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "manifest.yaml").write_text("schema_version: 1\n")
+    run = tmp_path / "cli"
+    rc = tr.main(["coord", "--data", str(tmp_path / "data"), "--out", str(run), "--epochs", "1",
+                  "--decay-epochs", "0", "--batch-size", "5", "--n-down", "2", "--base", "4",
+                  "--views", "one", "--seed", "9", "--device", "cpu", "--quiet"])
+    assert rc == 0
+    assert calls == [("coord", "train", "one", 9), ("coord", "test", "one", 9)]
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["data_manifest_sha256"] and cfg["net"]["n_down"] == 2 and cfg["config"]["views"] == "one"
+    model, meta = tr.load_run(run)
+    assert meta["step"] == 2
+    assert tr.main(["coord", "--data", str(tmp_path / "missing"), "--out", str(run), "--quiet"]) == 2
+
+
+def test_load_run_refuses_foreign(tmp_path):
+    (tmp_path / "model.ckpt").write_bytes(b"\x80\x04junk")
+    with pytest.raises(ck.CheckpointError, match="magic"):
+        tr.load_run(tmp_path)
