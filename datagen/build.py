@@ -311,7 +311,6 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
     vinfo = variant_info()
     log.info("Mitsuba variant: %s", variant)
     env = {k: os.environ[k] for k in ("DRJIT_LIBLLVM_PATH",) if k in os.environ}
-    env["DATAGEN_MITSUBA_VARIANT"] = variant
 
     done: dict[int, dict] = {}
     for i, h in enumerate(hashes):

@@ -353,8 +353,11 @@ class _Dist:
 
     def close(self) -> None:
         if self.initialised_here:
+            import gc
+
             import torch.distributed as dist
 
+            gc.collect()  # free the DDP wrapper (reference cycles) before its process group goes
             dist.destroy_process_group()
 
 

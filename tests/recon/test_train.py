@@ -249,3 +249,10 @@ def test_load_run_refuses_foreign(tmp_path):
     (tmp_path / "model.ckpt").write_bytes(b"\x80\x04junk")
     with pytest.raises(ck.CheckpointError, match="magic"):
         tr.load_run(tmp_path)
+
+
+def test_progress_bar_path(tmp_path, monkeypatch, coord_data, capsys):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    res = tr.train("coord", coord_data, tmp_path / "bar", _cfg(quiet=False, epochs=1, decay_epochs=0))
+    assert res["finished"]
+    assert "coord epoch 1/1" in capsys.readouterr().err

@@ -1,0 +1,255 @@
+"""``python -m recon predict IMAGE --runs RUN... --out CLOUD.ply``: one RGB image to a coloured point cloud.
+
+The image (PNG or JPEG, RGB or RGBA) must have the nets' resolution (read from
+the runs), or is resized with ``--resize``. The object mask comes from, in
+this order: ``--mask`` (a PNG, non-zero grey level = object); the alpha
+channel of the image (alpha > 127 = object) when it has a non-opaque one; or
+the plain-background rule (:func:`background_mask`): pixels close to the
+background colour (``--background auto``: the median colour of the image
+border, or ``white`` / ``black``) and connected to the border are background.
+
+The nets were trained on renders with a black background, so pixels outside
+the mask are set to black before the 2D-3D net sees the image.
+
+Writes ``CLOUD.ply`` (binary little-endian PLY, float x y z + uchar red green
+blue, object frame; :func:`datagen.export.write_ply`) and ``CLOUD.png``: the
+cloud from two viewpoints (:func:`recon.infer.render_cloud`) and the
+intermediate maps (input, mask, predicted coordinates, partial views,
+completed depth and texture views) in one figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from datagen.export import write_ply
+from datagen.preview import colorize_coord, colorize_depth, grid, white_background
+
+from .infer import InputError, Reconstructor, render_cloud, render_views
+
+log = logging.getLogger(__name__)
+
+#: Preference of ``--method auto``: the first cloud the runs allow.
+AUTO_ORDER = ("S_d+t", "S_dt", "S_d", "P_d")
+#: Depth range of the figure's colour map (objects within radius 0.5 at distance 2).
+DEPTH_RANGE = (1.5, 2.5)
+
+
+def load_image(path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Read an image file: ``(rgb (H, W, 3) uint8, alpha (H, W) uint8 or None)``.
+
+    ``alpha`` is None when the image has no alpha channel. Raises
+    :class:`recon.infer.InputError` naming the file when it is missing or not an image.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"image {path} does not exist")
+    try:
+        with Image.open(path) as im:
+            im.load()
+            has_alpha = im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info)
+            if has_alpha:
+                a = np.asarray(im.convert("RGBA"))
+                return np.ascontiguousarray(a[..., :3]), np.ascontiguousarray(a[..., 3])
+            return np.asarray(im.convert("RGB")).copy(), None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
+        raise InputError(f"{path} is not an image file that can be read (PNG or JPEG expected): {e}") from e
+
+
+def load_mask(path, shape: tuple[int, int]) -> np.ndarray:
+    """A mask image as an (H, W) bool array (non-zero grey level = object); must be ``shape``."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"mask {path} does not exist")
+    try:
+        with Image.open(path) as im:
+            m = np.asarray(im.convert("L")) > 0
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
+        raise InputError(f"mask {path} is not an image file that can be read: {e}") from e
+    if m.shape != tuple(shape):
+        raise InputError(f"mask {path} is {m.shape[1]}x{m.shape[0]} pixels, the image is {shape[1]}x{shape[0]}")
+    return m
+
+
+def background_mask(rgb, background: str = "auto", tolerance: int = 16) -> np.ndarray:
+    """Object mask of an image on a plain background.
+
+    A pixel is background when every channel is within ``tolerance`` of the
+    background colour and it is connected (4-neighbours) to the image border
+    through such pixels; everything else is the object.
+
+    Args:
+        rgb: (H, W, 3) uint8.
+        background: ``auto`` (the per-channel median of the border pixels), ``white`` or ``black``.
+        tolerance: largest per-channel difference (0..255) from the background colour.
+
+    Returns:
+        (H, W) bool, True on the object.
+    """
+    from scipy import ndimage
+
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"rgb must be (H, W, 3), got {rgb.shape}")
+    if background == "white":
+        colour = np.array([255, 255, 255])
+    elif background == "black":
+        colour = np.array([0, 0, 0])
+    elif background == "auto":
+        border = np.concatenate([rgb[0], rgb[-1], rgb[:, 0], rgb[:, -1]]).astype(np.int32)
+        colour = np.median(border, axis=0)
+    else:
+        raise ValueError(f"background must be auto, white or black, got {background!r}")
+    close = np.all(np.abs(rgb.astype(np.int32) - colour) <= tolerance, axis=-1)
+    labels, _ = ndimage.label(close)
+    edge = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    edge = edge[edge > 0]
+    return ~(np.isin(labels, edge) & close)
+
+
+def _resize(rgb, mask, size):
+    """Resize rgb (bicubic) and mask (bilinear, then > 0.5) to ``size`` = (H, W)."""
+    from PIL import Image
+
+    H, W = size
+    if abs(rgb.shape[1] / rgb.shape[0] - W / H) > 0.01:
+        log.warning("resizing %dx%d to %dx%d changes the aspect ratio", rgb.shape[1], rgb.shape[0], W, H)
+    r = np.asarray(Image.fromarray(rgb).resize((W, H), Image.BICUBIC))
+    m = np.asarray(Image.fromarray(mask.astype(np.float32)).resize((W, H), Image.BILINEAR)) > 0.5
+    return r, m
+
+
+def prepare(image, reconstructor: Reconstructor, mask=None, background: str = "auto", resize: bool = False,
+            tolerance: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """The net input of an image file: ``(rgb (H, W, 3) uint8 with black background, mask (H, W) bool)``.
+
+    See the module docstring for the mask rules. Raises :class:`InputError` for a
+    wrong size (without ``resize``) or an empty mask.
+    """
+    rgb, alpha = load_image(image)
+    h, w = rgb.shape[:2]
+    if mask is not None:
+        m = load_mask(mask, (h, w))
+        how = f"mask file {mask}"
+    elif alpha is not None and (alpha < 255).any():
+        m = alpha > 127
+        how = "the alpha channel"
+    else:
+        m = background_mask(rgb, background, tolerance)
+        how = f"the {background} background rule (tolerance {tolerance})"
+    res = reconstructor.resolution
+    if res is not None and (h, w) != tuple(res):
+        if not resize:
+            raise InputError(f"{image} is {w}x{h} pixels, the nets expect {res[1]}x{res[0]} "
+                             "(pass --resize to resize it)")
+        rgb, m = _resize(rgb, m, res)
+    if not m.any():
+        raise InputError(f"{image}: the object mask is empty (from {how}); "
+                         "give --mask, an alpha channel or an image on a plain background")
+    rgb = np.where(m[..., None], rgb, 0).astype(np.uint8)
+    log.info("mask from %s: %d object pixels", how, int(m.sum()))
+    return rgb, m
+
+
+def figure(result: dict, rgb: np.ndarray, cloud: np.ndarray, method: str, tile: int = 128):
+    """The PNG figure (a PIL image) of one reconstruction: the cloud from two viewpoints,
+    the input, its mask and predicted coordinates, and the partial and completed views."""
+    lo, hi = DEPTH_RANGE
+    mask = result["mask"]
+
+    def depth_row(d):
+        return [colorize_depth(v, lo, hi) for v in d]
+
+    def tex_row(t, d):
+        return [white_background(t[i], d[i] > 0) for i in range(len(t))]
+
+    views = render_views()
+    silhouette = np.repeat(np.where(mask, 0, 255).astype(np.uint8)[..., None], 3, axis=-1)  # black object
+    rows = [
+        (f"cloud {method}", [render_cloud(cloud, E, res=tile, splat=1) for E in views]),
+        ("input / mask / coords", [white_background(rgb, mask), silhouette, colorize_coord(result["coord"], mask)]),
+        ("partial depth", depth_row(result["part_depth"])),
+        ("partial texture", tex_row(result["part_texture"], result["part_depth"])),
+    ]
+    if "mdcn_depth" in result:
+        rows.append(("MDCN depth", depth_row(result["mdcn_depth"])))
+    if "mtdcn_depth" in result:
+        rows.append(("MTDCN depth", depth_row(result["mtdcn_depth"])))
+        rows.append(("MTDCN texture", tex_row(result["mtdcn_texture"], result["mtdcn_depth"])))
+    return grid(rows, tile=tile)
+
+
+def predict(image, runs, out, mask=None, background: str = "auto", resize: bool = False, method: str = "auto",
+            device="cpu", tolerance: int = 16, reconstructor: Reconstructor | None = None) -> dict:
+    """Reconstruct one image file and write ``out`` (PLY) and ``out`` with suffix ``.png``.
+
+    Args:
+        image: PNG/JPEG path. runs: run folders (coord required; mdcn, mtdcn optional).
+        out: PLY path (its folder is created). mask, background, resize, tolerance:
+            see :func:`prepare`. method: ``auto`` (first of :data:`AUTO_ORDER` the runs
+            allow) or one of ``S_d+t``, ``S_dt``, ``S_d``, ``P_d``.
+        device: torch device. reconstructor: reuse a loaded one instead of ``runs``.
+
+    Returns:
+        dict with ``ply`` and ``png`` (paths), ``method``, ``n_points``, ``cloud``
+        ((N, 6) float32) and ``result`` (the :meth:`Reconstructor.reconstruct` dict).
+    """
+    rec = reconstructor if reconstructor is not None else Reconstructor.from_runs(list(runs), device=device)
+    if "coord" not in rec.nets:
+        raise InputError("predict: the runs must include a coord (2D-3D) run")
+    if method == "auto":
+        method = next(m for m in AUTO_ORDER if m in rec.methods)
+    elif method not in rec.methods:
+        raise InputError(f"method {method!r} needs runs that were not given (available: {', '.join(rec.methods)})")
+    rgb, m = prepare(image, rec, mask, background, resize, tolerance)
+    result = rec.reconstruct(rgb, m)
+    cloud = result[method]
+    if cloud.shape[0] == 0:
+        log.warning("the %s cloud is empty", method)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    png = out.with_suffix(".png")
+    write_ply(out, cloud)
+    figure(result, rgb, cloud, method).save(png)
+    return {"ply": out, "png": png, "method": method, "n_points": int(cloud.shape[0]), "cloud": cloud,
+            "result": result}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m recon predict", description=__doc__.split("\n\n")[0])
+    p.add_argument("image", help="input image (PNG or JPEG, RGB or RGBA)")
+    p.add_argument("--runs", nargs="+", required=True, help="run folders: coord, and optionally mdcn and mtdcn")
+    p.add_argument("--out", required=True, help="output point cloud (.ply); a .png figure is written beside it")
+    p.add_argument("--mask", help="object mask image (non-zero = object)")
+    p.add_argument("--background", choices=("auto", "white", "black"), default="auto",
+                   help="plain-background colour for the mask when there is no --mask or alpha (default auto)")
+    p.add_argument("--tolerance", type=int, default=16, help="background colour tolerance 0..255 (default 16)")
+    p.add_argument("--resize", action="store_true", help="resize the image to the nets' resolution")
+    p.add_argument("--method", choices=("auto",) + AUTO_ORDER, default="auto", help="which cloud to write")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
+    return p
+
+
+def main(argv=None) -> int:
+    """Entry point of ``python -m recon predict``; 2 on bad input (message on stderr)."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from .checkpoint import CheckpointError
+
+    try:
+        res = predict(args.image, args.runs, args.out, mask=args.mask, background=args.background,
+                      resize=args.resize, method=args.method, device=args.device, tolerance=args.tolerance)
+    except (InputError, CheckpointError, FileNotFoundError) as e:
+        print(f"predict: error: {e}", file=sys.stderr)
+        return 2
+    print(f"predict: {res['n_points']} points ({res['method']}) -> {res['ply']}, figure {res['png']}")
+    return 0
