@@ -71,14 +71,14 @@ datasets:
 
   demo:
     description: >-
-      Small procedural set that builds in about 5 minutes on 2 CPU cores and makes
-      CPU training feasible: 8 seen categories x 12 models (80/20 split by hash
-      rank), 3 unseen categories x 6 test models; 64 x 64 images, 4 input views,
-      16 spp, 10,000 stored points.
-    source: {type: procedural, seed: 0, per_category: 12, per_category_unseen: 6}
+      The demo's procedural set: the paper's 13 seen categories x 32 models (80/20
+      split by hash rank) and its 6 unseen categories x 6 test models; 64 x 64
+      images so that the nets train on 2 CPU cores, 4 input views, 16 spp,
+      10,000 stored points. Builds in a few minutes on 2 cores.
+    source: {type: procedural, seed: 0, per_category: 32, per_category_unseen: 6}
     categories:
-      seen: [airplane, bench, car, chair, lamp, sofa, table, vessel]
-      unseen: [bed, bookshelf, laptop]
+      seen: [airplane, bench, cabinet, car, chair, display, lamp, loudspeaker, rifle, sofa, table, telephone, vessel]
+      unseen: [bed, bookshelf, guitar, laptop, motorcycle, train]
     render: {views: 4, resolution: 64, spp: 16, points: 10000, shard_size: 32}
 
   procedural:

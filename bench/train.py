@@ -41,7 +41,8 @@ def _batch(kind: str, b: int, res: int, device) -> tuple[torch.Tensor, torch.Ten
 
 
 def step_rate(kind: str, size: str, batch: int, steps: int, device: str, amp: bool = False) -> dict:
-    """Seconds per training step and images per second (after one warm-up step)."""
+    """Median seconds per training step over ``steps`` timed steps (after one
+    warm-up step), and images / items (images or 8-view sets) per second."""
     torch.manual_seed(0)
     spec = NET_SIZES[size]
     net = build_net(kind, **spec).to(device).train()
@@ -56,15 +57,19 @@ def step_rate(kind: str, size: str, batch: int, steps: int, device: str, amp: bo
         loss.backward()
         opt.step()
 
+    def sync():
+        if device == "cuda":
+            torch.cuda.synchronize()
+
     one()
-    if device == "cuda":
-        torch.cuda.synchronize()
-    t = time.perf_counter()
+    sync()
+    times = []
     for _ in range(steps):
+        t = time.perf_counter()
         one()
-    if device == "cuda":
-        torch.cuda.synchronize()
-    dt = (time.perf_counter() - t) / steps
+        sync()
+        times.append(time.perf_counter() - t)
+    dt = float(np.median(times))  # the median step: robust to other load on a shared machine
     images = batch * (1 if kind == "coord" else 8)
     return {"kind": kind, "size": size, "params": count_parameters(net), "batch": batch,
             "s_per_step": dt, "images_per_s": images / dt, "items_per_s": batch / dt}
@@ -180,14 +185,18 @@ def main(argv=None) -> int:
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="auto: CPU, then CUDA when available")
     p.add_argument("--steps-paper", type=int, default=2, help="timed steps at the paper size")
-    p.add_argument("--steps-small", type=int, default=4, help="timed steps at the cpu-small size")
+    p.add_argument("--steps-small", type=int, default=6, help="timed steps at the cpu-small size")
     p.add_argument("--amp", action="store_true", help="bfloat16 autocast on CUDA")
     p.add_argument("--compare-coord-loss", action="store_true", help="masked vs plain coord loss instead")
     p.add_argument("--n-train", type=int, default=256)
     p.add_argument("--n-test", type=int, default=64)
     p.add_argument("--epochs", type=int, default=6)
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads (0: torch's default). On a loaded machine 1 can be much faster")
     args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
     if args.compare_coord_loss:
         compare_coord_loss(args.n_train, args.n_test, 64, args.epochs, args.seeds)
         return 0

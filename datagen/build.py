@@ -53,6 +53,11 @@ class ShardTask:
     env: dict
 
 
+def printable(text: str) -> str:
+    """``text`` as valid UTF-8: undecodable bytes of file names (surrogate escapes) become ``\\xNN``."""
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
 def mesh_for_ref(ref):
     """The normalised Mesh of a ModelRef (procedural, or a file through datagen.mesh)."""
     from . import mesh as meshlib
@@ -86,7 +91,7 @@ def parse_model_spec(spec: str):
 def _plan_hash(render: dict, build_seed: int, keys: list[str]) -> str:
     blob = json.dumps({"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION},
                       sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return hashlib.sha256(blob.encode("utf-8", "surrogateescape")).hexdigest()[:16]
 
 
 def empty_shapes(cfg: RenderConfig) -> dict:
@@ -120,11 +125,12 @@ def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
             mesh = mesh_for_ref(ref)
             row, st = render_model_safe(mesh, cfg, model_seed(build_seed, ref.key))
         except MeshError as e:
-            failures.append((ref.key, str(e.problem)))
+            failures.append((printable(ref.key), printable(str(e.problem))))
         except MemoryError:
-            failures.append((ref.key, "out of memory while rendering"))
+            failures.append((printable(ref.key), "out of memory while rendering"))
         except Exception as e:  # a model never crashes the build
-            failures.append((ref.key, f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"))
+            msg = str(e).splitlines()[0] if str(e) else ""
+            failures.append((printable(ref.key), printable(f"{type(e).__name__}: {msg}")))
         else:
             row["gt_off_fraction"] = np.float32(st.get("view_depth_vs_raycast", {}).get("off_fraction", np.nan))
             row["coord_off_fraction"] = np.float32(st.get("coord_depth_vs_raycast", {}).get("off_fraction", np.nan))
@@ -154,11 +160,12 @@ def run_shard(task: ShardTask) -> dict:
     cfg = RenderConfig.from_dict(task.render)
     t0 = time.perf_counter()
     rows, kept, failures, stats = render_rows(task.refs, cfg, task.build_seed)
-    cols = shards.stack_rows(rows, [r.key for r in kept], [r.category for r in kept], [r.split for r in kept],
+    cols = shards.stack_rows(rows, [printable(r.key) for r in kept], [printable(r.category) for r in kept],
+                             [r.split for r in kept],
                              empty_shapes(cfg))
     attrs = shard_attrs(cfg, task.variant)
     attrs["plan_hash"] = task.plan_hash
-    attrs["planned_keys"] = json.dumps([r.key for r in task.refs])
+    attrs["planned_keys"] = json.dumps([printable(r.key) for r in task.refs])
     attrs["failures"] = json.dumps(failures)
     info = shards.write_shard(Path(task.out) / shards.shard_name(task.index), cols, attrs)
     info.update(index=task.index, failures=failures, seconds=time.perf_counter() - t0,
@@ -235,7 +242,7 @@ def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dic
     failed = {f["key"] for f in failures}
     counts: dict = {}
     for r in refs:
-        if r.key in failed:
+        if printable(r.key) in failed:
             continue
         c = counts.setdefault(r.category, {})
         c[r.split] = c.get(r.split, 0) + 1

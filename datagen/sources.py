@@ -295,7 +295,7 @@ class ModelRef:
 
 def split_value(key: str) -> float:
     """The split number ``u`` in [0, 1) of a key: ``int(sha256(key)[:8 hex], 16) / 2**32``."""
-    digest = hashlib.sha256(key.encode("utf-8")).hexdigest()
+    digest = hashlib.sha256(key.encode("utf-8", "surrogateescape")).hexdigest()
     return int(digest[:8], 16) / 2**32
 
 

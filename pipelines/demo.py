@@ -52,7 +52,7 @@ class DemoSize:
 
 
 SIZES = {
-    "demo": DemoSize(dataset="demo", coord_epochs=100, completion_epochs=60),
+    "demo": DemoSize(dataset="demo", coord_epochs=30, completion_epochs=30),
     "tiny": DemoSize(dataset="smoke", coord_epochs=2, completion_epochs=2, max_steps=3, predict_examples=2,
                      eval_limit=4, coord_batch=4, completion_batch=2,
                      net_size={"n_down": 5, "base": 8, "max_channels": 32, "dropout_inner": 1}),
@@ -60,11 +60,11 @@ SIZES = {
 
 
 def _train(kind: str, data: Path, out: Path, size: DemoSize, epochs: int, batch: int, views: str = "all",
-           seed: int = 0):
+           seed: int = 0, threads: int = 0):
     from recon.train import TrainConfig, train
 
     cfg = TrainConfig(preset="cpu-small", net_size=size.net_size, epochs=epochs, decay_epochs=max(epochs // 2, 0),
-                      batch_size=batch, views=views, seed=seed, device="auto", max_steps=size.max_steps)
+                      batch_size=batch, views=views, seed=seed, device="auto", max_steps=size.max_steps, threads=threads)
     return train(kind, str(data), str(out), cfg)
 
 
@@ -112,7 +112,7 @@ def predict_examples(data: Path, runs: list[Path], out: Path, n: int) -> list[Pa
     return files
 
 
-def make_steps(out: Path, size: DemoSize, jobs: int, backend: str) -> list[Step]:
+def make_steps(out: Path, size: DemoSize, jobs: int, backend: str, threads: int = 0) -> list[Step]:
     from datagen.build import build
     from recon.evaluate import evaluate
     from recon.stage2 import make_stage2
@@ -141,18 +141,20 @@ def make_steps(out: Path, size: DemoSize, jobs: int, backend: str) -> list[Step]
         Step("build", f"build the {size.dataset!r} dataset (procedural, seen + unseen categories)", do_build,
              lambda: (data / "manifest.yaml").exists()),
         Step("coord-good", "train the good 2D-3D net (all input views per object)",
-             lambda: _train("coord", data, good, size, size.coord_epochs, size.coord_batch, "all"),
+             lambda: _train("coord", data, good, size, size.coord_epochs, size.coord_batch, "all", threads=threads),
              lambda: _finished(good)),
         Step("coord-bad", "train the bad 2D-3D net (one input view per object)",
-             lambda: _train("coord", data, bad, size, size.coord_epochs, size.coord_batch, "one", seed=1),
+             lambda: _train("coord", data, bad, size, size.coord_epochs, size.coord_batch, "one", seed=1, threads=threads),
              lambda: _finished(bad)),
         Step("stage2", "partial views: train split from the bad net, test split from the good net", do_stage2,
              lambda: (stage2 / "manifest.yaml").exists()),
         Step("mdcn", "train MDCN (depth completion of the 8 views)",
-             lambda: _train("mdcn", stage2, mdcn, size, size.completion_epochs, size.completion_batch),
+             lambda: _train("mdcn", stage2, mdcn, size, size.completion_epochs, size.completion_batch,
+                            threads=threads),
              lambda: _finished(mdcn)),
         Step("mtdcn", "train MTDCN (texture + depth completion)",
-             lambda: _train("mtdcn", stage2, mtdcn, size, size.completion_epochs, size.completion_batch),
+             lambda: _train("mtdcn", stage2, mtdcn, size, size.completion_epochs, size.completion_batch,
+                            threads=threads),
              lambda: _finished(mtdcn)),
         Step("evaluate", "per-category tables on the test split", do_eval,
              lambda: (out / "eval" / "metrics.json").exists()),
@@ -172,6 +174,8 @@ def main(argv=None) -> int:
     p.add_argument("--size", choices=sorted(SIZES), default="demo", help="demo (the main job) or tiny (smoke test)")
     p.add_argument("--jobs", type=int, default=2, help="build workers")
     p.add_argument("--backend", choices=("loky", "dask"), default="loky")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads while training (0: torch's default; 1 helps on a busy machine)")
     p.add_argument("--only", default=None, help="run only this step")
     p.add_argument("--from", dest="start", default=None, help="run from this step on")
     args = p.parse_args(argv)
@@ -182,7 +186,7 @@ def main(argv=None) -> int:
     size = SIZES[args.size]
     cmd = f"python -m pipelines demo --out {args.out} --size {args.size}"
     try:
-        state = run_steps(make_steps(out, size, args.jobs, args.backend), out, cmd, args.only, args.start)
+        state = run_steps(make_steps(out, size, args.jobs, args.backend, args.threads), out, cmd, args.only, args.start)
     except StepFailed as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -149,7 +149,8 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], d
     if size < len(MAGIC) or buf[:len(MAGIC)] != MAGIC:
         if buf[:len(MAGIC)] == MAGIC[:size]:
             raise CheckpointError(f"{path}: truncated checkpoint ({size} bytes)")
-        hint = " (it looks like a pickle / torch.save file, which is not loaded)" if buf[:1] == b"\x80" or buf[:2] == b"PK" else ""
+        pickled = buf[:1] == b"\x80" or buf[:2] == b"PK"
+        hint = " (it looks like a pickle / torch.save file, which is not loaded)" if pickled else ""
         raise CheckpointError(f"{path}: not a checkpoint of this format: wrong magic bytes {buf[:8]!r}{hint}")
     fixed = len(MAGIC) + 8
     if size < fixed + _DIGEST:

@@ -39,7 +39,7 @@ import os
 import random
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -85,7 +85,8 @@ class TrainConfig:
     epochs: int | None = None
     """Length of the schedule in epochs."""
     decay_epochs: int | None = None
-    """The learning rate decays linearly towards zero over the last ``decay_epochs`` epochs."""
+    """The learning rate decays linearly towards zero over the last ``decay_epochs`` epochs
+    (None: the preset's share of ``epochs``, half in both presets)."""
     lr: float | None = None
     """Initial Adam learning rate."""
     batch_size: int | None = None
@@ -104,6 +105,9 @@ class TrainConfig:
     """Autocast dtype: ``bfloat16`` or ``float16`` (with a GradScaler)."""
     workers: int = 0
     """DataLoader worker processes."""
+    threads: int = 0
+    """torch CPU threads while training (0: leave torch's setting). On a CPU shared
+    with other jobs 1 thread can be many times faster for small nets."""
     resume: bool = True
     """Continue from ``checkpoints/last.ckpt`` when it exists."""
     log_every: int = 0
@@ -148,7 +152,9 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
     else:
         c.net_size = dict(c.net_size)
     c.epochs = p["epochs"] if c.epochs is None else c.epochs
-    c.decay_epochs = p["decay_epochs"] if c.decay_epochs is None else c.decay_epochs
+    if c.decay_epochs is None:  # the preset's, or the preset's fraction of a given length
+        c.decay_epochs = p["decay_epochs"] if config.epochs is None else \
+            int(c.epochs * p["decay_epochs"] / p["epochs"])
     c.lr = p["lr"][kind] if c.lr is None else c.lr
     c.batch_size = p["batch_size"][kind] if c.batch_size is None else c.batch_size
     c.betas = tuple(float(b) for b in c.betas)
@@ -404,11 +410,12 @@ def evaluate(kind: str, model: nn.Module, loader: DataLoader, config: TrainConfi
     return out
 
 
-def _config_dict(kind: str, cfg: TrainConfig, data_desc: str, manifest_sha: str | None, spec: dict) -> dict:
+def _config_dict(kind: str, cfg: TrainConfig, data_desc: str, manifest_sha: str | None, spec: dict,
+                 resolution: tuple[int, int]) -> dict:
     d = dataclasses.asdict(cfg)
     d["betas"] = list(cfg.betas)
-    return {"kind": kind, "config": d, "net": spec, "data": data_desc, "data_manifest_sha256": manifest_sha,
-            "torch_version": torch.__version__}
+    return {"kind": kind, "config": d, "net": spec, "resolution": list(resolution), "data": data_desc,
+            "data_manifest_sha256": manifest_sha, "torch_version": torch.__version__}
 
 
 def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None:
@@ -444,11 +451,15 @@ def train(kind: str, data, out: str | os.PathLike, config: TrainConfig | None = 
     if kind not in KINDS:
         raise ValueError(f"train: kind must be one of {KINDS}, got {kind!r}")
     out = Path(out)
+    threads = torch.get_num_threads()
+    if config.threads:
+        torch.set_num_threads(config.threads)
     dist = _Dist(config.device)
     try:
         return _train(kind, data, out, config, dist)
     finally:
         dist.close()
+        torch.set_num_threads(threads)
 
 
 def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict:
@@ -479,8 +490,11 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict
     if dist.main:
         out.mkdir(parents=True, exist_ok=True)
         ckpt_dir.mkdir(exist_ok=True)
-        (out / "config.json").write_text(json.dumps(_config_dict(kind, cfg, data_desc, manifest_sha, spec),
-                                                    indent=2) + "\n")
+        if not resuming:  # a fresh run: no files of an earlier run may stay behind
+            for stale in (last_path, out / "model.ckpt"):
+                stale.unlink(missing_ok=True)
+        info = _config_dict(kind, cfg, data_desc, manifest_sha, spec, resolution)
+        (out / "config.json").write_text(json.dumps(info, indent=2) + "\n")
     dist.barrier()
 
     seed_everything(cfg.seed)
@@ -528,7 +542,7 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict
         opt_t, opt_m = ck.optimizer_to_tensors(opt.state_dict(), "optim.")
         rng_t, rng_m = ck.rng_state()
         tensors = {**ck.state_dict_to_tensors(model.state_dict(), "model."), **opt_t, **rng_t}
-        meta = {"kind": kind, "net": spec, "epoch": ep, "batch": bdone, "step": step,
+        meta = {"kind": kind, "net": spec, "resolution": list(resolution), "epoch": ep, "batch": bdone, "step": step,
                 "elapsed": elapsed + (time.perf_counter() - t0), "accum": acc, "loss_rows": len(rows),
                 "optimizer": {**opt_m, "lr": cfg.lr, "betas": list(cfg.betas)},
                 "scheduler": ck.scheduler_state(sched), "scaler": scaler.state_dict() if scaler else None,
@@ -560,8 +574,8 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict
         if show_bar:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(loader) + batch_done, initial=batch_done, desc=f"{kind} epoch {epoch + 1}/{cfg.epochs}",
-                       leave=False, dynamic_ncols=True)
+            bar = tqdm(total=len(loader) + batch_done, initial=batch_done, leave=False, dynamic_ncols=True,
+                       desc=f"{kind} epoch {epoch + 1}/{cfg.epochs}")
         for batch in loader:
             batch = _to_device(batch, device)
             with torch.autocast(device_type=device.type, dtype=amp_dtype, enabled=use_amp):
@@ -628,7 +642,7 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict
     if finished and dist.main:
         model_path = out / "model.ckpt"
         ck.save_checkpoint(model_path, ck.state_dict_to_tensors(model.state_dict(), "model."),
-                           {"kind": kind, "net": spec, "epoch": epoch, "step": step,
+                           {"kind": kind, "net": spec, "resolution": list(resolution), "epoch": epoch, "step": step,
                             "config": dataclasses.asdict(cfg) | {"betas": list(cfg.betas)},
                             "data": data_desc, "data_manifest_sha256": manifest_sha})
     dist.barrier()
@@ -678,6 +692,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--amp", action="store_true", help="mixed precision (CUDA)")
     p.add_argument("--amp-dtype", choices=("bfloat16", "float16"), default="bfloat16")
     p.add_argument("--workers", type=int, default=0, help="DataLoader workers")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="continue from checkpoints/last.ckpt when present")
     p.add_argument("--log-every", type=int, default=0, help="loss.csv row every N steps")
@@ -704,6 +719,7 @@ def main(argv=None) -> int:
     cfg = TrainConfig(preset=args.preset, net_size=size, epochs=args.epochs, decay_epochs=args.decay_epochs,
                       lr=args.lr, batch_size=args.batch_size, views=args.views, seed=args.seed,
                       device=args.device, amp=args.amp, amp_dtype=args.amp_dtype, workers=args.workers,
+                      threads=args.threads,
                       resume=args.resume, log_every=args.log_every, save_every=args.save_every,
                       max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss,
                       background_weight=args.background_weight, evaluate=not args.no_eval, quiet=args.quiet)

@@ -207,3 +207,49 @@ def test_foreign_manifest_is_refused(tmp_path):
     (tmp_path / "manifest.yaml").write_text("shards: !!python/object/apply:os.system ['echo pwned']\n")
     with pytest.raises(shards.ShardError, match="not plain YAML"):
         shards.read_manifest(tmp_path)
+
+
+def test_bad_input_corpus_with_good_meshes(tmp_path):
+    """Every bad file of the corpus is recorded with a one-line reason; every good one is built."""
+    root = tmp_path / "corpus"
+    expected_bad = meshfixtures.write_bad_corpus(root / "bad")
+    good = meshfixtures.write_good_corpus(root / "good")
+    cat_path = tmp_path / "cat.yaml"
+    write_catalogue(cat_path, folder_root=root)
+    data = yaml.safe_load(cat_path.read_text())
+    data["datasets"]["meshes"]["source"]["category"] = "mesh"
+    data["datasets"]["meshes"]["categories"] = {"seen": ["mesh"]}
+    cat_path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "datagen", "build", "meshes", "--out", str(out), "--catalogue",
+                        str(cat_path), "--quiet"], capture_output=True, text=True)
+    assert r.returncode == 1, r.stderr[-2000:]
+    m = shards.read_manifest(out)
+    failed = {f["key"]: f["reason"] for f in m["failures"]}
+    built = sum(s["rows"] for s in m["shards"])
+    listed_bad = [k for k in failed if k.startswith("bad/")]
+    assert not [k for k in failed if k.startswith("good/")], failed
+    assert built >= len(good)
+    for reason in failed.values():
+        assert reason and "\n" not in reason and len(reason) < 400
+    # every file of the bad corpus that the folder source lists (mesh extensions) failed
+    listable = [p for p in expected_bad if p.rsplit(".", 1)[-1].lower() in ("obj", "ply", "off", "glb", "gltf", "stl")]
+    assert len(listed_bad) == len(listable), sorted(set(listable) - set(failed))
+    assert verify(out) == []
+
+
+def test_shapenet_fixture_builds(tmp_path):
+    from tests import sourcefixtures
+
+    root = tmp_path / "ShapeNetCore.v2"
+    sourcefixtures.make_shapenet_v2(root)
+    cat = tmp_path / "cat.yaml"
+    data = yaml.safe_load(write_catalogue(cat).read_text())
+    data["datasets"]["sn"] = {"description": "ShapeNet fixture", "source": {"type": "shapenet", "version": "auto"},
+                              "categories": {"seen": ["chair", "airplane"]}, "render": dict(TINY_RENDER)}
+    cat.write_text(yaml.safe_dump(data))
+    out = tmp_path / "sn"
+    m = build("sn", out, source_root=root, catalogue=cat, progress=False)
+    assert sum(s["rows"] for s in m["shards"]) >= 2
+    assert not m["failures"], m["failures"]
+    assert verify(out) == []

@@ -114,3 +114,18 @@ def test_bad_mesh_leaves_no_output(tmp_path):
     assert "garbage.obj" in r.stderr
     assert not out.exists()
     assert not list(tmp_path.glob("never*"))
+
+
+def test_datagen_renders_without_torch(tmp_path):
+    """datagen imports and renders with torch made unimportable."""
+    code = (
+        "import sys; sys.modules['torch'] = None\n"
+        "from datagen import cli\n"
+        f"rc = cli.main(['render', 'procedural/lamp/0', '--out', {str(tmp_path / 'x')!r}, '--views', '1',"
+        " '--res', '32', '--spp', '4', '--points', '1000'])\n"
+        "assert 'torch' not in [m for m in sys.modules if sys.modules[m] is not None]\n"
+        "sys.exit(rc)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "x" / "shard-00000.h5").exists()

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from recon.nets import (COORD_SCALE, NET_SIZES, CoordNet, MultiViewUNet, UNet, build_net, fold_views,
+from recon.nets import (COORD_SCALE, NET_SIZES, MultiViewUNet, UNet, build_net, fold_views,
                         level_channels, unfold_views)
 
 

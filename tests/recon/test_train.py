@@ -97,6 +97,7 @@ def test_presets():
             tr.resolve_config("mdcn", tr.TrainConfig(preset="paper")).batch_size) == (0.0012, 128)
     m = tr.resolve_config("mtdcn", tr.TrainConfig(preset="paper"))
     assert (m.lr, m.batch_size) == (0.0008, 48)
+    assert tr.resolve_config("coord", tr.TrainConfig(epochs=6)).decay_epochs == 3  # the preset's half
     s = tr.resolve_config("coord", tr.TrainConfig(), (64, 64))
     assert s.net_size["n_down"] == 6
     assert tr.resolve_config("coord", tr.TrainConfig(), (32, 32)).net_size["n_down"] == 5
@@ -205,6 +206,10 @@ def test_resume_refuses_other_settings(tmp_path, coord_data):
         tr.train("coord", coord_data, run, _cfg(lr=1e-3))
     res = tr.train("coord", coord_data, run, _cfg(lr=1e-3, resume=False, epochs=1, decay_epochs=0))
     assert res["finished"] and res["step"] == 3
+    # starting over removes the earlier run's files
+    tr.train("coord", coord_data, run, _cfg(resume=False, max_epochs=1))
+    assert not (run / "model.ckpt").exists()
+    assert len(list(csv.DictReader(open(run / "loss.csv")))) == 1
 
 
 @pytest.mark.parametrize("kind,c", [("mdcn", 1), ("mtdcn", 4)])

@@ -1,0 +1,117 @@
+"""Long-run checks (not part of the default test run); prints what it found.
+
+1. Memory: render ``--models`` procedural models one after another in this one
+   process (the build worker's loop: load, normalise, render, sample, project,
+   ray-cast) and sample the RSS every 10 models; report the level after the
+   first 50 and the growth after it (target: within 10%).
+2. Kill and resume: build a small dataset, SIGKILL the build at random moments
+   ``--kills`` times, resume it, and compare with an uninterrupted build:
+   identical arrays and checksums, no lost or duplicated rows, no partial files.
+"""
+
+import argparse
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import yaml
+
+
+def memory_curve(n_models: int, res: int, views: int, spp: int) -> dict:
+    from datagen.build import render_rows
+    from datagen.procedural import CATEGORIES
+    from datagen.render import RenderConfig
+    from datagen.sources import ModelRef, make_extra
+
+    cfg = RenderConfig(views=views, resolution=res, spp=spp)
+    proc = psutil.Process()
+    curve = []
+    t0 = time.perf_counter()
+    for i in range(n_models):
+        cat = CATEGORIES[i % len(CATEGORIES)]
+        ref = ModelRef(key=f"procedural/{cat}/{i}", category=cat, split="train",
+                       extra=make_extra(category=cat, index=i, seed=0))
+        rows, _, failures, _ = render_rows([ref], cfg, 0)
+        assert not failures, failures
+        if (i + 1) % 10 == 0:
+            curve.append((i + 1, proc.memory_info().rss / 2**20))
+            print(f"  {i + 1:5d} models  RSS {curve[-1][1]:8.1f} MiB  {time.perf_counter() - t0:7.1f} s", flush=True)
+    base = dict(curve).get(50, curve[0][1])
+    last = curve[-1][1]
+    peak = max(r for _, r in curve)
+    return {"after_50_mib": base, "last_mib": last, "peak_mib": peak, "growth_after_50": (last - base) / base,
+            "peak_growth_after_50": (peak - base) / base}
+
+
+def kill_resume(kills: int, seed: int) -> dict:
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from datagen import shards
+    from datagen.build import build
+    from tests.datagen.test_build import assert_same_dataset, write_catalogue
+
+    tmp = Path(tempfile.mkdtemp())
+    cat = write_catalogue(tmp / "cat.yaml")
+    ref = tmp / "ref"
+    build("tiny", ref, catalogue=cat, progress=False)
+    out = tmp / "killed"
+    cmd = [sys.executable, "-m", "datagen", "build", "tiny", "--out", str(out), "--catalogue", str(cat), "--quiet"]
+    rng = random.Random(seed)
+    done_kills = 0
+    while done_kills < kills:
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        time.sleep(rng.uniform(0.5, 6.0))
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+            done_kills += 1
+            n = len(list(out.glob("shard-*.h5")))
+            print(f"  kill {done_kills}: {n} shard(s) on disk, {len(list(out.glob('*.partial')))} partial", flush=True)
+        else:
+            print("  the build finished before the kill; starting over to kill again", flush=True)
+            import shutil
+
+            shutil.rmtree(out)
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert_same_dataset(ref, out)
+    m = shards.read_manifest(out)
+    keys = []
+    for s in m["shards"]:
+        with shards.open_shard(out / s["file"]) as f:
+            keys += shards.decode_strings(f["key"][:])
+    return {"kills": done_kills, "rows": len(keys), "duplicates": len(keys) - len(set(keys)),
+            "partial_files": len(list(out.glob("*.partial"))), "identical_to_uninterrupted": True}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--models", type=int, default=500)
+    ap.add_argument("--res", type=int, default=128)
+    ap.add_argument("--views", type=int, default=4)
+    ap.add_argument("--spp", type=int, default=16)
+    ap.add_argument("--kills", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--skip-memory", action="store_true")
+    ap.add_argument("--skip-kill", action="store_true")
+    args = ap.parse_args()
+    if not args.skip_memory:
+        print(f"memory: {args.models} procedural models in one process ({args.res} px, {args.views} views)")
+        mem = memory_curve(args.models, args.res, args.views, args.spp)
+        print(f"memory: {mem['after_50_mib']:.1f} MiB after 50 models, {mem['last_mib']:.1f} MiB at the end, "
+              f"peak {mem['peak_mib']:.1f} MiB: growth {mem['growth_after_50'] * 100:+.1f}% "
+              f"(peak {mem['peak_growth_after_50'] * 100:+.1f}%)")
+    if not args.skip_kill:
+        print(f"kill and resume: {args.kills} SIGKILLs")
+        kr = kill_resume(args.kills, args.seed)
+        print(f"kill and resume: {kr}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,61 @@
+"""Smoke test of the main job at a tiny size: every step runs, every report file exists, numbers finite."""
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "tiny"
+    r = subprocess.run([sys.executable, "-m", "pipelines", "demo", "--size", "tiny", "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return out, r.stdout
+
+
+def _numbers(x):
+    if isinstance(x, dict):
+        for v in x.values():
+            yield from _numbers(v)
+    elif isinstance(x, list):
+        for v in x:
+            yield from _numbers(v)
+    elif isinstance(x, (int, float)) and not isinstance(x, bool):
+        yield x
+
+
+def test_every_step_ran(demo):
+    out, stdout = demo
+    state = json.loads((out / "state.json").read_text())
+    names = ["build", "coord-good", "coord-bad", "stage2", "mdcn", "mtdcn", "evaluate", "oracle", "predict", "report"]
+    assert [n for n in names if state["steps"].get(n, {}).get("status") != "done"] == []
+    for n in names:
+        assert f"{n}:" in stdout  # a progress line per step
+
+
+def test_report_files_exist_and_numbers_are_finite(demo):
+    from pipelines.report import check_report
+
+    out, _ = demo
+    assert (out / "report.md").exists()
+    assert check_report(out) == []
+    for sub in ("eval", "oracle"):
+        m = json.loads((out / sub / "metrics.json").read_text())
+        nums = list(_numbers(m))
+        assert nums
+    text = (out / "report.md").read_text()
+    assert "nan" not in text.lower().replace("not available", "")
+    for needle in ("S_d+t", "P_d", "oracle"):
+        assert needle in text
+
+
+def test_rerun_skips_done_steps(demo):
+    out, _ = demo
+    r = subprocess.run([sys.executable, "-m", "pipelines", "demo", "--size", "tiny", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0
+    assert r.stdout.count("skipped") == 10

@@ -1,0 +1,220 @@
+"""pipelines.paper: the paper's figures, the dry-run plan on fixture sources, and a tiny run of the chain.
+
+Sources are tests.sourcefixtures trees (ShapeNetCore v2 and v1 with chair,
+airplane and bed models; Pix3D). The plan's counts are checked against the
+catalogue's split rule re-derived here (sha256 of the key, test below 0.2;
+unseen categories and Pix3D all test).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+from pipelines import paper  # noqa: E402
+from tests.sourcefixtures import make_pix3d, make_shapenet_v1, make_shapenet_v2  # noqa: E402
+
+SYNSETS = ("03001627", "02691156", "02818832")  # chair, airplane (seen), bed (unseen)
+NAMES = {"03001627": "chair", "02691156": "airplane", "02818832": "bed"}
+TEX = Path("/work/shared/reference/paper.tex")
+
+
+def expected_counts(keys) -> dict:
+    """{dataset folder: {category: {split: n}}} of the ShapeNet fixture by the documented rules."""
+    seen = {"A/data": {"chair", "airplane"}, "B/data": {"chair"}}
+    out = {"A/data": {}, "A/data-unseen": {}, "B/data": {}}
+    for k in keys:
+        cat = NAMES[k.split("/")[0]]
+        u = int(hashlib.sha256(k.encode()).hexdigest()[:8], 16) / 2**32
+        split = "test" if u < 0.2 else "train"
+        for folder, cats in seen.items():
+            if cat in cats:
+                d = out[folder].setdefault(cat, {})
+                d[split] = d.get(split, 0) + 1
+        if cat == "bed":
+            d = out["A/data-unseen"].setdefault(cat, {})
+            d["test"] = d.get("test", 0) + 1
+    return out
+
+
+# ----------------------------------------------------------------------------
+# the paper's figures
+
+
+def test_paper_figures_checked_by_hand():
+    seen = paper.PAPER_SHAPENET_SEEN
+    i = seen["methods"].index
+    assert seen["rows"]["mean"][i("Ours-S_d+t")] == (3.91, 3.56)
+    assert seen["rows"]["mean"][i("Ours-S_dt")] == (4.68, 4.26)
+    assert seen["rows"]["mean"][i("3D-LMNet")] == (6.14, 3.59)
+    assert seen["rows"]["airplane"][i("3D-R2N2")] == (None, 4.79)
+    assert seen["rows"]["lamp"][i("Ours-S_d+t")] == (6.18, 5.65)
+    un = paper.PAPER_SHAPENET_UNSEEN
+    assert un["rows"]["mean"][un["methods"].index("Ours-S_d+t")] == (7.79, 5.52)
+    assert un["rows"]["laptop"][un["methods"].index("3D-LMNet")] == (19.42, 5.21)
+    pix = paper.PAPER_PIX3D
+    assert pix["seen"]["mean"][pix["methods"].index("Ours-S_d+t")] == (7.74, 6.53)
+    assert pix["unseen"]["mean"][pix["methods"].index("Ours-S_d+t")] == (9.57, 8.07)
+    assert pix["unseen"]["tool"][pix["methods"].index("OptMVS")] == (14.98, 11.27)
+    assert paper.PAPER_CONTRIBUTION["multi"]["mean"] == (10.58, 3.91)
+    assert paper.PAPER_CONTRIBUTION["single"]["chair"] == (9.04, 3.04)
+    assert paper.PAPER_SINGLE_CATEGORY["Ours-S_d+t"] == 3.04
+    assert paper.PAPER_SINGLE_CATEGORY["Lin et al."] == 3.53
+    assert paper.PAPER_ICP_IMPROVEMENT["Ours-S_d+t"] == (0.09, 0.29, 0.16, 0.16)
+    assert len(seen["rows"]) == 14 and len(un["rows"]) == 7
+    assert len(pix["seen"]) == 4 and len(pix["unseen"]) == 7
+
+
+def _tex_rows(label: str) -> list[list[str]]:
+    """The data rows of the tabular just before ``\\label{label}``: cells with \\textbf removed."""
+    tex = TEX.read_text()
+    end = tex.index(f"\\label{{{label}}}")
+    start = tex.rindex("\\begin{tabular}", 0, end)
+    body = tex[start:tex.index("\\end{tabular}", start)]
+    body = body.split("\\hline \\hline", 1)[1]
+    rows = []
+    for raw in body.split("\\\\"):
+        line = re.sub(r"\\textbf\{([^}]*)\}", r"\1", raw)
+        line = re.sub(r"\\(hline|Xhline\{[^}]*\})", "", line).strip()
+        if line:
+            rows.append([c.strip().replace("\x00", "\\&") for c in line.replace("\\&", "\x00").split("&")])
+    return rows
+
+
+def _cell(text: str):
+    m = re.fullmatch(r"([\d.]+)?\s*(?:\(([\d.]+)\))?", text)
+    assert m, text
+    return tuple(None if g is None else float(g) for g in m.groups())
+
+
+@pytest.mark.skipif(not TEX.is_file(), reason="paper.tex not available")
+def test_paper_figures_match_the_tex_everywhere():
+    for label, table, rename in (("tab:shapenet-seen", paper.PAPER_SHAPENET_SEEN["rows"], {}),
+                                 ("tab:shapenet-unseen", paper.PAPER_SHAPENET_UNSEEN["rows"], {})):
+        rows = _tex_rows(label)
+        assert len(rows) == len(table)
+        for r in rows:
+            assert tuple(_cell(c) for c in r[1:]) == table[rename.get(r[0], r[0])], (label, r)
+    rows = _tex_rows("tab:pix3d-seen-unseen")
+    flat = {**{k: v for k, v in paper.PAPER_PIX3D["seen"].items() if k != "mean"},
+            "mean-seen": paper.PAPER_PIX3D["seen"]["mean"],
+            **{k + "*": v for k, v in paper.PAPER_PIX3D["unseen"].items() if k != "mean"},
+            "mean-unseen": paper.PAPER_PIX3D["unseen"]["mean"]}
+    assert len(rows) == len(flat)
+    for r in rows:
+        assert tuple(_cell(c) for c in r[1:]) == flat[r[0]], r
+    rows = _tex_rows("tab:contribution")
+    contrib = list(paper.PAPER_CONTRIBUTION["multi"].items()) + list(paper.PAPER_CONTRIBUTION["single"].items())
+    assert [(r[0], float(r[1]), float(r[2])) for r in rows] == [(k, a, b) for k, (a, b) in contrib]
+    rows = _tex_rows("tab:one-category")
+    got = {r[0].replace("$S_{dt}$", "S_dt").replace("$S_{d+t}$", "S_d+t").replace("\\&", "&"): float(r[1])
+           for r in rows}
+    assert got == paper.PAPER_SINGLE_CATEGORY
+
+
+# ----------------------------------------------------------------------------
+# the plan
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sources")
+    v2 = make_shapenet_v2(root / "v2", synsets=SYNSETS)
+    v1 = make_shapenet_v1(root / "v1", synsets=SYNSETS)
+    p3 = make_pix3d(root / "pix3d")
+    return {"v2": v2, "v1": v1, "pix3d": p3}
+
+
+def test_dry_run_plan(sources, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = paper.main(["--shapenet", sources["v2"]["root"], "--pix3d", sources["pix3d"]["root"], "--out", str(out),
+                     "--dry-run", "--tiny"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    plan = json.loads((out / "plan.json").read_text())
+    assert sorted(p.name for p in out.iterdir()) == ["plan.json"]  # nothing else written
+    want = expected_counts(sources["v2"]["keys"])
+    pix = {}
+    for k in sources["pix3d"]["kept"]:
+        cat = k.split("/")[1]
+        pix.setdefault(cat, {"test": 0})["test"] += 1
+    want["C/data"] = pix
+    assert {f: d["counts"] for f, d in plan["datasets"].items()} == want
+    names = [s.name for s in paper.step_specs(True)]
+    assert [s["name"] for s in plan["steps"]] == names
+    for n in names:
+        assert re.search(rf"^{re.escape(n)}\s", text, re.M), n
+    for s in plan["steps"]:
+        assert math.isfinite(s["seconds"]) and s["seconds"] >= 0 and math.isfinite(s["bytes"]), s
+    assert math.isfinite(plan["total_seconds"]) and plan["total_seconds"] > 0
+    assert plan["datasets"]["A/data"]["bytes_per_model"] > 0
+    assert plan["datasets"]["A/data"]["seconds_per_model"] > 0
+    # the per-category table of the plan, e.g. the unseen beds: 3 test models
+    assert re.search(r"^\s+bed\s+unseen\s+0\s+0\s+3$", text, re.M)
+    assert "Pix3D" in text and "renders of the Pix3D models" in text
+    assert "tiny smoke settings" in text
+
+
+def test_plan_counts_shapenet_v1(sources):
+    cfg = paper.PaperConfig(shapenet=sources["v1"]["root"], out="unused")
+    listed = paper.plan_datasets(cfg)
+    want = expected_counts(sources["v1"]["keys"])
+    assert {f: v[0]["counts"] for f, v in listed.items()} == want
+    assert listed["A/data"][0]["resolution"] == 256 and listed["A/data"][0]["views"] == 8  # the paper's settings
+
+
+def test_bad_arguments(sources, tmp_path, capsys):
+    base = ["--shapenet", sources["v2"]["root"], "--out", str(tmp_path / "o")]
+    assert paper.main(base + ["--only", "no-such-step"]) == 2
+    assert "not a step" in capsys.readouterr().err
+    assert paper.main(["--shapenet", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
+    assert paper.main(base + ["--list"]) == 0
+    assert "train-coord-good-A" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------
+# the chain, with tiny settings
+
+
+def test_tiny_chain_runs_resumes_and_reports(sources, tmp_path, capsys):
+    from pipelines.report import check_report
+
+    out = tmp_path / "run"
+    args = ["--shapenet", sources["v2"]["root"], "--out", str(out), "--tiny"]
+    assert paper.main(args) == 0
+    state = json.loads((out / "state.json").read_text())
+    names = [s.name for s in paper.step_specs(False)]
+    assert [n for n in names if state["steps"][n]["status"] != "done"] == []
+    for t in ("A", "B"):
+        assert (out / t / "report.md").is_file()
+        assert check_report(out / t) == []
+    for f in ("A/runs/coord_good/model.ckpt", "A/runs/coord_bad/model.ckpt", "A/stage2/manifest.yaml",
+              "A/eval/metrics.json", "A/eval-unseen/metrics.json", "A/oracle/metrics.json",
+              "B/runs/mtdcn/model.ckpt", "B/eval/metrics.json", "A/predict/example_0.npz"):
+        assert (out / f).is_file(), f
+    good = json.loads((out / "A/runs/coord_good/config.json").read_text())["config"]
+    bad = json.loads((out / "A/runs/coord_bad/config.json").read_text())["config"]
+    assert (good["views"], bad["views"], good["preset"]) == ("all", "one", "paper")
+    md = (out / "paper.md").read_text()
+    ev = json.loads((out / "A/eval/metrics.json").read_text())
+    ours = ev["groups"]["seen"]["mean"]["S_d+t"]
+    assert f"{ours['cd']:.2f} ({ours['cd_icp']:.2f})" in md
+    assert "| **mean** | 6.14 (3.59) | 4.68 (4.26) | 3.91 (3.56) |" in md
+    capsys.readouterr()
+    # rerunning the same command resumes: every finished step is skipped, reports are rewritten
+    assert paper.main(args) == 0
+    text = capsys.readouterr().out
+    assert "build-A: build shapenet13 into A/data (done" in text and "skipped" in text
+    assert "train-mtdcn-B" in text and "    report-A done" in text
+    # a step that fails says so and prints the command that resumes
+    fresh = ["--shapenet", sources["v2"]["root"], "--out", str(tmp_path / "fresh"), "--tiny", "--only", "evaluate-B"]
+    assert paper.main(fresh) == 1
+    err = capsys.readouterr().err
+    assert "evaluate-B" in err and "python -m pipelines paper " + " ".join(fresh) in err
