@@ -107,52 +107,174 @@ def _shifted(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
     return out
 
 
-def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 0.01, votes: int = 7,
-                       iterations: int = 2) -> tuple[np.ndarray, np.ndarray, int]:
-    """Replace see-through specks and fill holes from the 8-neighbourhood.
-
-    Args:
-        depth: (V, H, W) float32 camera z, 0 = empty. index: (V, H, W) int64 winning point, -1 = empty.
-    Returns:
-        new depth, new index (the replaced pixels carry the point of their neighbour of median
-        depth, so attributes stay gathered from one point) and the number of pixels changed.
-    """
-    depth = depth.copy()
-    index = index.copy()
-    changed = 0
-    for _ in range(iterations):
-        nd = np.stack([_shifted(depth, dy, dx, 0) for dy, dx in _NEIGHBOURS], axis=1)  # (V, 8, H, W)
-        ni = np.stack([_shifted(index, dy, dx, -1) for dy, dx in _NEIGHBOURS], axis=1)
-        valid = nd > 0
-        closer = valid & (nd < depth[:, None] - tolerance)
-        speck = (depth > 0) & (closer.sum(1) >= votes)
-        hole = (depth == 0) & (valid.sum(1) >= votes)
-        fix = speck | hole
-        n_fix = int(fix.sum())
-        if n_fix == 0:
-            break
+def _filter_pass_numpy(depth, index, tolerance, votes):
+    """One filter pass in plain numpy; returns (depth, index, n_changed)."""
+    nd = np.stack([_shifted(depth, dy, dx, 0) for dy, dx in _NEIGHBOURS], axis=1)  # (V, 8, H, W)
+    ni = np.stack([_shifted(index, dy, dx, -1) for dy, dx in _NEIGHBOURS], axis=1)
+    valid = nd > 0
+    closer = valid & (nd < depth[:, None] - tolerance)
+    speck = (depth > 0) & (closer.sum(1) >= votes)
+    hole = (depth == 0) & (valid.sum(1) >= votes)
+    fix = speck | hole
+    n_fix = int(fix.sum())
+    if n_fix:
         v, y, x = np.nonzero(fix)
         cand = np.where(valid[v, :, y, x], nd[v, :, y, x], np.inf)  # (n, 8)
-        order = np.argsort(cand, axis=1)
+        order = np.argsort(cand, axis=1, kind="stable")
         n_valid = np.isfinite(cand).sum(1)
         pick = order[np.arange(len(v)), (n_valid - 1) // 2]
         depth[v, y, x] = nd[v, pick, y, x]
         index[v, y, x] = ni[v, pick, y, x]
+    return depth, index, n_fix
+
+
+_filter_kernel = None
+
+
+def _get_filter_kernel():
+    global _filter_kernel
+    from .projection import _numba
+
+    if _filter_kernel is None and _numba is not None:
+        DY = np.array([d[0] for d in _NEIGHBOURS], np.int64)
+        DX = np.array([d[1] for d in _NEIGHBOURS], np.int64)
+
+        @_numba.njit(cache=True, nogil=True)
+        def kernel(depth, index, tolerance, votes, out_d, out_i):  # pragma: no cover - compiled
+            V, H, W = depth.shape
+            n_fix = 0
+            cd = np.empty(8, np.float32)
+            ci = np.empty(8, np.int64)
+            for v in range(V):
+                for y in range(H):
+                    for x in range(W):
+                        d0 = depth[v, y, x]
+                        out_d[v, y, x] = d0
+                        out_i[v, y, x] = index[v, y, x]
+                        n_valid = 0
+                        n_closer = 0
+                        for k in range(8):
+                            yy = y + DY[k]
+                            xx = x + DX[k]
+                            if yy < 0 or yy >= H or xx < 0 or xx >= W:
+                                continue
+                            dn = depth[v, yy, xx]
+                            if dn > 0:
+                                # insertion in ascending depth order (stable: earlier neighbours first)
+                                j = n_valid
+                                while j > 0 and cd[j - 1] > dn:
+                                    cd[j] = cd[j - 1]
+                                    ci[j] = ci[j - 1]
+                                    j -= 1
+                                cd[j] = dn
+                                ci[j] = index[v, yy, xx]
+                                n_valid += 1
+                                if dn < d0 - tolerance:
+                                    n_closer += 1
+                        if (d0 > 0 and n_closer >= votes) or (d0 == 0 and n_valid >= votes):
+                            m = (n_valid - 1) // 2
+                            out_d[v, y, x] = cd[m]
+                            out_i[v, y, x] = ci[m]
+                            n_fix += 1
+            return n_fix
+
+        _filter_kernel = kernel
+    return _filter_kernel
+
+
+def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 0.01, votes: int = 7,
+                       iterations: int = 2, backend: str = "auto") -> tuple[np.ndarray, np.ndarray, int]:
+    """Replace see-through specks and fill holes from the 8-neighbourhood.
+
+    Args:
+        depth: (V, H, W) float32 camera z, 0 = empty. index: (V, H, W) int64 winning point, -1 = empty.
+        backend: "auto" (compiled when numba is available) or "numpy"; both give the same result.
+    Returns:
+        new depth, new index (the replaced pixels carry the point of their neighbour of median
+        depth, so attributes stay gathered from one point) and the number of pixels changed.
+    """
+    depth = np.ascontiguousarray(depth, dtype=np.float32).copy()
+    index = np.ascontiguousarray(index, dtype=np.int64).copy()
+    kernel = _get_filter_kernel() if backend == "auto" else None
+    changed = 0
+    for _ in range(iterations):
+        if kernel is not None:
+            out_d, out_i = np.empty_like(depth), np.empty_like(index)
+            n_fix = int(kernel(depth, index, np.float32(tolerance), int(votes), out_d, out_i))
+            depth, index = out_d, out_i
+        else:
+            depth, index, n_fix = _filter_pass_numpy(depth, index, tolerance, votes)
         changed += n_fix
+        if n_fix == 0:
+            break
     return depth, index, changed
 
 
+_plane_kernel = None
+
+
+def _get_plane_kernel():
+    global _plane_kernel
+    from .projection import _numba
+
+    if _plane_kernel is None and _numba is not None:
+
+        @_numba.njit(cache=True, nogil=True)
+        def kernel(depth, index, points, normals, K, E, max_correction, min_cos, out):  # pragma: no cover
+            V, H, W = depth.shape
+            for v in range(V):
+                for y in range(H):
+                    dy = (y + 0.5 - K[1, 2]) / K[1, 1]
+                    for x in range(W):
+                        out[v, y, x] = depth[v, y, x]
+                        i = index[v, y, x]
+                        if i < 0:
+                            continue
+                        dx = (x + 0.5 - K[0, 2] - K[0, 1] * dy) / K[0, 0]
+                        p0 = points[i, 0]
+                        p1 = points[i, 1]
+                        p2 = points[i, 2]
+                        q0 = normals[i, 0]
+                        q1 = normals[i, 1]
+                        q2 = normals[i, 2]
+                        pc = np.empty(3)
+                        nc = np.empty(3)
+                        for r in range(3):
+                            pc[r] = E[v, r, 0] * p0 + E[v, r, 1] * p1 + E[v, r, 2] * p2 + E[v, r, 3]
+                            nc[r] = E[v, r, 0] * q0 + E[v, r, 1] * q1 + E[v, r, 2] * q2
+                        nd = nc[0] * dx + nc[1] * dy + nc[2]
+                        cos = abs(nd) / np.sqrt(dx * dx + dy * dy + 1.0)
+                        if cos < min_cos:
+                            continue
+                        z = (nc[0] * pc[0] + nc[1] * pc[1] + nc[2] * pc[2]) / nd
+                        if z > 0 and abs(z - pc[2]) <= max_correction:
+                            out[v, y, x] = np.float32(z)
+
+        _plane_kernel = kernel
+    return _plane_kernel
+
+
 def plane_depth(depth: np.ndarray, index: np.ndarray, points: np.ndarray, normals: np.ndarray, K: np.ndarray,
-                extrinsics: np.ndarray, max_correction: float = 0.02, min_cos: float = 0.02) -> np.ndarray:
+                extrinsics: np.ndarray, max_correction: float = 0.02, min_cos: float = 0.02,
+                backend: str = "auto") -> np.ndarray:
     """Depth where each pixel-centre ray meets its winning point's tangent plane.
 
     Args:
         depth, index: (V, H, W) from the projection. points, normals: (P, 3) object frame.
         max_correction: pixels whose plane depth differs from the point's depth by more keep
             the point's depth; so do rays within ``arccos(min_cos)`` of the plane.
+        backend: "auto" (compiled when numba is available) or "numpy".
     Returns:
         (V, H, W) float32 corrected depth (0 stays 0).
     """
+    kernel = _get_plane_kernel() if backend == "auto" else None
+    if kernel is not None:
+        out = np.empty_like(depth, dtype=np.float32)
+        kernel(np.ascontiguousarray(depth, np.float32), np.ascontiguousarray(index, np.int64),
+               np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals, np.float64),
+               np.asarray(K, np.float64), np.ascontiguousarray(extrinsics, np.float64), float(max_correction),
+               float(min_cos), out)
+        return out
     out = depth.copy()
     v, y, x = np.nonzero(index >= 0)
     if not len(v):

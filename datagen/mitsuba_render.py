@@ -512,8 +512,9 @@ def _light_to_world(extrinsic: np.ndarray) -> np.ndarray:
     return M
 
 
-def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rays through the pixel centres of one view.
+def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int, stride: int = 1
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Rays through the pixel centres of one view (every ``stride``-th row and column).
 
     Returns:
         origin: (3,) float64 camera centre, object frame;
@@ -523,7 +524,7 @@ def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int) ->
     E = np.asarray(extrinsic, dtype=np.float64)
     R, t = E[:3, :3], E[:3, 3]
     K = np.asarray(K, dtype=np.float64)
-    v, u = np.mgrid[0:height, 0:width]
+    v, u = np.mgrid[0:height:stride, 0:width:stride]
     y = ((v.ravel() + 0.5) - K[1, 2]) / K[1, 1]
     x = ((u.ravel() + 0.5) - K[0, 2] - K[0, 1] * y) / K[0, 0]
     # R^T [x, y, 1] = x R[0] + y R[1] + R[2], written out (much faster than an (N, 3) matmul)
@@ -663,71 +664,79 @@ class MitsubaScene:
             mask[i] = img[..., 3] > 0.5
         return rgb, mask
 
-    def ray_cast(self, extrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def ray_cast(self, extrinsics: np.ndarray, with_part: bool = True, stride: int = 1
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """Exact surface hits of one ray per pixel centre, ``scene.ray_intersect``.
 
         Ray directions follow the project camera: ``R^T K^-1 [u + 0.5, v + 0.5, 1]``
-        from the camera centre.
+        from the camera centre. All views go through one vectorised call on the JIT
+        variants.
 
         Args:
             extrinsics: (V, 4, 4) (or (4, 4)) world-to-camera, OpenCV axes.
+            with_part: also return which part each ray hit (costs one comparison pass per part).
+            stride: cast through every ``stride``-th row and column only (the pixels
+                ``[::stride, ::stride]``); the maps are then (V, ceil(H/stride), ceil(W/stride)).
 
         Returns:
             depth: (V, H, W) float32 camera-space z of the first hit, 0 where empty;
             hit: (V, H, W) bool;
             position: (V, H, W, 3) float32 object-frame hit point, 0 where empty;
-            part: (V, H, W) int16 index into ``mesh.parts`` of the part hit, -1 where empty.
+            part: (V, H, W) int16 index into ``mesh.parts`` of the part hit, -1 where empty
+            (None when ``with_part`` is False).
         """
         E = _check_extrinsics(extrinsics)
         self._check_open()
         _ensure_variant(self.variant)
-        H = W = self.resolution
         V = len(E)
-        depth = np.zeros((V, H, W), dtype=np.float32)
-        hit = np.zeros((V, H, W), dtype=bool)
-        position = np.zeros((V, H, W, 3), dtype=np.float32)
-        part = np.full((V, H, W), -1, dtype=np.int16)
-        for i, e in enumerate(E):
-            origin, dirs = pixel_rays(e, self.K, H, W)
-            t, idx = self._intersect(origin, dirs)
-            ok = idx >= 0
-            pts = origin + t[ok, None] * dirs[ok]
-            z = (pts - origin) @ e[2, :3]  # camera z of the hit: R[2] . (p - c)
-            depth[i].reshape(-1)[ok] = z
-            hit[i].reshape(-1)[:] = ok
-            position[i].reshape(-1, 3)[ok] = pts
-            part[i].reshape(-1)[:] = idx
+        H = W = len(range(0, self.resolution, stride))
+        rays = [pixel_rays(e, self.K, self.resolution, self.resolution, stride) for e in E]
+        origins = np.concatenate([np.broadcast_to(o, d.shape) for o, d in rays])
+        dirs = np.concatenate([d for _, d in rays])
+        t, idx = self._intersect(origins, dirs, with_part)
+        ok = np.isfinite(t)
+        pts = np.zeros((len(dirs), 3))
+        pts[ok] = origins[ok] + t[ok, None] * dirs[ok]
+        fwd = np.repeat(E[:, 2, :3], H * W, axis=0)  # camera z of the hit: R[2] . (p - c)
+        z = np.where(ok, ((pts - origins) * fwd).sum(1), 0.0)
+        depth = z.astype(np.float32).reshape(V, H, W)
+        hit = ok.reshape(V, H, W)
+        position = np.where(ok[:, None], pts, 0).astype(np.float32).reshape(V, H, W, 3)
+        part = idx.reshape(V, H, W) if with_part else None
         return depth, hit, position, part
 
     def _check_open(self) -> None:
         if self.scene is None:
             raise RuntimeError("MitsubaScene was closed")
 
-    def _intersect(self, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N,) float64 ray parameter t (inf on miss) and (N,) int16 part index (-1 on miss)."""
+    def _intersect(self, origins: np.ndarray, dirs: np.ndarray, with_part: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) float64 ray parameter t (inf on miss) and (N,) int16 part index (-1 on miss, or when
+        ``with_part`` is False) of rays from ``origins`` (N, 3) along ``dirs`` (N, 3)."""
         import mitsuba as mi
 
         n = len(dirs)
         t = np.full(n, np.inf)
         idx = np.full(n, -1, dtype=np.int16)
         if self.variant.startswith("scalar"):
-            o = mi.Point3f(*origin)
             by_id = {s.id(): k for s, k in self._shapes}
-            for j, d in enumerate(dirs):
-                si = self.scene.ray_intersect(mi.Ray3f(o, mi.Vector3f(d[0], d[1], d[2])))
+            for j, (o, d) in enumerate(zip(origins, dirs)):
+                si = self.scene.ray_intersect(mi.Ray3f(mi.Point3f(*o), mi.Vector3f(d[0], d[1], d[2])))
                 if si.is_valid():
                     t[j] = si.t
                     idx[j] = by_id[si.shape.id()]
             return t, idx
-        o = mi.Point3f(*(np.full(n, c, dtype=np.float32) for c in origin))
+        o32 = origins.astype(np.float32)
         d32 = dirs.astype(np.float32)
+        o = mi.Point3f(o32[:, 0], o32[:, 1], o32[:, 2])
         dv = mi.Vector3f(d32[:, 0], d32[:, 1], d32[:, 2])
         si = self.scene.ray_intersect(mi.Ray3f(o, dv))
         valid = np.array(si.is_valid(), dtype=bool)
         t[valid] = np.array(si.t, dtype=np.float64)[valid]
-        for shape, k in self._shapes:
-            same = np.array(si.shape == mi.ShapePtr(shape), dtype=bool)
-            idx[same & valid] = k
+        if with_part:
+            for shape, k in self._shapes:
+                same = np.array(si.shape == mi.ShapePtr(shape), dtype=bool)
+                idx[same & valid] = k
         return t, idx
 
 

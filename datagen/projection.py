@@ -41,7 +41,7 @@ def _get_kernel():
     global _kernel
     if _kernel is None and _numba is not None:
 
-        @_numba.njit(cache=True, nogil=True)
+        @_numba.njit(cache=True, nogil=True, parallel=True)
         def kernel(pts, E, K, H, W, U, buf):  # pragma: no cover - compiled
             V = E.shape[0]
             P = pts.shape[0]
@@ -49,7 +49,7 @@ def _get_kernel():
             fy, cy = K[1, 1], K[1, 2]
             UW = U * W
             UH = U * H
-            for v in range(V):
+            for v in _numba.prange(V):  # views write disjoint parts of buf
                 r00, r01, r02, t0 = E[v, 0, 0], E[v, 0, 1], E[v, 0, 2], E[v, 0, 3]
                 r10, r11, r12, t1 = E[v, 1, 0], E[v, 1, 1], E[v, 1, 2], E[v, 1, 3]
                 r20, r21, r22, t2 = E[v, 2, 0], E[v, 2, 1], E[v, 2, 2], E[v, 2, 3]
@@ -82,7 +82,7 @@ def _get_centre_kernel():
     global _kernel_centre
     if _kernel_centre is None and _numba is not None:
 
-        @_numba.njit(cache=True, nogil=True)
+        @_numba.njit(cache=True, nogil=True, parallel=True)
         def kernel(pts, E, K, H, W, U, zmin, tol, buf):  # pragma: no cover - compiled
             V = E.shape[0]
             P = pts.shape[0]
@@ -90,7 +90,7 @@ def _get_centre_kernel():
             fy, cy = K[1, 1], K[1, 2]
             UW = U * W
             UH = U * H
-            for v in range(V):
+            for v in _numba.prange(V):  # views write disjoint parts of buf
                 r00, r01, r02, t0 = E[v, 0, 0], E[v, 0, 1], E[v, 0, 2], E[v, 0, 3]
                 r10, r11, r12, t1 = E[v, 1, 0], E[v, 1, 1], E[v, 1, 2], E[v, 1, 3]
                 r20, r21, r22, t2 = E[v, 2, 0], E[v, 2, 1], E[v, 2, 2], E[v, 2, 3]

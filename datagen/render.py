@@ -32,6 +32,8 @@ class RenderConfig:
         elevation_range: [lo, hi] degrees of the random input views.
         gt: how the ground-truth maps are made (see :class:`GTConfig`).
         raycast_check: measure the maps against Mitsuba ray casts (stored in the manifest).
+        check_stride: the check casts through every ``check_stride``-th row and column (a
+            sample of 1 / stride**2 of the pixels); the ``raycast`` method casts through all.
     """
 
     views: int = 8
@@ -41,6 +43,7 @@ class RenderConfig:
     elevation_range: tuple[float, float] = camera.DEFAULT_ELEVATION_RANGE
     gt: GTConfig = field(default_factory=GTConfig)
     raycast_check: bool = True
+    check_stride: int = 2
 
     @classmethod
     def from_dict(cls, d: dict) -> "RenderConfig":
@@ -147,26 +150,30 @@ def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s
     stats = {"projection_points": int(len(proj_xyz))}
     if config.raycast_check or gt.method == "raycast":
         t = time.perf_counter()
-        rc_depth, rc_hit, rc_pos, _ = scene.ray_cast(all_E)
+        st = 1 if gt.method == "raycast" else int(config.check_stride)
+        rc_depth, rc_hit, rc_pos, _ = scene.ray_cast(all_E, with_part=False, stride=st)
         timings["raycast"] = time.perf_counter() - t
         if gt.method == "raycast":
             view_depth = np.where(rc_hit[:8], rc_depth[:8], 0).astype(np.float32)
             in_depth = np.where(rc_hit[8:], rc_depth[8:], 0).astype(np.float32)
             view_texture = np.where((view_depth > 0)[..., None], view_texture, 0).astype(np.uint8)
         if config.raycast_check:
-            stats["view_depth_vs_raycast"] = agreement(view_depth, rc_depth[:8], rc_hit[:8])
-            stats["coord_depth_vs_raycast"] = agreement(in_depth, rc_depth[8:], rc_hit[8:])
-            inter = (mask & rc_hit[8:]).sum()
-            union = (mask | rc_hit[8:]).sum()
+            sub = (slice(None), slice(None, None, st), slice(None, None, st))
+            stats["raycast_check_stride"] = st
+            stats["view_depth_vs_raycast"] = agreement(view_depth[sub], rc_depth[:8], rc_hit[:8])
+            stats["coord_depth_vs_raycast"] = agreement(in_depth[sub], rc_depth[8:], rc_hit[8:])
+            inter = (mask[sub] & rc_hit[8:]).sum()
+            union = (mask[sub] | rc_hit[8:]).sum()
             stats["silhouette_iou"] = float(inter / max(union, 1))
 
     t = time.perf_counter()
     coord, coord_mask = coords_from_depth(in_depth, K, in_E)
     if config.raycast_check:
-        both = coord_mask & rc_hit[8:]
-        err = np.linalg.norm(coord - rc_pos[8:], axis=-1)[both]
+        cm, cd, cc = coord_mask[sub], in_depth[sub], coord[sub]
+        both = cm & rc_hit[8:]
+        err = np.linalg.norm(cc - rc_pos[8:], axis=-1)[both]
         # a pixel's footprint at the depth of each compared pixel
-        foot = (in_depth[both] / K[0, 0]) if both.any() else np.zeros(0)
+        foot = (cd[both] / K[0, 0]) if both.any() else np.zeros(0)
         stats["coord_vs_raycast"] = {
             "mean_error": float(err.mean()) if err.size else float("nan"),
             "mean_pixel_footprint": float(foot.mean()) if foot.size else float("nan"),

@@ -85,7 +85,12 @@ def _summarise(records: list[dict], names: list[str]) -> dict:
     return out
 
 
-def _group_of(category: str, cats: dict) -> str:
+def _group_of(category: str, cats) -> str:
+    """``seen`` / ``unseen`` / ``other`` from a manifest's categories: a {seen, unseen} mapping,
+    or a plain list (all seen)."""
+    if isinstance(cats, (list, tuple)):
+        cats = {"seen": list(cats)}
+    cats = cats or {}
     if category in (cats.get("seen") or []):
         return "seen"
     if category in (cats.get("unseen") or []):
