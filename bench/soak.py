@@ -7,6 +7,8 @@
 2. Kill and resume: build a small dataset, SIGKILL the build at random moments
    ``--kills`` times, resume it, and compare with an uninterrupted build:
    identical arrays and checksums, no lost or duplicated rows, no partial files.
+3. The same for a training run: SIGKILL ``--kills`` times, resume, compare the final
+   weights with an uninterrupted run.
 """
 
 import argparse
@@ -90,6 +92,45 @@ def kill_resume(kills: int, seed: int) -> dict:
             "partial_files": len(list(out.glob("*.partial"))), "identical_to_uninterrupted": True}
 
 
+def kill_resume_training(kills: int, seed: int) -> dict:
+    """SIGKILL a small coord training at random moments, resume it, compare with an uninterrupted run."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    import torch
+
+    from recon.checkpoint import load_checkpoint
+    from tests.shardfixtures import make_fake_build
+
+    tmp = Path(tempfile.mkdtemp())
+    data = make_fake_build(tmp / "data", n_models=8, views=2, res=32)
+    base = [sys.executable, "-m", "recon", "train", "coord", "--data", str(data), "--epochs", "6",
+            "--decay-epochs", "3", "--batch-size", "2", "--n-down", "5", "--base", "8", "--save-every", "2",
+            "--threads", "1", "--quiet"]
+    ref = tmp / "ref"
+    subprocess.run(base + ["--out", str(ref)], check=True, capture_output=True)
+    out = tmp / "killed"
+    rng = random.Random(seed)
+    done_kills = 0
+    while done_kills < kills:
+        p = subprocess.Popen(base + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True)
+        time.sleep(rng.uniform(1.0, 6.0))
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+            done_kills += 1
+            print(f"  training kill {done_kills}", flush=True)
+        elif (out / "model.ckpt").exists():
+            print("  the training finished before the kill; starting over to kill again", flush=True)
+            import shutil
+
+            shutil.rmtree(out)
+    subprocess.run(base + ["--out", str(out)], check=True, capture_output=True)
+    a, _ = load_checkpoint(ref / "model.ckpt")
+    b, _ = load_checkpoint(out / "model.ckpt")
+    same = sorted(a) == sorted(b) and all(torch.equal(a[k], b[k]) for k in a)
+    return {"kills": done_kills, "identical_final_weights": bool(same), "tensors": len(a)}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--models", type=int, default=500)
@@ -100,6 +141,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-memory", action="store_true")
     ap.add_argument("--skip-kill", action="store_true")
+    ap.add_argument("--skip-train-kill", action="store_true")
     args = ap.parse_args()
     if not args.skip_memory:
         print(f"memory: {args.models} procedural models in one process ({args.res} px, {args.views} views)")
@@ -111,6 +153,10 @@ def main():
         print(f"kill and resume: {args.kills} SIGKILLs")
         kr = kill_resume(args.kills, args.seed)
         print(f"kill and resume: {kr}")
+    if not args.skip_train_kill:
+        print(f"training kill and resume: {args.kills} SIGKILLs")
+        tr = kill_resume_training(args.kills, args.seed)
+        print(f"training kill and resume: {tr}")
 
 
 if __name__ == "__main__":

@@ -281,8 +281,13 @@ def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dic
 
 
 def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "loky", scheduler: str | None = None,
-          limit: int | None = None, catalogue=None, entry: dict | None = None, progress: bool = True) -> dict:
-    """Build (or resume) catalogue dataset ``name`` into folder ``out``; returns the manifest."""
+          limit: int | None = None, catalogue=None, entry: dict | None = None, progress: bool = True,
+          recycle: int = 8) -> dict:
+    """Build (or resume) catalogue dataset ``name`` into folder ``out``; returns the manifest.
+
+    ``recycle``: with the loky backend and several jobs, worker processes are replaced after
+    rendering this many shards each, so that memory stays flat over long builds.
+    """
     from .mitsuba_render import select_variant, variant_info
     from .sources import catalogue_entry
 
@@ -333,12 +338,12 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
         log.info("%s: %d models in %d shards, %d to render (%d done)", name, len(refs), len(chunks),
                  sum(len(t.refs) for t in todo), len(done))
         _run(todo, jobs, backend, scheduler, progress, done, write,
-             already=sum(len(chunks[i]) for i in done), total=len(refs))
+             already=sum(len(chunks[i]) for i in done), total=len(refs), recycle=recycle)
         write(True)
     return shards.read_manifest(out)
 
 
-def _run(todo, jobs, backend, scheduler, progress, done, write, already, total):
+def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, recycle=8):
     from joblib import Parallel, delayed, parallel_config
     from tqdm.auto import tqdm
 
@@ -359,8 +364,17 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total):
             if jobs <= 1:
                 consume(run_shard(t) for t in todo)
             else:
-                with parallel_config(backend="loky", n_jobs=jobs):
-                    consume(Parallel(return_as="generator_unordered")(delayed(run_shard)(t) for t in todo))
+                from joblib.externals.loky import get_reusable_executor
+
+                # recycle the worker processes every `recycle` shards each, so that whatever a
+                # renderer leaks cannot accumulate over thousands of models
+                step = jobs * max(int(recycle), 1)
+                for i in range(0, len(todo), step):
+                    with parallel_config(backend="loky", n_jobs=jobs):
+                        consume(Parallel(return_as="generator_unordered")(
+                            delayed(run_shard)(t) for t in todo[i:i + step]))
+                    if i + step < len(todo):
+                        get_reusable_executor().shutdown(wait=True, kill_workers=True)
         elif backend == "dask":
             from dask.distributed import Client, LocalCluster
 

@@ -89,8 +89,9 @@ def test_reference_build_is_sound(reference):
 
 
 def test_jobs_do_not_change_the_dataset(tmp_path, catalogue, reference):
+    """Two workers, recycled after every shard, give the bit-identical dataset of one."""
     out = tmp_path / "j2"
-    build("tiny", out, catalogue=catalogue, jobs=2, progress=False)
+    build("tiny", out, catalogue=catalogue, jobs=2, progress=False, recycle=1)
     assert_same_dataset(reference, out)
 
 
