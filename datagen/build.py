@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from . import camera, shards
-from .render import RenderConfig, model_seed
+from .render import RenderConfig, add_check_columns, model_seed, render_model
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +123,7 @@ def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
     for ref in refs:
         try:
             mesh = mesh_for_ref(ref)
-            row, st = render_model_safe(mesh, cfg, model_seed(build_seed, ref.key))
+            row, st = render_model(mesh, cfg, model_seed(build_seed, ref.key))
         except MeshError as e:
             failures.append((printable(ref.key), printable(str(e.problem))))
         except MemoryError:
@@ -132,22 +132,13 @@ def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
             msg = str(e).splitlines()[0] if str(e) else ""
             failures.append((printable(ref.key), printable(f"{type(e).__name__}: {msg}")))
         else:
-            row["gt_off_fraction"] = np.float32(st.get("view_depth_vs_raycast", {}).get("off_fraction", np.nan))
-            row["coord_off_fraction"] = np.float32(st.get("coord_depth_vs_raycast", {}).get("off_fraction", np.nan))
-            row["silhouette_iou"] = np.float32(st.get("silhouette_iou", np.nan))
-            rows.append(row)
+            rows.append(add_check_columns(row, st))
             kept.append(ref)
             stats.append(st)
         if on_model is not None:
             on_model(ref)
         gc.collect()
     return rows, kept, failures, stats
-
-
-def render_model_safe(mesh, cfg, seed):
-    from .render import render_model
-
-    return render_model(mesh, cfg, seed)
 
 
 def run_shard(task: ShardTask) -> dict:

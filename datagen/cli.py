@@ -18,15 +18,13 @@ def _setup_logging(verbose: bool) -> None:
 
 
 def cmd_render(args) -> int:
-    import numpy as np
-
     from . import shards
-    from .groundtruth import GTConfig
     from .build import empty_shapes, mesh_for_ref, parse_model_spec, shard_attrs
+    from .groundtruth import GTConfig
     from .mesh import MeshError
     from .mitsuba_render import select_variant, variant_info
     from .preview import sample_preview
-    from .render import RenderConfig, render_model
+    from .render import RenderConfig, add_check_columns, render_model
 
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.force:
@@ -43,9 +41,7 @@ def cmd_render(args) -> int:
     variant = select_variant()
     log.info("Mitsuba variant %s (%s)", variant, variant_info().get("reason", ""))
     row, stats = render_model(mesh, cfg, args.seed)
-    row["gt_off_fraction"] = np.float32(stats.get("view_depth_vs_raycast", {}).get("off_fraction", np.nan))
-    row["coord_off_fraction"] = np.float32(stats.get("coord_depth_vs_raycast", {}).get("off_fraction", np.nan))
-    row["silhouette_iou"] = np.float32(stats.get("silhouette_iou", np.nan))
+    add_check_columns(row, stats)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=out.name + ".partial-", dir=out.parent))

@@ -867,7 +867,12 @@ def _bed(b: _Builder) -> None:
     L, W = u(1.9, 2.2), u(0.9, 1.9)
     lh, fh = u(0.05, 0.18), u(0.15, 0.3)
     wk = r.choice(["wood", "wood", "paint", "fabric"])
-    b.add("frame", wk, box((W, fh, L), (0, lh + fh / 2, 0)))
+    # an open rim of four boards: the mattress rests on it and its underside stays visible
+    bt = 0.05
+    for sx in (-1, 1):
+        b.add("frame", wk, box((bt, fh, L), (sx * (W / 2 - bt / 2), lh + fh / 2, 0)))
+    for sz in (-1, 1):
+        b.add("frame", wk, box((W - 2 * bt, fh, bt), (0, lh + fh / 2, sz * (L / 2 - bt / 2))))
     for sx in (-1, 1):
         for sz in (-1, 1):
             b.add("frame", wk, box((0.06, lh, 0.06), (sx * (W / 2 - 0.04), lh / 2, sz * (L / 2 - 0.04))))

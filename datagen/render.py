@@ -77,6 +77,14 @@ def model_seed(build_seed: int, key: str) -> int:
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 
+def add_check_columns(row: dict, stats: dict) -> dict:
+    """The per-model ray-cast figures as the shard's extra datasets (NaN when not measured)."""
+    row["gt_off_fraction"] = np.float32(stats.get("view_depth_vs_raycast", {}).get("off_fraction", np.nan))
+    row["coord_off_fraction"] = np.float32(stats.get("coord_depth_vs_raycast", {}).get("off_fraction", np.nan))
+    row["silhouette_iou"] = np.float32(stats.get("silhouette_iou", np.nan))
+    return row
+
+
 def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dict, dict]:
     """Everything the training needs for one normalised mesh.
 

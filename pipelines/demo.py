@@ -45,6 +45,8 @@ class DemoSize:
     """cap on optimizer steps of every training (smoke runs)."""
     predict_examples: int = 4
     eval_limit: int | None = None
+    icp_iterations: int = 50
+    """ICP iteration cap of the evaluation (the authors' 1000 costs minutes per method on a CPU)."""
     coord_batch: int = 16
     completion_batch: int = 4
     net_size: dict | None = None
@@ -127,10 +129,12 @@ def make_steps(out: Path, size: DemoSize, jobs: int, backend: str, threads: int 
         make_stage2(str(data), str(good), str(bad), str(stage2), overwrite=True, progress=True)
 
     def do_eval():
-        evaluate(str(data), [str(good), str(mdcn), str(mtdcn)], str(out / "eval"), limit=size.eval_limit)
+        evaluate(str(data), [str(good), str(mdcn), str(mtdcn)], str(out / "eval"), limit=size.eval_limit,
+                 icp_iterations=size.icp_iterations)
 
     def do_oracle():
-        evaluate(str(data), [], str(out / "oracle"), oracle=True, limit=size.eval_limit, filter_ablation=True)
+        evaluate(str(data), [], str(out / "oracle"), oracle=True, limit=size.eval_limit, filter_ablation=True,
+                 icp_iterations=size.icp_iterations)
 
     def do_report():
         from .report import write_report

@@ -4,7 +4,10 @@ Depth (camera z, 0 = empty): objects of the normalised frame lie within
 radius 0.5 of the origin and cameras sit at distance 2, so z is in [1.5, 2.5].
 It is encoded as ``(z - DEPTH_OFFSET) / DEPTH_SCALE`` (about [0.08, 0.92]) and
 empty pixels as ``BACKGROUND`` (-1); a decoded pixel is valid where the
-encoding exceeds ``VALID_THRESHOLD``.
+encoding exceeds ``VALID_THRESHOLD`` and the depth lies in ``[DEPTH_MIN, DEPTH_MAX]``
+(the depths a normalised object can have, with a small margin): network outputs
+blend object and background at silhouettes, and such blends decode to depths
+in front of any possible surface.
 
 RGB and texture (uint8): ``x / 127.5 - 1`` in [-1, 1]; empty texture pixels
 are -1 (black). Object coordinates are raw object-frame xyz (about
@@ -19,6 +22,9 @@ DEPTH_OFFSET = 1.4
 DEPTH_SCALE = 1.2
 BACKGROUND = -1.0
 VALID_THRESHOLD = -0.5
+#: camera distance 2 minus / plus the half-diagonal 0.5 of the normalised box, with a 0.02 margin
+DEPTH_MIN = 1.48
+DEPTH_MAX = 2.52
 
 
 def encode_depth(z: torch.Tensor) -> torch.Tensor:
@@ -27,8 +33,10 @@ def encode_depth(z: torch.Tensor) -> torch.Tensor:
 
 
 def decode_depth(e: torch.Tensor) -> torch.Tensor:
-    """Network encoding back to camera z, 0 where the encoding says empty."""
-    return torch.where(e > VALID_THRESHOLD, e * DEPTH_SCALE + DEPTH_OFFSET, torch.zeros_like(e))
+    """Network encoding back to camera z, 0 where the encoding says empty or the depth is impossible."""
+    z = e * DEPTH_SCALE + DEPTH_OFFSET
+    valid = (e > VALID_THRESHOLD) & (z >= DEPTH_MIN) & (z <= DEPTH_MAX)
+    return torch.where(valid, z, torch.zeros_like(e))
 
 
 def encode_rgb(x: torch.Tensor) -> torch.Tensor:

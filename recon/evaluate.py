@@ -225,7 +225,8 @@ def _json_safe(x):
 def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test", limit: int | None = None,
              icp: bool = True, view: int = 0, device="cpu", batch_size: int = 8,
              fusion: FusionConfig | None = None, scale_fusion: bool = True, filter_ablation: bool = False,
-             U: int = 5, thresholds=metrics.FSCORE_THRESHOLDS, progress: bool = True) -> dict:
+             U: int = 5, thresholds=metrics.FSCORE_THRESHOLDS, progress: bool = True,
+             icp_iterations: int = 1000, icp_sample: int = 6000) -> dict:
     """Evaluate runs (and/or the oracle) on the models of ``split`` of build folder ``data``.
 
     Args:
@@ -314,13 +315,15 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
             keys.append(it["key"])
             gt = it["points"]
             for m in methods:
-                fig = metrics.evaluate_cloud(c[m], gt, icp=icp, thresholds=thresholds)
+                fig = metrics.evaluate_cloud(c[m], gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
+                                             icp_iterations=icp_iterations)
                 records.append({**base, "method": m, **fig})
             if filter_ablation:
                 for name, cfg in ablation_cfgs:
                     eff = fusion_for_resolution(cfg, width) if scale_fusion else cfg
                     cl = fuse_oracle(it["view_depth"], it["view_texture"], K, E, eff)
-                    fig = metrics.evaluate_cloud(cl, gt, icp=icp, thresholds=thresholds)
+                    fig = metrics.evaluate_cloud(cl, gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
+                                                 icp_iterations=icp_iterations)
                     abl_records[name].append({**base, "method": name, **fig})
                     records.append({**base, "method": f"oracle/{name}", **fig})
         bar.update(len(items))
@@ -331,6 +334,7 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
         "data": str(data.resolve()),
         "runs": {k: str(Path(v).resolve()) for k, v in rec.runs.items()},
         "settings": {"split": split, "view": view, "limit": limit, "icp": icp, "oracle": oracle,
+                     "icp_iterations": icp_iterations, "icp_sample": icp_sample,
                      "U": U, "device": str(rec.device), "scale_fusion": scale_fusion,
                      "thresholds": list(thresholds), "batch_size": batch_size,
                      "bn_mode": "eval (running statistics)"},
@@ -384,6 +388,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test", help="split to evaluate, or 'all' (default test)")
     p.add_argument("--limit", type=int, help="evaluate only the first N models")
     p.add_argument("--no-icp", action="store_true", help="skip the ICP-aligned figures")
+    p.add_argument("--icp-iterations", type=int, default=1000,
+                   help="ICP iteration cap (default 1000, the authors' evaluation)")
+    p.add_argument("--icp-sample", type=int, default=6000, help="points per cloud used by ICP (default 6000)")
     p.add_argument("--view", type=int, default=0, help="input view of each model (default 0)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
     p.add_argument("--batch-size", type=int, default=8, help="models per network call (default 8)")
@@ -405,7 +412,8 @@ def main(argv=None) -> int:
         report = evaluate(args.data, args.runs, args.out, oracle=args.oracle, split=args.split,
                           limit=args.limit, icp=not args.no_icp, view=args.view, device=args.device,
                           batch_size=args.batch_size, scale_fusion=not args.no_fusion_scaling,
-                          filter_ablation=args.filter_ablation, U=args.U, progress=not args.quiet)
+                          filter_ablation=args.filter_ablation, U=args.U, progress=not args.quiet,
+                          icp_iterations=args.icp_iterations, icp_sample=args.icp_sample)
     except (InputError, CheckpointError, ShardError, FileNotFoundError) as e:
         print(f"evaluate: error: {e}", file=sys.stderr)
         return 2

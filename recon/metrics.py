@@ -215,7 +215,8 @@ def icp(source, target, max_iterations=1000, tolerance=1e-10, sample=6000, seed=
 _icp_align = icp  # evaluate_cloud's ``icp`` flag shadows the name
 
 
-def evaluate_cloud(pred, gt, icp=True, thresholds=FSCORE_THRESHOLDS, icp_sample=6000, icp_seed=0) -> dict:
+def evaluate_cloud(pred, gt, icp=True, thresholds=FSCORE_THRESHOLDS, icp_sample=6000, icp_seed=0,
+                   icp_iterations=1000) -> dict:
     """All metrics of one predicted cloud against its ground truth.
 
     Args:
@@ -257,7 +258,8 @@ def evaluate_cloud(pred, gt, icp=True, thresholds=FSCORE_THRESHOLDS, icp_sample=
 
     block(pred_xyz, "")
     if icp and pred_xyz.shape[0]:
-        _, _, aligned = _icp_align(pred_xyz, gt_xyz, sample=icp_sample, seed=icp_seed)
+        _, _, aligned = _icp_align(pred_xyz, gt_xyz, max_iterations=icp_iterations, sample=icp_sample,
+                                   seed=icp_seed)
         block(aligned, "_icp")
     elif icp:
         block(pred_xyz, "_icp")

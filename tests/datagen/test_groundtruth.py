@@ -1,0 +1,95 @@
+"""Ground-truth map helpers: compiled fast paths against numpy references, and what each fix does."""
+
+import numpy as np
+import pytest
+
+from datagen import camera, projection
+from datagen import groundtruth as gt
+
+
+def _sphere(n, r=0.4, seed=0):
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    nrm = p / np.linalg.norm(p, axis=1, keepdims=True)
+    return r * nrm, nrm
+
+
+@pytest.fixture(scope="module")
+def sparse_maps():
+    p, n = _sphere(60_000)
+    K = camera.intrinsics(128)
+    E = np.concatenate([camera.fixed_views(), camera.random_views(2, seed=1)])
+    d, i = projection.project_points(p, K, E, 128, 128, 50)
+    return p, n, K, E, d, i
+
+
+def test_filter_compiled_equals_numpy(sparse_maps):
+    pytest.importorskip("numba")
+    *_, d, i = sparse_maps
+    a = gt.see_through_filter(d, i)
+    b = gt.see_through_filter(d, i, backend="numpy")
+    assert a[2] == b[2] > 0
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_filter_replaces_specks_and_fills_holes():
+    d = np.full((1, 5, 5), 2.0, np.float32)
+    idx = np.arange(25, dtype=np.int64).reshape(1, 5, 5)
+    d[0, 2, 2] = 2.5  # a speck of back surface
+    d[0, 1, 3] = 0.0  # a hole
+    idx[0, 1, 3] = -1
+    d[0, :, 0] = 2.3  # a real edge: a column of a farther surface stays
+    out, oi, n = gt.see_through_filter(d, idx, tolerance=0.01, votes=7, iterations=1)
+    assert out[0, 2, 2] == 2.0 and oi[0, 2, 2] != 12
+    assert out[0, 1, 3] == 2.0 and oi[0, 1, 3] >= 0
+    np.testing.assert_array_equal(out[0, :, 0], np.float32(2.3))
+    assert n == 2
+    # the replaced pixel carries a neighbour's point, so attributes stay gathered from one point
+    assert oi[0, 2, 2] in idx[0, 1:4, 1:4]
+
+
+def test_plane_depth_compiled_equals_numpy(sparse_maps):
+    pytest.importorskip("numba")
+    p, n, K, E, d, i = sparse_maps
+    a = gt.plane_depth(d, i, p, n, K, E)
+    b = gt.plane_depth(d, i, p, n, K, E, backend="numpy")
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
+
+
+def test_plane_depth_is_exact_on_a_plane():
+    """Points of a plane seen obliquely: the plane depth equals the exact depth at pixel centres."""
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-0.4, 0.4, (40_000, 2)), np.zeros(40_000)]  # the z = 0 plane
+    pts = pts[:, [0, 2, 1]]  # now y = 0
+    nrm = np.tile([0.0, 1.0, 0.0], (len(pts), 1))
+    K = camera.intrinsics(64)
+    E = camera.look_at([0.0, 1.0, 1.7])[None]
+    d, i = projection.project_points(pts, K, E, 64, 64, 50)
+    c = gt.plane_depth(d, i, pts, nrm, K, E, max_correction=0.05)
+    # exact: intersect the pixel-centre rays with y = 0
+    v, y, x = np.nonzero(i >= 0)
+    uv = np.c_[x + 0.5, y + 0.5]
+    R, t = E[0, :3, :3], E[0, :3, 3]
+    dirs = np.c_[(uv - K[:2, 2]) / K[0, 0], np.ones(len(uv))] @ R  # world direction for camera z = 1
+    centre = -R.T @ t
+    z_exact = -centre[1] / dirs[:, 1]
+    inner = (y > 2) & (y < 61) & (x > 2) & (x < 61)
+    err_plain = np.abs(d[v, y, x] - z_exact)[inner]
+    err_plane = np.abs(c[v, y, x] - z_exact)[inner]
+    assert err_plane.max() < 1e-5
+    assert err_plain.mean() > 10 * err_plane.mean()
+
+
+def test_agreement_counts_off_and_empty_pixels():
+    ref = np.zeros((1, 4, 4), np.float32)
+    ref[0, 1:3, 1:3] = 2.0
+    hit = ref > 0
+    d = ref.copy()
+    d[0, 1, 1] = 2.5  # off
+    d[0, 2, 2] = 0.0  # empty
+    d[0, 0, 0] = 2.0  # extra (the ray misses)
+    a = gt.agreement(d, ref, hit)
+    assert a["off_fraction"] == pytest.approx(0.5)
+    assert a["extra_fraction"] == pytest.approx(0.25)
+    assert a["object_pixels"] == 4
