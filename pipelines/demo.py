@@ -55,7 +55,7 @@ class DemoSize:
 
 SIZES = {
     "demo": DemoSize(dataset="demo", coord_epochs=40, completion_epochs=10),
-    "tiny": DemoSize(dataset="smoke", coord_epochs=2, completion_epochs=2, max_steps=3, predict_examples=2,
+    "tiny": DemoSize(dataset="smoke", coord_epochs=20, completion_epochs=60, max_steps=None, predict_examples=2,
                      eval_limit=4, coord_batch=4, completion_batch=2,
                      net_size={"n_down": 5, "base": 8, "max_channels": 32, "dropout_inner": 1}),
 }

@@ -248,13 +248,18 @@ def _epochs(cfg: PaperConfig) -> int | None:
     return cfg.epochs if cfg.epochs is not None else (1 if cfg.tiny else None)
 
 
-def _train_config(cfg: PaperConfig, views: str):
+def _train_config(cfg: PaperConfig, views: str, kind: str = "coord"):
     from recon.train import TrainConfig
 
     epochs = _epochs(cfg)
+    batch = lr = None
+    if cfg.tiny and cfg.epochs is None and kind in ("mdcn", "mtdcn"):
+        # the tiny completion nets need a few dozen steps before their depth leaves the
+        # empty range (an untrained net's output decodes to an impossible depth)
+        epochs, batch, lr = 80, 2, 2e-3
     decay = None if epochs is None else epochs // 2
     return TrainConfig(preset=cfg.preset, views=views, device=cfg.device, epochs=epochs, decay_epochs=decay,
-                       net_size=dict(TINY_NET) if cfg.tiny else None)
+                       batch_size=batch, lr=lr, net_size=dict(TINY_NET) if cfg.tiny else None)
 
 
 def _entry(dataset: str, tiny: bool) -> dict:
@@ -286,7 +291,7 @@ def _run_spec(spec: StepSpec, cfg: PaperConfig) -> None:
     elif spec.kind == "train":
         from recon.train import train
 
-        res = train(p["net"], out / p["data"], out / p["run"], _train_config(cfg, p["views"]))
+        res = train(p["net"], out / p["data"], out / p["run"], _train_config(cfg, p["views"], p["net"]))
         if not res.get("finished"):
             raise RuntimeError(f"training {p['run']} stopped before the end of its schedule")
     elif spec.kind == "stage2":

@@ -2,7 +2,7 @@
 
 The module fixture writes the demo's layout from real pieces: a schema-complete
 fake build (tests.shardfixtures, 9 models, 3 categories of which ``bed`` is
-unseen), tiny coord / MDCN / MTDCN runs trained for 2 epochs, a stage-2 folder,
+unseen), tiny coord runs trained for 2 epochs and MDCN / MTDCN runs for 30, a stage-2 folder,
 ``recon.evaluate`` output with and without ``--oracle``, example predictions
 (pipelines.paper.write_examples) and a state.json.
 """
@@ -48,8 +48,8 @@ def out(tmp_path_factory):
                                                       batch_size=4, views=views, device="cpu", quiet=True))
     make_stage2(data, runs / "coord_good", runs / "coord_bad", out / "stage2")
     for kind in ("mdcn", "mtdcn"):
-        train(kind, out / "stage2", runs / kind, TrainConfig(net_size=dict(TINY_NET), epochs=2, decay_epochs=1,
-                                                             batch_size=4, device="cpu", quiet=True))
+        train(kind, out / "stage2", runs / kind, TrainConfig(net_size=dict(TINY_NET), epochs=30, decay_epochs=15,
+                                                             batch_size=2, device="cpu", quiet=True))
     nets = [runs / "coord_good", runs / "mdcn", runs / "mtdcn"]
     evaluate(data, nets, out / "eval", progress=False)
     evaluate(data, [], out / "oracle", oracle=True, filter_ablation=True, progress=False)
