@@ -300,15 +300,17 @@ def plane_depth(depth: np.ndarray, index: np.ndarray, points: np.ndarray, normal
 def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsics: np.ndarray,
                  height: int, width: int, U: int = 50, filter: bool = True, tolerance: float = 0.01,
                  votes: int = 7, iterations: int = 2, normals: np.ndarray | None = None,
-                 max_correction: float = 0.02, centre_tolerance: float | None = None):
+                 max_correction: float = 0.02, centre_tolerance: float | None = None,
+                 texture_views: int | None = None):
     """Depth, texture and winning index of coloured points in V views.
 
     Args:
         points: (P, 3) object frame. colors: (P, 3) float in [0, 1].
         normals: (P, 3) unit normals; when given, depth is taken at the pixel centre on the
             winning point's tangent plane (:func:`plane_depth`).
+        texture_views: gather the texture of the first ``texture_views`` views only (None: all).
     Returns:
-        depth (V, H, W) float32, texture (V, H, W, 3) uint8, index (V, H, W) int64.
+        depth (V, H, W) float32, texture (V or texture_views, H, W, 3) uint8, index (V, H, W) int64.
     """
     if centre_tolerance is None:
         depth, index = project_points(points, K, extrinsics, height, width, U)
@@ -320,7 +322,7 @@ def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsi
         depth = plane_depth(depth, index, np.asarray(points, np.float64), np.asarray(normals, np.float64), K,
                             np.asarray(extrinsics, np.float64), max_correction)
     rgb = np.clip(np.round(np.asarray(colors, dtype=np.float32) * 255.0), 0, 255).astype(np.uint8)
-    texture = gather(index, rgb)
+    texture = gather(index if texture_views is None else index[:texture_views], rgb)
     return depth, texture, index
 
 

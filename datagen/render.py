@@ -150,7 +150,7 @@ def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s
     all_E = np.concatenate([fixed_E, in_E])
     depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,
                                      gt.tolerance, gt.votes, gt.iterations, proj_nrm, gt.max_correction,
-                                     gt.centre_tolerance if gt.method != "paper" else None)
+                                     gt.centre_tolerance if gt.method != "paper" else None, texture_views=8)
     view_depth, view_texture = depth[:8], texture[:8]
     in_depth = depth[8:]
     timings["project"] = time.perf_counter() - t
