@@ -57,6 +57,8 @@ def main():
                     np.save(npy / f"{idx}_mask.npy", f["coord_mask"][r, v])
                     idx += 1
     rows = sum(s["rows"] for s in man["shards"])
+    with shards.open_shard(data / man["shards"][0]["file"]) as f:
+        comp = f["rgb"].compression or "uncompressed"
     disk = sum(s["bytes"] for s in man["shards"])
     rng = np.random.default_rng(0)
     order = rng.integers(0, min(n, idx), size=args.reads)
@@ -88,7 +90,7 @@ def main():
     shutil.rmtree(tmp, ignore_errors=True)
     r_h5, r_npy = args.reads / t_h5, args.reads / t_npy
     print(f"{n} items ({rows} models); {args.reads} random reads, warm cache")
-    print(f"shards (gzip-1 + shuffle, one row per chunk): {r_h5:.0f} reads/s")
+    print(f"shards ({comp}, one (row, view) per chunk, fletcher32): {r_h5:.0f} reads/s")
     print(f"uncompressed .npy (memory-mapped):            {r_npy:.0f} reads/s")
     print(f"bytes per model on disk: {disk / rows / 1e6:.2f} MB (uncompressed arrays: {raw_bytes / rows / 1e6:.2f} MB)")
     print(f"ratio={r_h5 / r_npy:.3f}")

@@ -81,7 +81,7 @@ def _is_string_column(arr) -> bool:
 
 
 def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: dict | None = None,
-                compression: str | None = "gzip", compression_level: int = 1) -> dict:
+                compression: str | None = "lzf", compression_level: int = 1) -> dict:
     """Write one shard atomically and return ``{"file", "rows", "sha256", "bytes"}``.
 
     Args:
@@ -89,8 +89,11 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
         columns: name -> array with the row axis first (all the same length N). String
             columns are lists/arrays of ``str``.
         attrs: file attributes (numbers, strings, arrays).
-        compression: "gzip" (level ``compression_level``, with shuffle), "lzf" or None.
-            Array datasets are chunked one row per chunk so random access reads one row.
+        compression: "lzf" (the default: in ``bench/read.py`` it reads faster than gzip-1 with
+            shuffle at about 13% more bytes), "gzip" (level ``compression_level``, with shuffle)
+            or None.
+            Array datasets are chunked one row (and, for image stacks, one view) per chunk so
+            random access reads what it needs.
     """
     path = Path(path)
     tmp = path.with_name(path.name + PARTIAL_SUFFIX)
@@ -113,7 +116,9 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
                 a = np.ascontiguousarray(arr)
                 kw = {}
                 if a.ndim >= 2 and a.size and compression:
-                    kw["chunks"] = (1,) + a.shape[1:]
+                    # one chunk per row, and per view for (N, V, H, W, ...) image stacks, so that
+                    # a training read of one view decompresses that view only
+                    kw["chunks"] = (1, 1) + a.shape[2:] if a.ndim >= 4 else (1,) + a.shape[1:]
                     if compression == "gzip":
                         kw.update(compression="gzip", compression_opts=compression_level, shuffle=True)
                     else:

@@ -68,7 +68,7 @@ class ShardReader:
     a fork drops the handles it inherited and reopens.
     """
 
-    def __init__(self, folder, max_open: int = 4):
+    def __init__(self, folder, max_open: int = 64):
         self.folder = Path(folder)
         self.max_open = int(max_open)
         self._handles: OrderedDict = OrderedDict()
@@ -243,7 +243,7 @@ class BuildIndex:
 class _ShardDataset(Dataset):
     """Base: an index, the selected rows and a lazy reader."""
 
-    def __init__(self, folder, split="train", skip_unreadable: bool = False, max_open: int = 4):
+    def __init__(self, folder, split="train", skip_unreadable: bool = False, max_open: int = 64):
         self.folder = Path(folder)
         self.index = BuildIndex(self.folder)
         self.split = split

@@ -189,8 +189,8 @@ def test_verify_without_checksums_still_finds_corrupt_rows(tmp_path, reference):
     shutil.copytree(reference, bad)
     shard = bad / "shard-00000.h5"
     with h5py.File(shard, "r") as f:
-        ds = f["view_depth"]
-        offset = ds.id.get_chunk_info(1).byte_offset
+        ds = f["view_depth"]  # chunks of one (row, view): chunk 8 is row 1, view 0
+        offset = ds.id.get_chunk_info(ds.shape[1]).byte_offset
     data = bytearray(shard.read_bytes())
     data[offset + 10] ^= 0x55
     shard.write_bytes(bytes(data))
