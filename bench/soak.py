@@ -53,30 +53,43 @@ def memory_curve(n_models: int, res: int, views: int, spp: int) -> dict:
 
 
 def kill_resume(kills: int, seed: int) -> dict:
+    """SIGKILL one build again and again, resuming each time, until it completes; compare."""
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from datagen import shards
     from datagen.build import build
-    from tests.datagen.test_build import assert_same_dataset, write_catalogue
+    from tests.datagen.test_build import assert_same_dataset
 
     tmp = Path(tempfile.mkdtemp())
-    cat = write_catalogue(tmp / "cat.yaml")
+    cat = tmp / "cat.yaml"
+    cat.write_text(yaml.safe_dump({
+        "schema_version": 1,
+        "defaults": {"splits": {"rule": "sha256", "test_fraction": 0.2, "val_fraction": 0.0, "unseen": "test"},
+                     "render": {"U": 50, "elevation_range": [-30, 60], "gt_method": "dense"}},
+        "datasets": {"soak": {"description": "kill-and-resume soak set",
+                              "source": {"type": "procedural", "seed": 3, "per_category": 8},
+                              "categories": {"seen": ["chair", "car", "lamp", "table", "airplane"]},
+                              "render": {"views": 2, "resolution": 32, "spp": 4, "points": 1000,
+                                         "shard_size": 2, "seed": 7}}}}))
     ref = tmp / "ref"
-    build("tiny", ref, catalogue=cat, progress=False)
+    build("soak", ref, catalogue=cat, progress=False)
     out = tmp / "killed"
-    cmd = [sys.executable, "-m", "datagen", "build", "tiny", "--out", str(out), "--catalogue", str(cat), "--quiet"]
+    cmd = [sys.executable, "-m", "datagen", "build", "soak", "--out", str(out), "--catalogue", str(cat), "--quiet"]
     rng = random.Random(seed)
     done_kills = 0
+    finished_early = 0
     while done_kills < kills:
         p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        time.sleep(rng.uniform(0.5, 6.0))
+        time.sleep(rng.uniform(1.5, 4.0))
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
             done_kills += 1
             n = len(list(out.glob("shard-*.h5")))
-            print(f"  kill {done_kills}: {n} shard(s) on disk, {len(list(out.glob('*.partial')))} partial", flush=True)
+            print(f"  kill {done_kills}: {n} of 20 shards on disk, {len(list(out.glob('*.partial')))} partial",
+                  flush=True)
         else:
-            print("  the build finished before the kill; starting over to kill again", flush=True)
+            finished_early += 1
+            print("  the build completed before this kill: starting a new build to go on killing", flush=True)
             import shutil
 
             shutil.rmtree(out)
@@ -88,8 +101,9 @@ def kill_resume(kills: int, seed: int) -> dict:
     for s in m["shards"]:
         with shards.open_shard(out / s["file"]) as f:
             keys += shards.decode_strings(f["key"][:])
-    return {"kills": done_kills, "rows": len(keys), "duplicates": len(keys) - len(set(keys)),
-            "partial_files": len(list(out.glob("*.partial"))), "identical_to_uninterrupted": True}
+    return {"kills": done_kills, "builds_completed_between_kills": finished_early, "rows": len(keys),
+            "duplicates": len(keys) - len(set(keys)), "partial_files": len(list(out.glob("*.partial"))),
+            "identical_to_uninterrupted": True}
 
 
 def kill_resume_training(kills: int, seed: int) -> dict:
@@ -102,8 +116,8 @@ def kill_resume_training(kills: int, seed: int) -> dict:
 
     tmp = Path(tempfile.mkdtemp())
     data = make_fake_build(tmp / "data", n_models=8, views=2, res=32)
-    base = [sys.executable, "-m", "recon", "train", "coord", "--data", str(data), "--epochs", "6",
-            "--decay-epochs", "3", "--batch-size", "2", "--n-down", "5", "--base", "8", "--save-every", "2",
+    base = [sys.executable, "-m", "recon", "train", "coord", "--data", str(data), "--epochs", "60",
+            "--decay-epochs", "30", "--batch-size", "2", "--n-down", "5", "--base", "8", "--save-every", "3",
             "--threads", "1", "--quiet"]
     ref = tmp / "ref"
     subprocess.run(base + ["--out", str(ref)], check=True, capture_output=True)
@@ -113,12 +127,13 @@ def kill_resume_training(kills: int, seed: int) -> dict:
     while done_kills < kills:
         p = subprocess.Popen(base + ["--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              start_new_session=True)
-        time.sleep(rng.uniform(1.0, 6.0))
+        time.sleep(rng.uniform(2.5, 5.0))
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
             done_kills += 1
-            print(f"  training kill {done_kills}", flush=True)
+            rows = (out / "loss.csv").read_text().count("\n") - 1 if (out / "loss.csv").exists() else 0
+            print(f"  training kill {done_kills}: {rows} epoch rows logged so far", flush=True)
         elif (out / "model.ckpt").exists():
             print("  the training finished before the kill; starting over to kill again", flush=True)
             import shutil
