@@ -54,7 +54,20 @@ def assert_same_dataset(a: Path, b: Path, bitwise: bool = True):
     ma, mb = shards.read_manifest(a), shards.read_manifest(b)
     assert [s["rows"] for s in ma["shards"]] == [s["rows"] for s in mb["shards"]]
     if bitwise:
-        assert [s["sha256"] for s in ma["shards"]] == [s["sha256"] for s in mb["shards"]]
+        # every dataset and attribute bit for bit (the files' bytes can differ in HDF5 metadata)
+        for sa, sb in zip(ma["shards"], mb["shards"]):
+            with shards.open_shard(a / sa["file"]) as fa, shards.open_shard(b / sb["file"]) as fb:
+                assert sorted(fa.attrs) == sorted(fb.attrs)
+                for k in fa.attrs:
+                    assert np.array_equal(fa.attrs[k], fb.attrs[k]), (sa["file"], k)
+                assert sorted(fa) == sorted(fb)
+                for n in fa:
+                    x, y = fa[n][:], fb[n][:]
+                    assert x.dtype == y.dtype and x.shape == y.shape, (sa["file"], n)
+                    if x.dtype.kind == "O":
+                        assert list(x) == list(y), (sa["file"], n)
+                    else:
+                        assert x.tobytes() == y.tobytes(), (sa["file"], n)
     ra, rb = read_all(a), read_all(b)
     assert sorted(ra) == sorted(rb)
     for k in ra:
