@@ -35,38 +35,49 @@ except Exception:  # pragma: no cover - exercised where numba is absent
     _numba = None
 
 _kernel = None
+_kernel_centre = None
+_locate = None
+
+
+def _get_locate():
+    """The compiled per-(point, view) step both kernels share: pixel, depth and continuous uv."""
+    global _locate
+    if _locate is None and _numba is not None:
+
+        @_numba.njit(cache=True, nogil=True, inline="always")
+        def locate(pts, i, E, v, K, H, W, U):  # pragma: no cover - compiled
+            """(linear pixel index over V*H*W or -1, camera z, u, v) of point i in view v."""
+            px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
+            z = E[v, 2, 0] * px + E[v, 2, 1] * py + E[v, 2, 2] * pz + E[v, 2, 3]
+            if not z > NEAR:
+                return -1, z, 0.0, 0.0
+            x = E[v, 0, 0] * px + E[v, 0, 1] * py + E[v, 0, 2] * pz + E[v, 0, 3]
+            y = E[v, 1, 0] * px + E[v, 1, 1] * py + E[v, 1, 2] * pz + E[v, 1, 3]
+            yn = y / z
+            u = K[0, 0] * x / z + K[0, 1] * yn + K[0, 2]
+            w = K[1, 1] * yn + K[1, 2]
+            su = np.floor(U * u)
+            sv = np.floor(U * w)
+            if su < 0 or su >= U * W or sv < 0 or sv >= U * H:
+                return -1, z, u, w
+            return v * H * W + (np.int64(sv) // U) * W + np.int64(su) // U, z, u, w
+
+        _locate = locate
+    return _locate
 
 
 def _get_kernel():
     global _kernel
     if _kernel is None and _numba is not None:
+        locate = _get_locate()
 
         @_numba.njit(cache=True, nogil=True, parallel=True)
         def kernel(pts, E, K, H, W, U, buf):  # pragma: no cover - compiled
-            V = E.shape[0]
-            P = pts.shape[0]
-            fx, sk, cx = K[0, 0], K[0, 1], K[0, 2]
-            fy, cy = K[1, 1], K[1, 2]
-            UW = U * W
-            UH = U * H
-            for v in _numba.prange(V):  # views write disjoint parts of buf
-                r00, r01, r02, t0 = E[v, 0, 0], E[v, 0, 1], E[v, 0, 2], E[v, 0, 3]
-                r10, r11, r12, t1 = E[v, 1, 0], E[v, 1, 1], E[v, 1, 2], E[v, 1, 3]
-                r20, r21, r22, t2 = E[v, 2, 0], E[v, 2, 1], E[v, 2, 2], E[v, 2, 3]
-                base = v * H * W
-                for i in range(P):
-                    px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
-                    z = r20 * px + r21 * py + r22 * pz + t2
-                    if not z > NEAR:
+            for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
+                for i in range(pts.shape[0]):
+                    lin, z, _, _ = locate(pts, i, E, v, K, H, W, U)
+                    if lin < 0:
                         continue
-                    x = r00 * px + r01 * py + r02 * pz + t0
-                    y = r10 * px + r11 * py + r12 * pz + t1
-                    yn = y / z
-                    su = np.floor(U * (fx * x / z + sk * yn + cx))
-                    sv = np.floor(U * (fy * yn + cy))
-                    if su < 0 or su >= UW or sv < 0 or sv >= UH:
-                        continue
-                    lin = base + (np.int64(sv) // U) * W + np.int64(su) // U
                     key = (np.uint64(np.float32(z).view(np.uint32)) << np.uint64(32)) | np.uint64(i)
                     if key < buf[lin]:
                         buf[lin] = key
@@ -75,47 +86,21 @@ def _get_kernel():
     return _kernel
 
 
-_kernel_centre = None
-
-
 def _get_centre_kernel():
     global _kernel_centre
     if _kernel_centre is None and _numba is not None:
+        locate = _get_locate()
 
         @_numba.njit(cache=True, nogil=True, parallel=True)
         def kernel(pts, E, K, H, W, U, zmin, tol, buf):  # pragma: no cover - compiled
-            V = E.shape[0]
-            P = pts.shape[0]
-            fx, sk, cx = K[0, 0], K[0, 1], K[0, 2]
-            fy, cy = K[1, 1], K[1, 2]
-            UW = U * W
-            UH = U * H
-            for v in _numba.prange(V):  # views write disjoint parts of buf
-                r00, r01, r02, t0 = E[v, 0, 0], E[v, 0, 1], E[v, 0, 2], E[v, 0, 3]
-                r10, r11, r12, t1 = E[v, 1, 0], E[v, 1, 1], E[v, 1, 2], E[v, 1, 3]
-                r20, r21, r22, t2 = E[v, 2, 0], E[v, 2, 1], E[v, 2, 2], E[v, 2, 3]
-                base = v * H * W
-                for i in range(P):
-                    px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
-                    z = r20 * px + r21 * py + r22 * pz + t2
-                    if not z > NEAR:
+            for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
+                for i in range(pts.shape[0]):
+                    lin, z, u, w = locate(pts, i, E, v, K, H, W, U)
+                    if lin < 0 or np.float32(z) > zmin[lin] + tol:
                         continue
-                    x = r00 * px + r01 * py + r02 * pz + t0
-                    y = r10 * px + r11 * py + r12 * pz + t1
-                    yn = y / z
-                    u = fx * x / z + sk * yn + cx
-                    w = fy * yn + cy
-                    su = np.floor(U * u)
-                    sv = np.floor(U * w)
-                    if su < 0 or su >= UW or sv < 0 or sv >= UH:
-                        continue
-                    qx = np.int64(su) // U
-                    qy = np.int64(sv) // U
-                    lin = base + qy * W + qx
-                    if np.float32(z) > zmin[lin] + tol:
-                        continue
-                    du = u - (qx + 0.5)
-                    dv = w - (qy + 0.5)
+                    r = lin % (H * W)
+                    du = u - (r % W + 0.5)
+                    dv = w - (r // W + 0.5)
                     d2 = np.float32(du * du + dv * dv)
                     key = (np.uint64(d2.view(np.uint32)) << np.uint64(32)) | np.uint64(i)
                     if key < buf[lin]:
