@@ -115,6 +115,31 @@ def shard_attrs(cfg: RenderConfig, variant: str) -> dict:
     }
 
 
+_LIBC = None
+
+
+def trim_heap() -> None:
+    """Hand freed heap pages back to the OS (glibc ``malloc_trim``; a no-op elsewhere).
+
+    A worker renders model after model, each allocating and freeing arrays of tens
+    of MB; glibc raises its mmap threshold after such frees and then serves them
+    from the heap, where freed pages stay resident. Trimming after every model
+    keeps a long-running worker's RSS at its working-set size.
+    """
+    global _LIBC
+    if _LIBC is None:
+        try:
+            import ctypes
+
+            lib = ctypes.CDLL("libc.so.6")
+            lib.malloc_trim.argtypes = [ctypes.c_size_t]
+            _LIBC = lib
+        except (OSError, AttributeError):
+            _LIBC = False
+    if _LIBC:
+        _LIBC.malloc_trim(0)
+
+
 def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
     """Render a list of ModelRefs; returns (rows, kept refs, failures [(key, reason)], stats list)."""
     from .mesh import MeshError
@@ -138,6 +163,7 @@ def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
         if on_model is not None:
             on_model(ref)
         gc.collect()
+        trim_heap()
     return rows, kept, failures, stats
 
 

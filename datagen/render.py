@@ -8,6 +8,7 @@ the point-projection maps against Mitsuba ray casts. It touches no files.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 import zlib
 from dataclasses import asdict, dataclass, field
@@ -124,11 +125,42 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
 
 
 def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0):
-    from . import mesh as meshlib
+    # The point work (sampling, projection) needs no scene: it runs in a second
+    # thread while Mitsuba renders the RGB views (its compiled kernels release
+    # the GIL), filling the gaps Mitsuba leaves, e.g. while it traces each view's
+    # kernel on one core. Both halves are seeded independently, so the result
+    # does not depend on the overlap.
+    points_job = _point_pool().submit(_point_maps, mesh, config, res, K, gt, in_E, fixed_E, s_points, s_dense,
+                                      timings)
+    try:
+        t = time.perf_counter()
+        rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
+        timings["rgb"] = time.perf_counter() - t
+    finally:
+        stored, view_depth, view_texture, in_depth, n_proj = points_job.result()
+    return _finish(config, scene, K, gt, in_E, fixed_E, rgb, mask, stored, view_depth, view_texture, in_depth,
+                   n_proj, timings, t0)
 
-    t = time.perf_counter()
-    rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
-    timings["rgb"] = time.perf_counter() - t
+
+_POOL = None
+_POOL_LOCK = threading.Lock()
+
+
+def _point_pool():
+    """The one long-lived thread that makes the point maps (one thread for the life
+    of the process, so its allocations stay in one malloc arena)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOL = ThreadPoolExecutor(1, thread_name_prefix="gt-maps")
+        return _POOL
+
+
+def _point_maps(mesh, config, res, K, gt, in_E, fixed_E, s_points, s_dense, timings):
+    """Sampled points and their projected maps (no Mitsuba)."""
+    from . import mesh as meshlib
 
     t = time.perf_counter()
     s_pos, s_col, s_nrm = meshlib.sample_surface(mesh, config.points, s_points)
@@ -151,11 +183,14 @@ def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s
     depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,
                                      gt.tolerance, gt.votes, gt.iterations, proj_nrm, gt.max_correction,
                                      gt.centre_tolerance if gt.method != "paper" else None, texture_views=8)
-    view_depth, view_texture = depth[:8], texture[:8]
-    in_depth = depth[8:]
     timings["project"] = time.perf_counter() - t
+    return stored, depth[:8], texture[:8], depth[8:], int(len(proj_xyz))
 
-    stats = {"projection_points": int(len(proj_xyz))}
+
+def _finish(config, scene, K, gt, in_E, fixed_E, rgb, mask, stored, view_depth, view_texture, in_depth, n_proj,
+            timings, t0):
+    all_E = np.concatenate([fixed_E, in_E])
+    stats = {"projection_points": n_proj}
     if config.raycast_check or gt.method == "raycast":
         t = time.perf_counter()
         st = 1 if gt.method == "raycast" else int(config.check_stride)

@@ -51,6 +51,8 @@ class DemoSize:
     completion_batch: int = 4
     net_size: dict | None = None
     """``build_net`` size of every net (None: the cpu-small preset fitted to the data)."""
+    mask_head: bool = False
+    """completion nets with a mask channel (``TrainConfig.mask_head``)."""
 
 
 SIZES = {
@@ -66,7 +68,8 @@ def _train(kind: str, data: Path, out: Path, size: DemoSize, epochs: int, batch:
     from recon.train import TrainConfig, train
 
     cfg = TrainConfig(preset="cpu-small", net_size=size.net_size, epochs=epochs, decay_epochs=max(epochs // 2, 0),
-                      batch_size=batch, views=views, seed=seed, device="auto", max_steps=size.max_steps, threads=threads)
+                      batch_size=batch, views=views, seed=seed, device="auto", max_steps=size.max_steps, threads=threads,
+                      mask_head=size.mask_head and kind != "coord")
     return train(kind, str(data), str(out), cfg)
 
 

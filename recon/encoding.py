@@ -9,6 +9,11 @@ encoding exceeds ``VALID_THRESHOLD`` and the depth lies in ``[DEPTH_MIN, DEPTH_M
 blend object and background at silhouettes, and such blends decode to depths
 in front of any possible surface.
 
+A completion net with a mask head (``build_net(..., mask_head=True)``) has one
+more output channel, last: > 0 where the pixel is object. Its depth channel is
+trained on object pixels only, so :func:`decode_with_mask` takes validity from
+the mask channel and depth from the depth channel.
+
 RGB and texture (uint8): ``x / 127.5 - 1`` in [-1, 1]; empty texture pixels
 are -1 (black). Object coordinates are raw object-frame xyz (about
 [-0.5, 0.5]), 0 where empty.
@@ -36,6 +41,14 @@ def decode_depth(e: torch.Tensor) -> torch.Tensor:
     """Network encoding back to camera z, 0 where the encoding says empty or the depth is impossible."""
     z = e * DEPTH_SCALE + DEPTH_OFFSET
     valid = (e > VALID_THRESHOLD) & (z >= DEPTH_MIN) & (z <= DEPTH_MAX)
+    return torch.where(valid, z, torch.zeros_like(e))
+
+
+def decode_with_mask(e: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+    """Depth encoding ``e`` and mask channel ``m`` of a mask-head net to camera z
+    (0 where ``m <= 0`` or the depth is impossible)."""
+    z = e * DEPTH_SCALE + DEPTH_OFFSET
+    valid = (m > 0) & (z >= DEPTH_MIN) & (z <= DEPTH_MAX)
     return torch.where(valid, z, torch.zeros_like(e))
 
 

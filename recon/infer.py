@@ -153,6 +153,14 @@ def fusion_for_resolution(config: FusionConfig, width: int, reference: int = REF
     )
 
 
+def _decode(net, y: torch.Tensor, channel: int) -> torch.Tensor:
+    """Camera z from a completion net's output ``y`` (B, V, C, H, W): channel ``channel``
+    holds the depth encoding; a mask-head net's last channel says which pixels are object."""
+    if getattr(net, "mask_head", False):
+        return encoding.decode_with_mask(y[:, :, channel], y[:, :, -1])
+    return encoding.decode_depth(y[:, :, channel])
+
+
 def _grey(points: np.ndarray) -> np.ndarray:
     """(M, 3) xyz -> (M, 6) with the constant :data:`GREY` colour."""
     out = np.empty((points.shape[0], 6), dtype=np.float32)
@@ -352,12 +360,12 @@ class Reconstructor:
         d = encoding.encode_depth(torch.from_numpy(np.ascontiguousarray(part_depth, dtype=np.float32)).to(dev))
         if "mdcn" in self.nets:
             y = self.nets["mdcn"](d[:, :, None]).float()
-            out["mdcn_depth"] = encoding.decode_depth(y[:, :, 0]).cpu().numpy()
+            out["mdcn_depth"] = _decode(self.nets["mdcn"], y, 0).cpu().numpy()
         if "mtdcn" in self.nets:
             t = torch.from_numpy(np.ascontiguousarray(part_texture)).to(dev).permute(0, 1, 4, 2, 3)
             x = torch.cat([encoding.encode_rgb(t), d[:, :, None]], dim=2)
             y = self.nets["mtdcn"](x).float()
-            out["mtdcn_depth"] = encoding.decode_depth(y[:, :, 3]).cpu().numpy()
+            out["mtdcn_depth"] = _decode(self.nets["mtdcn"], y, 3).cpu().numpy()
             out["mtdcn_texture"] = encoding.decode_rgb(y[:, :, :3]).permute(0, 1, 3, 4, 2).cpu().numpy()
         return out
 

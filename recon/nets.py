@@ -245,7 +245,7 @@ NET_KINDS = {
 
 
 def build_net(kind: str, n_down: int = 8, base: int = 64, max_channels: int = 512,
-              dropout_inner: int = 3, views: int = 8) -> nn.Module:
+              dropout_inner: int = 3, views: int = 8, mask_head: bool = False) -> nn.Module:
     """The net of ``kind`` (``"coord"``, ``"mdcn"`` or ``"mtdcn"``) at the given size.
 
     ``coord``: :class:`CoordNet` ``(B, 3, H, W) -> (B, 3, H, W)``.
@@ -253,13 +253,22 @@ def build_net(kind: str, n_down: int = 8, base: int = 64, max_channels: int = 51
     ``mtdcn``: :class:`MultiViewUNet` ``(B, V, 4, H, W) -> (B, V, 4, H, W)``,
     channels (r, g, b, depth) in and out, tanh.
     ``views`` applies to the multi-view nets only.
+    ``mask_head`` (multi-view nets only): one more output channel, last, that says
+    whether each pixel is object (> 0) or empty (< 0), so that the value channels
+    are trained on object pixels only and never blend object and background at
+    silhouettes (see :func:`recon.train.loss_fn` and :func:`recon.encoding.decode_with_mask`).
     """
     size = dict(n_down=n_down, base=base, max_channels=max_channels, dropout_inner=dropout_inner)
+    if mask_head and kind not in ("mdcn", "mtdcn"):
+        raise ValueError("build_net: mask_head applies to the completion nets (mdcn, mtdcn) only")
     if kind == "coord":
         return CoordNet(**size)
     if kind in ("mdcn", "mtdcn"):
         c = NET_KINDS[kind][0]
-        return MultiViewUNet(c, c, views=views, out_activation="tanh", **size)
+        net = MultiViewUNet(c, c + int(bool(mask_head)), views=views, out_activation="tanh", **size)
+        net.mask_head = bool(mask_head)
+        return net
+
     raise ValueError(f"build_net: kind must be one of {sorted(NET_KINDS)}, got {kind!r}")
 
 

@@ -68,7 +68,7 @@ PRESETS: dict[str, dict] = {
 
 #: config fields that must agree between a run and its resumption
 _RESUME_KEYS = ("preset", "net_size", "epochs", "decay_epochs", "lr", "batch_size", "betas",
-                "views", "seed", "coord_loss", "background_weight", "amp", "amp_dtype")
+                "views", "seed", "coord_loss", "background_weight", "amp", "amp_dtype", "mask_head")
 
 _CSV_FIELDS = ["scope", "epoch", "step", "lr", "train_loss", "test_loss", "test_masked_l1", "seconds"]
 
@@ -122,6 +122,10 @@ class TrainConfig:
     """coord net: ``masked`` (L1 on object pixels + ``background_weight`` x L1 elsewhere) or ``plain`` L1."""
     background_weight: float = 0.1
     """Weight of the background term of the masked coord loss."""
+    mask_head: bool = False
+    """mdcn / mtdcn: give the net a mask channel (``build_net(mask_head=True)``): depth and
+    texture are then learnt on object pixels only and the mask channel decides which
+    pixels are object (off: the paper's nets, where empty pixels are a depth value)."""
     evaluate: bool = True
     """Compute the loss on the ``test`` split (when there is one) after every epoch."""
     quiet: bool = False
@@ -240,7 +244,10 @@ def loss_fn(kind: str, pred: torch.Tensor, batch: dict, coord_loss: str = "maske
     coord: ``pred`` and ``batch["coord"]`` (B, 3, H, W) raw xyz, ``batch["mask"]``
     (B, H, W) bool; ``masked``: mean |error| over object pixels plus
     ``background_weight`` x mean |error| over the others; ``plain``: mean |error|.
-    mdcn / mtdcn: mean |pred - batch["target"]| over all pixels (encoded values).
+    mdcn / mtdcn: mean |pred - batch["target"]| over all pixels (encoded values);
+    with a mask head (``pred`` has one channel more than the target): mean |error|
+    of the value channels over the target's object pixels plus mean |error| of the
+    mask channel against +1 (object) / -1 (empty) over all pixels.
     """
     if kind == "coord":
         err = (pred - batch["coord"]).abs()
@@ -250,7 +257,17 @@ def loss_fn(kind: str, pred: torch.Tensor, batch: dict, coord_loss: str = "maske
         obj = (err * m).sum() / m.sum().clamp_min(1.0)
         bg = (err * (1 - m)).sum() / (1 - m).sum().clamp_min(1.0)
         return obj + background_weight * bg
-    return (pred - batch["target"]).abs().mean()
+    target = batch["target"]
+    if pred.shape[2] == target.shape[2] + 1:
+        from recon.encoding import VALID_THRESHOLD
+
+        obj = (target[:, :, -1:] > VALID_THRESHOLD).to(pred.dtype)       # depth is the last target channel
+        value = ((pred[:, :, :-1] - target).abs() * obj).sum() / (obj.sum() * target.shape[2]).clamp_min(1.0)
+        mask = (pred[:, :, -1:] - (2 * obj - 1)).abs().mean()
+        return value + mask
+    if pred.shape != target.shape:
+        raise ValueError(f"loss_fn: {kind} prediction {tuple(pred.shape)} does not fit target {tuple(target.shape)}")
+    return (pred - target).abs().mean()
 
 
 def net_input(kind: str, batch: dict) -> torch.Tensor:
@@ -312,6 +329,10 @@ def net_spec(kind: str, config: TrainConfig, views: int | None) -> dict:
     spec = dict(config.net_size)
     if views is not None:
         spec["views"] = views
+    if config.mask_head:
+        if kind == "coord":
+            raise ValueError("mask_head applies to the completion nets (mdcn, mtdcn) only")
+        spec["mask_head"] = True
     return spec
 
 
@@ -699,6 +720,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--save-every", type=int, default=0, help="also write last.ckpt every N steps")
     p.add_argument("--coord-loss", choices=("masked", "plain"), default="masked")
     p.add_argument("--background-weight", type=float, default=0.1, help="background weight of the masked loss")
+    p.add_argument("--mask-head", action="store_true",
+                   help="mdcn/mtdcn: a mask output channel; depth/texture learnt on object pixels only")
     p.add_argument("--no-eval", action="store_true", help="do not evaluate the test split")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -721,7 +744,7 @@ def main(argv=None) -> int:
                       device=args.device, amp=args.amp, amp_dtype=args.amp_dtype, workers=args.workers,
                       threads=args.threads,
                       resume=args.resume, log_every=args.log_every, save_every=args.save_every,
-                      max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss,
+                      max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss, mask_head=args.mask_head,
                       background_weight=args.background_weight, evaluate=not args.no_eval, quiet=args.quiet)
     try:
         res = train(args.kind, args.data, args.out, cfg)

@@ -149,6 +149,52 @@ def test_losses_known_answer():
     assert float(tr.loss_fn("mdcn", torch.zeros(1, 8, 1, 2, 2), v)) == pytest.approx(1.0)
 
 
+def test_mask_head_loss_known_answer():
+    # 2 x 2 pixels, one object pixel (encoded depth 0.5), three empty (-1)
+    tgt = torch.full((1, 8, 1, 2, 2), -1.0)
+    tgt[:, :, 0, 0, 0] = 0.5
+    pred = torch.zeros(1, 8, 2, 2, 2)
+    pred[:, :, 0] = 0.3            # depth channel: error 0.2 on the object pixel; empty pixels do not count
+    pred[:, :, 1, 0, 0] = 1.0      # mask channel: right on the object pixel, 0 (error 1) on the others
+    assert float(tr.loss_fn("mdcn", pred, {"target": tgt})) == pytest.approx(0.2 + 3 / 4)
+    # mtdcn: colour channels too are counted on object pixels only
+    tgt4 = torch.cat([torch.full((1, 8, 3, 2, 2), 0.25), tgt], dim=2)
+    pred4 = torch.cat([torch.zeros(1, 8, 3, 2, 2), pred], dim=2)
+    assert float(tr.loss_fn("mtdcn", pred4, {"target": tgt4})) == pytest.approx((3 * 0.25 + 0.2) / 4 + 3 / 4)
+    with pytest.raises(ValueError, match="does not fit"):
+        tr.loss_fn("mdcn", torch.zeros(1, 8, 3, 2, 2), {"target": tgt})
+
+
+def test_mask_head_training_and_decoding(tmp_path):
+    from recon import encoding
+    from recon.infer import _decode
+    from recon.nets import build_net
+
+    with pytest.raises(ValueError, match="completion nets"):
+        build_net("coord", n_down=3, base=4, max_channels=16, mask_head=True)
+    with pytest.raises(ValueError, match="completion nets"):
+        tr.train("coord", {"train": CoordItems(2)}, tmp_path / "c", _cfg(mask_head=True))
+    data = {"train": ViewItems(4, 1, seed=1)}
+    for it in data["train"].items:   # empty pixels (-1) in the target, as real depth targets have
+        it["target"] = torch.where(it["target"] < -0.3, torch.full_like(it["target"], -1.0), it["target"])
+    tr.train("mdcn", data, tmp_path / "m", _cfg(epochs=2, decay_epochs=1, batch_size=2, mask_head=True))
+    model, meta = tr.load_run(tmp_path / "m")
+    assert meta["net"]["mask_head"] is True and model.mask_head
+    y = model(torch.zeros(1, 8, 1, 16, 16))
+    assert y.shape == (1, 8, 2, 16, 16)
+    # decoding: validity from the mask channel, depth from the depth channel
+    y = torch.zeros(1, 8, 2, 1, 3)
+    y[..., 0, 0, :] = 0.5                           # z = 0.5 * 1.2 + 1.4 = 2.0
+    y[..., 1, 0, :] = torch.tensor([0.5, -0.5, 0.5])
+    y[..., 0, 0, 2] = -0.9                          # impossible depth: empty even where the mask says object
+    z = _decode(model, y, 0)
+    assert z[0, 0, 0].tolist() == pytest.approx([2.0, 0.0, 0.0])
+    # a net without the head reads validity from the depth value alone
+    plain = build_net("mdcn", n_down=3, base=4, max_channels=16)
+    assert _decode(plain, y[:, :, :1], 0)[0, 0, 0].tolist() == pytest.approx([2.0, 2.0, 0.0])
+    assert encoding.decode_with_mask(torch.tensor([0.5]), torch.tensor([0.1])).item() == pytest.approx(2.0)
+
+
 def test_run_folder_and_load_run(tmp_path, coord_data):
     run = tmp_path / "run"
     res = tr.train("coord", coord_data, run, _cfg(log_every=2))
