@@ -609,7 +609,14 @@ class MitsubaScene:
         self.n_parts = len(mesh.parts)
 
     def close(self) -> None:
-        """Drop the Mitsuba objects and return cached JIT memory (call in long-lived workers)."""
+        """Drop the Mitsuba objects and return cached JIT memory (call in long-lived workers).
+
+        Most kernels Dr.Jit compiles for one scene are specific to it (sizes and
+        offsets of that mesh) and stay resident in its in-memory kernel cache: a
+        worker rendering model after model grew by about 0.07 MiB per model until
+        the cache was flushed here. Kernels used again come back from Dr.Jit's disk
+        cache (measured: no slower over 120 models).
+        """
         import gc
 
         self.scene = self._params = None
@@ -618,6 +625,7 @@ class MitsubaScene:
         if not self.variant.startswith("scalar"):
             import drjit as dr
 
+            dr.flush_kernel_cache()
             dr.flush_malloc_cache()
 
     def __enter__(self) -> "MitsubaScene":

@@ -39,6 +39,8 @@ class DemoSize:
     """catalogue entry of the data."""
     coord_epochs: int
     completion_epochs: int
+    """epochs of MDCN (and of MTDCN unless ``mtdcn_epochs`` is set)."""
+    mtdcn_epochs: int | None = None
     limit: int | None = None
     """at most this many models per category (None: all)."""
     max_steps: int | None = None
@@ -56,9 +58,10 @@ class DemoSize:
 
 
 SIZES = {
-    "demo": DemoSize(dataset="demo", coord_epochs=40, completion_epochs=10),
+    # MTDCN gives S_d+t its colours only (its geometry is MDCN's), so MDCN gets the larger share
+    "demo": DemoSize(dataset="demo", coord_epochs=18, completion_epochs=6, mtdcn_epochs=4, mask_head=True),
     "tiny": DemoSize(dataset="smoke", coord_epochs=20, completion_epochs=60, max_steps=None, predict_examples=2,
-                     eval_limit=4, coord_batch=4, completion_batch=2,
+                     eval_limit=4, coord_batch=4, completion_batch=2, mask_head=True,
                      net_size={"n_down": 5, "base": 8, "max_channels": 32, "dropout_inner": 1}),
 }
 
@@ -160,7 +163,8 @@ def make_steps(out: Path, size: DemoSize, jobs: int, backend: str, threads: int 
                             threads=threads),
              lambda: _finished(mdcn)),
         Step("mtdcn", "train MTDCN (texture + depth completion)",
-             lambda: _train("mtdcn", stage2, mtdcn, size, size.completion_epochs, size.completion_batch,
+             lambda: _train("mtdcn", stage2, mtdcn, size, size.mtdcn_epochs or size.completion_epochs,
+                            size.completion_batch,
                             threads=threads),
              lambda: _finished(mtdcn)),
         Step("evaluate", "per-category tables on the test split", do_eval,
