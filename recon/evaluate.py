@@ -314,16 +314,25 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
                     "split": it["split"], "view": view}
             keys.append(it["key"])
             gt = it["points"]
+            done = []  # the figures depend on the geometry only: S_d is S_d+t without colour
             for m in methods:
-                fig = metrics.evaluate_cloud(c[m], gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
-                                             icp_iterations=icp_iterations)
+                xyz = np.asarray(c[m])[:, :3]
+                fig = next((f for x, f in done if x.shape == xyz.shape and np.array_equal(x, xyz)), None)
+                if fig is None:
+                    fig = metrics.evaluate_cloud(c[m], gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
+                                                 icp_iterations=icp_iterations)
+                    done.append((xyz, fig))
                 records.append({**base, "method": m, **fig})
             if filter_ablation:
                 for name, cfg in ablation_cfgs:
                     eff = fusion_for_resolution(cfg, width) if scale_fusion else cfg
                     cl = fuse_oracle(it["view_depth"], it["view_texture"], K, E, eff)
-                    fig = metrics.evaluate_cloud(cl, gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
-                                                 icp_iterations=icp_iterations)
+                    xyz = np.asarray(cl)[:, :3]
+                    fig = next((f for x, f in done if x.shape == xyz.shape and np.array_equal(x, xyz)), None)
+                    if fig is None:  # (the default filters give the oracle's cloud again)
+                        fig = metrics.evaluate_cloud(cl, gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
+                                                     icp_iterations=icp_iterations)
+                        done.append((xyz, fig))
                     abl_records[name].append({**base, "method": name, **fig})
                     records.append({**base, "method": f"oracle/{name}", **fig})
         bar.update(len(items))
