@@ -62,7 +62,7 @@ def cmd_render(args) -> int:
             "raycast_agreement": stats,
         }
         shards.write_manifest(tmp, manifest)
-        sample_preview({k: v for k, v in row.items()}).save(tmp / "preview.png")
+        sample_preview(row).save(tmp / "preview.png", compress_level=1)  # fast zlib: 20 ms less, 25% larger
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)

@@ -92,7 +92,7 @@ def _get_centre_kernel():
         locate = _get_locate()
 
         @_numba.njit(cache=True, nogil=True, parallel=True)
-        def kernel(pts, E, K, H, W, U, zmin, tol, buf):  # pragma: no cover - compiled
+        def kernel(pts, E, K, H, W, U, zmin, tol, buf, zout):  # pragma: no cover - compiled
             for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
                 for i in range(pts.shape[0]):
                     lin, z, u, w = locate(pts, i, E, v, K, H, W, U)
@@ -105,6 +105,7 @@ def _get_centre_kernel():
                     key = (np.uint64(d2.view(np.uint32)) << np.uint64(32)) | np.uint64(i)
                     if key < buf[lin]:
                         buf[lin] = key
+                        zout[lin] = np.float32(z)
 
         _kernel_centre = kernel
     return _kernel_centre
@@ -156,18 +157,22 @@ def project_points_centred(points: np.ndarray, K: np.ndarray, extrinsics: np.nda
     zbuf = np.concatenate([zbuf, np.full(1, np.inf, np.float32)])
     buf = np.full(V * height * width + 1, EMPTY_KEY, dtype=np.uint64)
     kernel = _get_centre_kernel() if backend in ("auto", "numba") else None
-    if len(pts):
-        if kernel is not None:
-            kernel(pts, E, K, int(height), int(width), U, zbuf, np.float32(front_tolerance), buf)
-        else:
-            _centre_numpy(pts, E, K, int(height), int(width), U, zbuf, front_tolerance, buf)
+    compiled = kernel is not None and len(pts)
+    if compiled:  # the kernel also writes the winner's camera z
+        zout = np.zeros(V * height * width + 1, np.float32)
+        kernel(pts, E, K, int(height), int(width), U, zbuf, np.float32(front_tolerance), buf, zout)
+    elif len(pts):
+        _centre_numpy(pts, E, K, int(height), int(width), U, zbuf, front_tolerance, buf)
     buf = buf[:-1]
     filled = buf != EMPTY_KEY
     index = np.where(filled, (buf & np.uint64(0xFFFFFFFF)).astype(np.int64), -1)
-    cam_z = np.zeros(index.size, np.float32)
-    vv = np.repeat(np.arange(V), height * width)[filled]
-    ii = index[filled]
-    cam_z[filled] = (np.einsum("nj,nj->n", E[vv, 2, :3], pts[ii]) + E[vv, 2, 3]).astype(np.float32)
+    if compiled:
+        cam_z = zout[:-1]
+    else:
+        cam_z = np.zeros(index.size, np.float32)
+        vv = np.repeat(np.arange(V), height * width)[filled]
+        ii = index[filled]
+        cam_z[filled] = (np.einsum("nj,nj->n", E[vv, 2, :3], pts[ii]) + E[vv, 2, 3]).astype(np.float32)
     return cam_z.reshape(V, height, width), index.reshape(V, height, width)
 
 

@@ -8,7 +8,6 @@ the point-projection maps against Mitsuba ray casts. It touches no files.
 from __future__ import annotations
 
 import logging
-import threading
 import time
 import zlib
 from dataclasses import asdict, dataclass, field
@@ -125,37 +124,15 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
 
 
 def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0):
-    # The point work (sampling, projection) needs no scene: it runs in a second
-    # thread while Mitsuba renders the RGB views (its compiled kernels release
-    # the GIL), filling the gaps Mitsuba leaves, e.g. while it traces each view's
-    # kernel on one core. Both halves are seeded independently, so the result
-    # does not depend on the overlap.
-    points_job = _point_pool().submit(_point_maps, mesh, config, res, K, gt, in_E, fixed_E, s_points, s_dense,
-                                      timings)
-    try:
-        t = time.perf_counter()
-        rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
-        timings["rgb"] = time.perf_counter() - t
-    finally:
-        stored, view_depth, view_texture, in_depth, n_proj = points_job.result()
+    # (Making the point maps in a second thread while Mitsuba renders gains nothing
+    # measurable: Mitsuba's LLVM kernels keep every core busy.)
+    t = time.perf_counter()
+    rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
+    timings["rgb"] = time.perf_counter() - t
+    stored, view_depth, view_texture, in_depth, n_proj = _point_maps(mesh, config, res, K, gt, in_E, fixed_E,
+                                                                     s_points, s_dense, timings)
     return _finish(config, scene, K, gt, in_E, fixed_E, rgb, mask, stored, view_depth, view_texture, in_depth,
                    n_proj, timings, t0)
-
-
-_POOL = None
-_POOL_LOCK = threading.Lock()
-
-
-def _point_pool():
-    """The one long-lived thread that makes the point maps (one thread for the life
-    of the process, so its allocations stay in one malloc arena)."""
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _POOL = ThreadPoolExecutor(1, thread_name_prefix="gt-maps")
-        return _POOL
 
 
 def _point_maps(mesh, config, res, K, gt, in_E, fixed_E, s_points, s_dense, timings):
