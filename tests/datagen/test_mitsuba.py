@@ -433,3 +433,35 @@ def test_render_timings(variant):
     scene.ray_cast(E)
     times["ray_cast 8 views"] = time.perf_counter() - t
     print(f"\n{variant}, 256 x 256, {mesh.n_faces} faces: " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
+
+
+def test_close_releases_the_scenes_kernels(monkeypatch):
+    """A closed scene leaves no compiled kernels in memory: the next scene's render
+    takes them from Dr.Jit's disk cache (without the flush, from memory)."""
+    monkeypatch.delenv(mr.VARIANT_ENV, raising=False)
+    if mr.select_variant() != "llvm_ad_rgb":
+        pytest.skip("the kernel cache exists on the LLVM variant only")
+    import drjit as dr
+
+    mesh = tm_mesh(sphere(0.3), colors=[(0.8, 0.5, 0.2)])
+    E = camera.random_views(1, seed=2)
+
+    def render_kernels(close):
+        scene = mr.MitsubaScene(mesh, resolution=16)
+        dr.kernel_history_clear()
+        scene.render_rgb(E, spp=2, seed=1)
+        hist = [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
+        if close:
+            scene.close()
+        return hist
+
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        render_kernels(close=False)                      # compiled (or from disk), now resident
+        warm = render_kernels(close=True)                # same kernels: from memory, then closed
+        cold = render_kernels(close=True)                # after the flush: from disk again
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert warm and cold
+    assert not any(k["cache_disk"] for k in warm if k["cache_hit"])
+    assert any(k["cache_disk"] for k in cold)
