@@ -124,20 +124,11 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
 
 
 def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0):
-    # (Making the point maps in a second thread while Mitsuba renders gains nothing
-    # measurable: Mitsuba's LLVM kernels keep every core busy.)
+    from . import mesh as meshlib
+
     t = time.perf_counter()
     rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
     timings["rgb"] = time.perf_counter() - t
-    stored, view_depth, view_texture, in_depth, n_proj = _point_maps(mesh, config, res, K, gt, in_E, fixed_E,
-                                                                     s_points, s_dense, timings)
-    return _finish(config, scene, K, gt, in_E, fixed_E, rgb, mask, stored, view_depth, view_texture, in_depth,
-                   n_proj, timings, t0)
-
-
-def _point_maps(mesh, config, res, K, gt, in_E, fixed_E, s_points, s_dense, timings):
-    """Sampled points and their projected maps (no Mitsuba)."""
-    from . import mesh as meshlib
 
     t = time.perf_counter()
     s_pos, s_col, s_nrm = meshlib.sample_surface(mesh, config.points, s_points)
@@ -160,14 +151,11 @@ def _point_maps(mesh, config, res, K, gt, in_E, fixed_E, s_points, s_dense, timi
     depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,
                                      gt.tolerance, gt.votes, gt.iterations, proj_nrm, gt.max_correction,
                                      gt.centre_tolerance if gt.method != "paper" else None, texture_views=8)
+    view_depth, view_texture = depth[:8], texture[:8]
+    in_depth = depth[8:]
     timings["project"] = time.perf_counter() - t
-    return stored, depth[:8], texture[:8], depth[8:], int(len(proj_xyz))
 
-
-def _finish(config, scene, K, gt, in_E, fixed_E, rgb, mask, stored, view_depth, view_texture, in_depth, n_proj,
-            timings, t0):
-    all_E = np.concatenate([fixed_E, in_E])
-    stats = {"projection_points": n_proj}
+    stats = {"projection_points": int(len(proj_xyz))}
     if config.raycast_check or gt.method == "raycast":
         t = time.perf_counter()
         st = 1 if gt.method == "raycast" else int(config.check_stride)
