@@ -37,19 +37,22 @@ def encode_depth(z: torch.Tensor) -> torch.Tensor:
     return torch.where(z > 0, (z - DEPTH_OFFSET) / DEPTH_SCALE, torch.full_like(z, BACKGROUND))
 
 
+def _decode(e: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Camera z of the encoding ``e`` where ``valid`` and the depth is possible, else 0."""
+    z = e * DEPTH_SCALE + DEPTH_OFFSET
+    valid = valid & (z >= DEPTH_MIN) & (z <= DEPTH_MAX)
+    return torch.where(valid, z, torch.zeros_like(e))
+
+
 def decode_depth(e: torch.Tensor) -> torch.Tensor:
     """Network encoding back to camera z, 0 where the encoding says empty or the depth is impossible."""
-    z = e * DEPTH_SCALE + DEPTH_OFFSET
-    valid = (e > VALID_THRESHOLD) & (z >= DEPTH_MIN) & (z <= DEPTH_MAX)
-    return torch.where(valid, z, torch.zeros_like(e))
+    return _decode(e, e > VALID_THRESHOLD)
 
 
 def decode_with_mask(e: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
     """Depth encoding ``e`` and mask channel ``m`` of a mask-head net to camera z
     (0 where ``m <= 0`` or the depth is impossible)."""
-    z = e * DEPTH_SCALE + DEPTH_OFFSET
-    valid = (m > 0) & (z >= DEPTH_MIN) & (z <= DEPTH_MAX)
-    return torch.where(valid, z, torch.zeros_like(e))
+    return _decode(e, m > 0)
 
 
 def encode_rgb(x: torch.Tensor) -> torch.Tensor:

@@ -314,25 +314,27 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
                     "split": it["split"], "view": view}
             keys.append(it["key"])
             gt = it["points"]
-            done = []  # the figures depend on the geometry only: S_d is S_d+t without colour
+            # The figures depend on the geometry only, so a cloud whose xyz was already
+            # evaluated for this model reuses them: S_d is S_d+t without colour, and the
+            # ablation's default filters give the oracle's cloud again.
+            done = []
+
+            def figures(cloud):
+                xyz = np.asarray(cloud)[:, :3]
+                for x, f in done:
+                    if x.shape == xyz.shape and np.array_equal(x, xyz):
+                        return f
+                f = metrics.evaluate_cloud(cloud, gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
+                                           icp_iterations=icp_iterations)
+                done.append((xyz, f))
+                return f
+
             for m in methods:
-                xyz = np.asarray(c[m])[:, :3]
-                fig = next((f for x, f in done if x.shape == xyz.shape and np.array_equal(x, xyz)), None)
-                if fig is None:
-                    fig = metrics.evaluate_cloud(c[m], gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
-                                                 icp_iterations=icp_iterations)
-                    done.append((xyz, fig))
-                records.append({**base, "method": m, **fig})
+                records.append({**base, "method": m, **figures(c[m])})
             if filter_ablation:
                 for name, cfg in ablation_cfgs:
                     eff = fusion_for_resolution(cfg, width) if scale_fusion else cfg
-                    cl = fuse_oracle(it["view_depth"], it["view_texture"], K, E, eff)
-                    xyz = np.asarray(cl)[:, :3]
-                    fig = next((f for x, f in done if x.shape == xyz.shape and np.array_equal(x, xyz)), None)
-                    if fig is None:  # (the default filters give the oracle's cloud again)
-                        fig = metrics.evaluate_cloud(cl, gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
-                                                     icp_iterations=icp_iterations)
-                        done.append((xyz, fig))
+                    fig = figures(fuse_oracle(it["view_depth"], it["view_texture"], K, E, eff))
                     abl_records[name].append({**base, "method": name, **fig})
                     records.append({**base, "method": f"oracle/{name}", **fig})
         bar.update(len(items))

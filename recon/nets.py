@@ -268,7 +268,6 @@ def build_net(kind: str, n_down: int = 8, base: int = 64, max_channels: int = 51
         net = MultiViewUNet(c, c + int(bool(mask_head)), views=views, out_activation="tanh", **size)
         net.mask_head = bool(mask_head)
         return net
-
     raise ValueError(f"build_net: kind must be one of {sorted(NET_KINDS)}, got {kind!r}")
 
 

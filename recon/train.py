@@ -48,6 +48,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from recon import checkpoint as ck
+from recon.encoding import VALID_THRESHOLD
 from recon.nets import NET_KINDS, NET_SIZES, build_net, check_size
 
 log = logging.getLogger(__name__)
@@ -171,6 +172,8 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
         raise ValueError(f"lr must be > 0, got {c.lr}")
     if c.views not in ("all", "one"):
         raise ValueError(f"views must be 'all' or 'one', got {c.views!r}")
+    if c.mask_head and kind == "coord":
+        raise ValueError("mask_head applies to the completion nets (mdcn, mtdcn) only")
     if c.coord_loss not in ("masked", "plain"):
         raise ValueError(f"coord_loss must be 'masked' or 'plain', got {c.coord_loss!r}")
     if c.amp_dtype not in ("bfloat16", "float16"):
@@ -259,8 +262,6 @@ def loss_fn(kind: str, pred: torch.Tensor, batch: dict, coord_loss: str = "maske
         return obj + background_weight * bg
     target = batch["target"]
     if pred.shape[2] == target.shape[2] + 1:
-        from recon.encoding import VALID_THRESHOLD
-
         obj = (target[:, :, -1:] > VALID_THRESHOLD).to(pred.dtype)       # depth is the last target channel
         value = ((pred[:, :, :-1] - target).abs() * obj).sum() / (obj.sum() * target.shape[2]).clamp_min(1.0)
         mask = (pred[:, :, -1:] - (2 * obj - 1)).abs().mean()
@@ -330,8 +331,6 @@ def net_spec(kind: str, config: TrainConfig, views: int | None) -> dict:
     if views is not None:
         spec["views"] = views
     if config.mask_head:
-        if kind == "coord":
-            raise ValueError("mask_head applies to the completion nets (mdcn, mtdcn) only")
         spec["mask_head"] = True
     return spec
 
@@ -744,7 +743,8 @@ def main(argv=None) -> int:
                       device=args.device, amp=args.amp, amp_dtype=args.amp_dtype, workers=args.workers,
                       threads=args.threads,
                       resume=args.resume, log_every=args.log_every, save_every=args.save_every,
-                      max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss, mask_head=args.mask_head,
+                      max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss,
+                      mask_head=args.mask_head,
                       background_weight=args.background_weight, evaluate=not args.no_eval, quiet=args.quiet)
     try:
         res = train(args.kind, args.data, args.out, cfg)
