@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from datagen import camera
 from datagen.build import mesh_for_ref, parse_model_spec
@@ -35,7 +36,7 @@ def main():
     from datagen import cli
 
     tmp = Path(tempfile.mkdtemp())
-    t_ours, t_bare = [], []
+    t_ours, t_bare, t_steps = [], [], []
     for r in range(args.repeat + 1):  # the first round warms up (compilation, caches)
         out = tmp / f"r{r}"
         t = time.perf_counter()
@@ -43,6 +44,7 @@ def main():
                        "--seed", "0"])
         dt = time.perf_counter() - t
         assert rc == 0
+        steps = yaml.safe_load((out / "manifest.yaml").read_text())["raycast_agreement"]["timings"]
         # the same 8 views, bare
         mesh = mesh_for_ref(parse_model_spec(args.model))
         ss = np.random.SeedSequence(0)
@@ -54,12 +56,17 @@ def main():
         if r > 0:
             t_ours.append(dt)
             t_bare.append(db)
+            t_steps.append(steps)
     shutil.rmtree(tmp, ignore_errors=True)
     ours, bare = float(np.median(t_ours)), float(np.median(t_bare))
     print(f"model {args.model}, 8 views at {args.res} x {args.res}, {args.spp} spp, variant {variant}")
     print(f"bare Mitsuba RGB render of the 8 views: {bare:.3f} s (median of {args.repeat})")
     print(f"whole render command:                   {ours:.3f} s (median of {args.repeat})")
     print(f"everything beyond the RGB render:       {ours - bare:.3f} s")
+    med = {k: float(np.median([s[k] for s in t_steps])) for k in t_steps[0]}
+    inside = med["total"] - med["rgb"]
+    print("  inside render_model (medians): " + ", ".join(f"{k} {med[k]:.3f} s" for k in med if k not in ("rgb", "total"))
+          + f"; scene set-up and close, shard, manifest and preview: {ours - med['rgb'] - inside:.3f} s")
     print(f"ratio={ours / bare:.3f}")
 
 

@@ -199,13 +199,15 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray, extrinsics: np.ndarray):
         raise ValueError(f"depth {depth.shape} needs extrinsics ({depth.shape[0]}, 4, 4), got {E.shape}")
     view, v, u = np.nonzero(depth > 0)
     z = depth[view, v, u].astype(np.float64)
-    uv = np.stack([u + 0.5, v + 0.5], axis=-1)
-    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
-    x = (uv[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    y = (v + 0.5 - K[1, 2]) / K[1, 1]
+    x = (u + 0.5 - K[0, 2] - K[0, 1] * y) / K[0, 0]
     cam = np.stack([x * z, y * z, z], axis=-1)
-    R = E[view, :3, :3]
-    t = E[view, :3, 3]
-    pts = np.einsum("ni,nij->nj", cam - t, R)
+    # X = R^T (c - t), one matrix product per view (the pixels come sorted by view)
+    pts = np.empty_like(cam)
+    bounds = np.searchsorted(view, np.arange(len(E) + 1))
+    for k in range(len(E)):
+        a, b = bounds[k], bounds[k + 1]
+        pts[a:b] = (cam[a:b] - E[k, :3, 3]) @ E[k, :3, :3]
     return pts, np.stack([view, v, u], axis=1).astype(np.int64)
 
 

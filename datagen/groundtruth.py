@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import camera
-from .projection import gather, project_points, project_points_centred
+from .projection import _numba, gather, project_points, project_points_centred
 
 #: 8-neighbourhood offsets (dy, dx).
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -128,58 +128,57 @@ def _filter_pass_numpy(depth, index, tolerance, votes):
     return depth, index, n_fix
 
 
-_filter_kernel = None
+if _numba is not None:
+    _DY = np.array([d[0] for d in _NEIGHBOURS], np.int64)
+    _DX = np.array([d[1] for d in _NEIGHBOURS], np.int64)
+
+    @_numba.njit(cache=True, nogil=True, parallel=True)
+    def _filter_nb(depth, index, tolerance, votes, out_d, out_i):  # pragma: no cover - compiled
+        V, H, W = depth.shape
+        fixed = np.zeros(V, np.int64)
+        for v in _numba.prange(V):  # views are independent
+            cd = np.empty(8, np.float32)
+            ci = np.empty(8, np.int64)
+            n_fix = 0
+            for y in range(H):
+                for x in range(W):
+                    d0 = depth[v, y, x]
+                    out_d[v, y, x] = d0
+                    out_i[v, y, x] = index[v, y, x]
+                    n_valid = 0
+                    n_closer = 0
+                    for k in range(8):
+                        yy = y + _DY[k]
+                        xx = x + _DX[k]
+                        if yy < 0 or yy >= H or xx < 0 or xx >= W:
+                            continue
+                        dn = depth[v, yy, xx]
+                        if dn > 0:
+                            # insertion in ascending depth order (stable: earlier neighbours first)
+                            j = n_valid
+                            while j > 0 and cd[j - 1] > dn:
+                                cd[j] = cd[j - 1]
+                                ci[j] = ci[j - 1]
+                                j -= 1
+                            cd[j] = dn
+                            ci[j] = index[v, yy, xx]
+                            n_valid += 1
+                            if dn < d0 - tolerance:
+                                n_closer += 1
+                    if (d0 > 0 and n_closer >= votes) or (d0 == 0 and n_valid >= votes):
+                        m = (n_valid - 1) // 2
+                        out_d[v, y, x] = cd[m]
+                        out_i[v, y, x] = ci[m]
+                        n_fix += 1
+            fixed[v] = n_fix
+        return fixed.sum()
+else:  # pragma: no cover - exercised where numba is absent
+    _filter_nb = None
 
 
 def _get_filter_kernel():
-    global _filter_kernel
-    from .projection import _numba
-
-    if _filter_kernel is None and _numba is not None:
-        DY = np.array([d[0] for d in _NEIGHBOURS], np.int64)
-        DX = np.array([d[1] for d in _NEIGHBOURS], np.int64)
-
-        @_numba.njit(cache=True, nogil=True)
-        def kernel(depth, index, tolerance, votes, out_d, out_i):  # pragma: no cover - compiled
-            V, H, W = depth.shape
-            n_fix = 0
-            cd = np.empty(8, np.float32)
-            ci = np.empty(8, np.int64)
-            for v in range(V):
-                for y in range(H):
-                    for x in range(W):
-                        d0 = depth[v, y, x]
-                        out_d[v, y, x] = d0
-                        out_i[v, y, x] = index[v, y, x]
-                        n_valid = 0
-                        n_closer = 0
-                        for k in range(8):
-                            yy = y + DY[k]
-                            xx = x + DX[k]
-                            if yy < 0 or yy >= H or xx < 0 or xx >= W:
-                                continue
-                            dn = depth[v, yy, xx]
-                            if dn > 0:
-                                # insertion in ascending depth order (stable: earlier neighbours first)
-                                j = n_valid
-                                while j > 0 and cd[j - 1] > dn:
-                                    cd[j] = cd[j - 1]
-                                    ci[j] = ci[j - 1]
-                                    j -= 1
-                                cd[j] = dn
-                                ci[j] = index[v, yy, xx]
-                                n_valid += 1
-                                if dn < d0 - tolerance:
-                                    n_closer += 1
-                        if (d0 > 0 and n_closer >= votes) or (d0 == 0 and n_valid >= votes):
-                            m = (n_valid - 1) // 2
-                            out_d[v, y, x] = cd[m]
-                            out_i[v, y, x] = ci[m]
-                            n_fix += 1
-            return n_fix
-
-        _filter_kernel = kernel
-    return _filter_kernel
+    """The compiled filter pass (module level, so numba's disk cache is reused), or None."""
+    return _filter_nb
 
 
 def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 0.01, votes: int = 7,
@@ -210,48 +209,43 @@ def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 
     return depth, index, changed
 
 
-_plane_kernel = None
+if _numba is not None:
+
+    @_numba.njit(cache=True, nogil=True, parallel=True)
+    def _plane_nb(depth, index, points, normals, K, E, max_correction, min_cos, out):  # pragma: no cover
+        V, H, W = depth.shape
+        for v in _numba.prange(V):  # views are independent
+            for y in range(H):
+                dy = (y + 0.5 - K[1, 2]) / K[1, 1]
+                for x in range(W):
+                    out[v, y, x] = depth[v, y, x]
+                    i = index[v, y, x]
+                    if i < 0:
+                        continue
+                    dx = (x + 0.5 - K[0, 2] - K[0, 1] * dy) / K[0, 0]
+                    p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+                    q0, q1, q2 = normals[i, 0], normals[i, 1], normals[i, 2]
+                    # point and normal in camera axes
+                    c0 = E[v, 0, 0] * p0 + E[v, 0, 1] * p1 + E[v, 0, 2] * p2 + E[v, 0, 3]
+                    c1 = E[v, 1, 0] * p0 + E[v, 1, 1] * p1 + E[v, 1, 2] * p2 + E[v, 1, 3]
+                    c2 = E[v, 2, 0] * p0 + E[v, 2, 1] * p1 + E[v, 2, 2] * p2 + E[v, 2, 3]
+                    n0 = E[v, 0, 0] * q0 + E[v, 0, 1] * q1 + E[v, 0, 2] * q2
+                    n1 = E[v, 1, 0] * q0 + E[v, 1, 1] * q1 + E[v, 1, 2] * q2
+                    n2 = E[v, 2, 0] * q0 + E[v, 2, 1] * q1 + E[v, 2, 2] * q2
+                    nd = n0 * dx + n1 * dy + n2
+                    cos = abs(nd) / np.sqrt(dx * dx + dy * dy + 1.0)
+                    if cos < min_cos:
+                        continue
+                    z = (n0 * c0 + n1 * c1 + n2 * c2) / nd
+                    if z > 0 and abs(z - c2) <= max_correction:
+                        out[v, y, x] = np.float32(z)
+else:  # pragma: no cover - exercised where numba is absent
+    _plane_nb = None
 
 
 def _get_plane_kernel():
-    global _plane_kernel
-    from .projection import _numba
-
-    if _plane_kernel is None and _numba is not None:
-
-        @_numba.njit(cache=True, nogil=True)
-        def kernel(depth, index, points, normals, K, E, max_correction, min_cos, out):  # pragma: no cover
-            V, H, W = depth.shape
-            for v in range(V):
-                for y in range(H):
-                    dy = (y + 0.5 - K[1, 2]) / K[1, 1]
-                    for x in range(W):
-                        out[v, y, x] = depth[v, y, x]
-                        i = index[v, y, x]
-                        if i < 0:
-                            continue
-                        dx = (x + 0.5 - K[0, 2] - K[0, 1] * dy) / K[0, 0]
-                        p0 = points[i, 0]
-                        p1 = points[i, 1]
-                        p2 = points[i, 2]
-                        q0 = normals[i, 0]
-                        q1 = normals[i, 1]
-                        q2 = normals[i, 2]
-                        pc = np.empty(3)
-                        nc = np.empty(3)
-                        for r in range(3):
-                            pc[r] = E[v, r, 0] * p0 + E[v, r, 1] * p1 + E[v, r, 2] * p2 + E[v, r, 3]
-                            nc[r] = E[v, r, 0] * q0 + E[v, r, 1] * q1 + E[v, r, 2] * q2
-                        nd = nc[0] * dx + nc[1] * dy + nc[2]
-                        cos = abs(nd) / np.sqrt(dx * dx + dy * dy + 1.0)
-                        if cos < min_cos:
-                            continue
-                        z = (nc[0] * pc[0] + nc[1] * pc[1] + nc[2] * pc[2]) / nd
-                        if z > 0 and abs(z - pc[2]) <= max_correction:
-                            out[v, y, x] = np.float32(z)
-
-        _plane_kernel = kernel
-    return _plane_kernel
+    """The compiled tangent-plane pass (module level, so numba's disk cache is reused), or None."""
+    return _plane_nb
 
 
 def plane_depth(depth: np.ndarray, index: np.ndarray, points: np.ndarray, normals: np.ndarray, K: np.ndarray,

@@ -34,81 +34,88 @@ try:  # optional compiled fast path
 except Exception:  # pragma: no cover - exercised where numba is absent
     _numba = None
 
-_kernel = None
-_kernel_centre = None
-_locate = None
+if _numba is not None:
+    # Module-level functions, so that numba's on-disk cache is found again by the next
+    # process (a kernel defined inside a function closes over its callees, which makes
+    # every process miss the cache, recompile for about 2 s and add another cache entry).
 
+    @_numba.njit(cache=True, nogil=True, inline="always")
+    def _locate_nb(pts, i, E, v, K, H, W, U):  # pragma: no cover - compiled
+        """(pixel column or -1, pixel row, camera z, u, v) of point i in view v.
 
-def _get_locate():
-    """The compiled per-(point, view) step both kernels share: pixel, depth and continuous uv."""
-    global _locate
-    if _locate is None and _numba is not None:
+        The pixel is the sub-pixel index divided by U. The sub-pixel index ``s`` is an
+        integer-valued float below 2**53 and ``s / U`` is at least 1 / U away from the
+        next integer unless it is one, so ``floor(s / U)`` in floating point is exactly
+        the integer division (and cheaper than an int64 division).
+        """
+        px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
+        z = E[v, 2, 0] * px + E[v, 2, 1] * py + E[v, 2, 2] * pz + E[v, 2, 3]
+        if not z > NEAR:
+            return -1, 0, z, 0.0, 0.0
+        x = E[v, 0, 0] * px + E[v, 0, 1] * py + E[v, 0, 2] * pz + E[v, 0, 3]
+        y = E[v, 1, 0] * px + E[v, 1, 1] * py + E[v, 1, 2] * pz + E[v, 1, 3]
+        yn = y / z
+        u = K[0, 0] * x / z + K[0, 1] * yn + K[0, 2]
+        w = K[1, 1] * yn + K[1, 2]
+        su = np.floor(U * u)
+        sv = np.floor(U * w)
+        if su < 0 or su >= U * W or sv < 0 or sv >= U * H:
+            return -1, 0, z, u, w
+        return np.int64(su / U), np.int64(sv / U), z, u, w
 
-        @_numba.njit(cache=True, nogil=True, inline="always")
-        def locate(pts, i, E, v, K, H, W, U):  # pragma: no cover - compiled
-            """(linear pixel index over V*H*W or -1, camera z, u, v) of point i in view v."""
-            px, py, pz = pts[i, 0], pts[i, 1], pts[i, 2]
-            z = E[v, 2, 0] * px + E[v, 2, 1] * py + E[v, 2, 2] * pz + E[v, 2, 3]
-            if not z > NEAR:
-                return -1, z, 0.0, 0.0
-            x = E[v, 0, 0] * px + E[v, 0, 1] * py + E[v, 0, 2] * pz + E[v, 0, 3]
-            y = E[v, 1, 0] * px + E[v, 1, 1] * py + E[v, 1, 2] * pz + E[v, 1, 3]
-            yn = y / z
-            u = K[0, 0] * x / z + K[0, 1] * yn + K[0, 2]
-            w = K[1, 1] * yn + K[1, 2]
-            su = np.floor(U * u)
-            sv = np.floor(U * w)
-            if su < 0 or su >= U * W or sv < 0 or sv >= U * H:
-                return -1, z, u, w
-            return v * H * W + (np.int64(sv) // U) * W + np.int64(su) // U, z, u, w
+    @_numba.njit(cache=True, nogil=True, parallel=True)
+    def _scatter_nb(pts, E, K, H, W, U, buf):  # pragma: no cover - compiled
+        for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
+            base = v * H * W
+            for i in range(pts.shape[0]):
+                qx, qy, z, _, _ = _locate_nb(pts, i, E, v, K, H, W, U)
+                if qx < 0:
+                    continue
+                lin = base + qy * W + qx
+                key = (np.uint64(np.float32(z).view(np.uint32)) << np.uint64(32)) | np.uint64(i)
+                if key < buf[lin]:
+                    buf[lin] = key
 
-        _locate = locate
-    return _locate
+    @_numba.njit(cache=True, nogil=True, parallel=True)
+    def _centred_nb(pts, E, K, H, W, U, tol, buf, zout):  # pragma: no cover - compiled
+        """Both passes of :func:`project_points_centred`, one view at a time.
+
+        Pass 1 fills the view's z-buffer (float32 nearest depth, +inf where empty), which
+        stays in cache for pass 2. Gives what :func:`project_points` followed by
+        :func:`_centre_numpy` gives (tested).
+        """
+        HW = H * W
+        for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
+            zb = np.full(HW, np.inf, np.float32)
+            base = v * HW
+            for i in range(pts.shape[0]):
+                qx, qy, z, _, _ = _locate_nb(pts, i, E, v, K, H, W, U)
+                if qx >= 0:
+                    r = qy * W + qx
+                    zf = np.float32(z)
+                    if zf < zb[r]:
+                        zb[r] = zf
+            for i in range(pts.shape[0]):
+                qx, qy, z, u, w = _locate_nb(pts, i, E, v, K, H, W, U)
+                if qx < 0:
+                    continue
+                r = qy * W + qx
+                if np.float32(z) > zb[r] + tol:
+                    continue
+                du = u - (qx + 0.5)
+                dv = w - (qy + 0.5)
+                d2 = np.float32(du * du + dv * dv)
+                key = (np.uint64(d2.view(np.uint32)) << np.uint64(32)) | np.uint64(i)
+                if key < buf[base + r]:
+                    buf[base + r] = key
+                    zout[base + r] = np.float32(z)
+else:  # pragma: no cover - exercised where numba is absent
+    _scatter_nb = _centred_nb = None
 
 
 def _get_kernel():
-    global _kernel
-    if _kernel is None and _numba is not None:
-        locate = _get_locate()
-
-        @_numba.njit(cache=True, nogil=True, parallel=True)
-        def kernel(pts, E, K, H, W, U, buf):  # pragma: no cover - compiled
-            for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
-                for i in range(pts.shape[0]):
-                    lin, z, _, _ = locate(pts, i, E, v, K, H, W, U)
-                    if lin < 0:
-                        continue
-                    key = (np.uint64(np.float32(z).view(np.uint32)) << np.uint64(32)) | np.uint64(i)
-                    if key < buf[lin]:
-                        buf[lin] = key
-
-        _kernel = kernel
-    return _kernel
-
-
-def _get_centre_kernel():
-    global _kernel_centre
-    if _kernel_centre is None and _numba is not None:
-        locate = _get_locate()
-
-        @_numba.njit(cache=True, nogil=True, parallel=True)
-        def kernel(pts, E, K, H, W, U, zmin, tol, buf, zout):  # pragma: no cover - compiled
-            for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
-                for i in range(pts.shape[0]):
-                    lin, z, u, w = locate(pts, i, E, v, K, H, W, U)
-                    if lin < 0 or np.float32(z) > zmin[lin] + tol:
-                        continue
-                    r = lin % (H * W)
-                    du = u - (r % W + 0.5)
-                    dv = w - (r // W + 0.5)
-                    d2 = np.float32(du * du + dv * dv)
-                    key = (np.uint64(d2.view(np.uint32)) << np.uint64(32)) | np.uint64(i)
-                    if key < buf[lin]:
-                        buf[lin] = key
-                        zout[lin] = np.float32(z)
-
-        _kernel_centre = kernel
-    return _kernel_centre
+    """The compiled z-buffer scatter, or None without numba."""
+    return _scatter_nb
 
 
 def _centre_numpy(pts, E, K, H, W, U, zmin, tol, buf):
@@ -151,17 +158,18 @@ def project_points_centred(points: np.ndarray, K: np.ndarray, extrinsics: np.nda
     """
     pts, E, U = _check(points, extrinsics, U)
     K = np.asarray(K, dtype=np.float64)
-    zmin, _ = project_points(pts, K, E, height, width, U, backend)
     V = len(E)
-    zbuf = np.where(zmin > 0, zmin, np.inf).astype(np.float32).ravel()
-    zbuf = np.concatenate([zbuf, np.full(1, np.inf, np.float32)])
     buf = np.full(V * height * width + 1, EMPTY_KEY, dtype=np.uint64)
-    kernel = _get_centre_kernel() if backend in ("auto", "numba") else None
-    compiled = kernel is not None and len(pts)
-    if compiled:  # the kernel also writes the winner's camera z
+    compiled = backend in ("auto", "numba") and _centred_nb is not None and len(pts)
+    if backend == "numba" and _centred_nb is None:
+        raise RuntimeError("numba is not importable; use backend='numpy'")
+    if compiled:  # both passes in one kernel, which also writes the winner's camera z
         zout = np.zeros(V * height * width + 1, np.float32)
-        kernel(pts, E, K, int(height), int(width), U, zbuf, np.float32(front_tolerance), buf, zout)
+        _centred_nb(pts, E, K, int(height), int(width), U, np.float32(front_tolerance), buf, zout)
     elif len(pts):
+        zmin, _ = project_points(pts, K, E, height, width, U, backend)
+        zbuf = np.where(zmin > 0, zmin, np.inf).astype(np.float32).ravel()
+        zbuf = np.concatenate([zbuf, np.full(1, np.inf, np.float32)])
         _centre_numpy(pts, E, K, int(height), int(width), U, zbuf, front_tolerance, buf)
     buf = buf[:-1]
     filled = buf != EMPTY_KEY
@@ -259,6 +267,6 @@ def gather(index: np.ndarray, values: np.ndarray, fill=0) -> np.ndarray:
         (..., C) or (...) array of ``values.dtype``.
     """
     values = np.asarray(values)
-    out = values[np.where(index >= 0, index, 0)]
-    out[index < 0] = fill
-    return out
+    # index -1 picks the appended fill row (np.take is several times faster than fancy indexing)
+    ext = np.concatenate([values, np.full((1,) + values.shape[1:], fill, values.dtype)])
+    return np.take(ext, index, axis=0)

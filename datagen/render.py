@@ -43,7 +43,11 @@ class RenderConfig:
     elevation_range: tuple[float, float] = camera.DEFAULT_ELEVATION_RANGE
     gt: GTConfig = field(default_factory=GTConfig)
     raycast_check: bool = True
-    check_stride: int = 2
+    check_stride: int = 4
+
+    def __post_init__(self):
+        if int(self.check_stride) != self.check_stride or self.check_stride < 1:
+            raise ValueError(f"check_stride must be a positive integer, got {self.check_stride}")
 
     @classmethod
     def from_dict(cls, d: dict) -> "RenderConfig":

@@ -154,3 +154,29 @@ def test_centred_projection_backends_agree():
         b = projection.project_points_centred(pts, K, E, 64, 64, U, 0.01, backend="numpy")
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_compiled_kernels_come_from_the_disk_cache_in_a_new_process():
+    """A kernel that closes over another compiled function misses numba's disk cache in
+    every new process (about 2 s of compilation per process, and one more cache entry
+    each time); the module-level kernels are found again."""
+    pytest.importorskip("numba")
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np\n"
+        "from datagen import camera, groundtruth as G, projection as P\n"
+        "K, E = camera.intrinsics(16), camera.fixed_views()\n"
+        "pts = np.random.default_rng(0).uniform(-0.4, 0.4, (500, 3))\n"
+        "d, i = P.project_points_centred(pts, K, E, 16, 16, 5, 0.01)\n"
+        "P.project_points(pts, K, E, 16, 16, 5)\n"
+        "d, i, _ = G.see_through_filter(d, i)\n"
+        "G.plane_depth(d, i, pts, pts / np.linalg.norm(pts, axis=1, keepdims=True), K, E)\n"
+        "ks = [P._centred_nb, P._scatter_nb, G._filter_nb, G._plane_nb]\n"
+        "print(sum(len(k.stats.cache_misses) for k in ks), sum(len(k.stats.cache_hits) for k in ks))\n"
+    )
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+            for _ in range(2)]
+    misses, hits = (int(x) for x in runs[1].stdout.split())
+    assert (misses, hits) == (0, 4), runs[1].stdout

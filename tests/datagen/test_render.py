@@ -20,8 +20,21 @@ def chair():
 
 @pytest.fixture(scope="module")
 def chair_render(chair):
-    cfg = RenderConfig(views=4, spp=32)  # default maps (256 px, 100k points, U = 50, dense GT)
+    # default maps (256 px, 100k points, U = 50, dense GT), checked on every pixel
+    cfg = RenderConfig(views=4, spp=32, check_stride=1)
     return render_model(chair, cfg, seed=3)
+
+
+def test_default_check_sample_estimates_the_full_check(chair, chair_render):
+    """The default check casts through 1 / 16 of the pixels; its see-through figures are
+    within 0.005 of the figures of every pixel."""
+    _, full = chair_render
+    _, sample = render_model(chair, RenderConfig(views=4, spp=32), seed=3)
+    assert sample["raycast_check_stride"] == RenderConfig().check_stride > 1
+    assert full["raycast_check_stride"] == 1
+    for name in ("view_depth_vs_raycast", "coord_depth_vs_raycast"):
+        assert sample[name]["object_pixels"] < full[name]["object_pixels"] / 8
+        assert abs(sample[name]["off_fraction"] - full[name]["off_fraction"]) < 0.005, name
 
 
 def test_row_schema(chair_render):
