@@ -18,9 +18,31 @@ def _setup_logging(verbose: bool) -> None:
                         format="%(levelname)s %(name)s: %(message)s")
 
 
-def cmd_render(args) -> int:
+def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, stats: dict) -> None:
+    """The shard and manifest of a one-model ``render`` into ``folder``."""
     from . import shards
-    from .build import empty_shapes, mesh_for_ref, parse_model_spec, shard_attrs
+    from .build import empty_shapes, shard_attrs
+    from .mitsuba_render import variant_info
+
+    cols = shards.stack_rows([row], [ref.key], [ref.category], [ref.split], empty_shapes(cfg))
+    info = shards.write_shard(folder / shards.shard_name(0), cols, shard_attrs(cfg, variant))
+    manifest = {
+        "schema_version": shards.SCHEMA_VERSION,
+        "name": "render",
+        "complete": True,
+        "config": {"render": cfg.to_dict(), "seed": int(args.seed), "shard_size": 1},
+        "source": {"type": "model", "spec": args.mesh, "path": ref.path},
+        "categories": {"seen": [ref.category]},
+        "mitsuba": variant_info(),
+        "shards": [info],
+        "failures": [],
+        "raycast_agreement": stats,
+    }
+    shards.write_manifest(folder, manifest)
+
+
+def cmd_render(args) -> int:
+    from .build import mesh_for_ref, parse_model_spec
     from .groundtruth import GTConfig
     from .mesh import MeshError
     from .mitsuba_render import select_variant, variant_info
@@ -31,9 +53,10 @@ def cmd_render(args) -> int:
     if out.exists() and any(out.iterdir()) and not args.force:
         print(f"error: {out} exists and is not empty (use --force to replace it)", file=sys.stderr)
         return 2
+    extra = {} if args.check_stride is None else {"check_stride": args.check_stride}
     try:
         cfg = RenderConfig(views=args.views, resolution=args.res, spp=args.spp, points=args.points,
-                           gt=GTConfig(method=args.gt, U=args.U), check_stride=args.check_stride)
+                           gt=GTConfig(method=args.gt, U=args.U), **extra)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -53,34 +76,17 @@ def cmd_render(args) -> int:
     # The preview is drawn in a second thread while the shard is written: PIL's zlib and
     # h5py's compression let each other run (measured: about 40 ms less than one after
     # the other). Fast zlib for the PNG: 20 ms less, 25% larger.
-    pool = ThreadPoolExecutor(1)
     try:
-        preview = pool.submit(lambda: sample_preview(row).save(tmp / "preview.png", compress_level=1))
-        cols = shards.stack_rows([row], [ref.key], [ref.category], [ref.split], empty_shapes(cfg))
-        attrs = shard_attrs(cfg, variant)
-        info = shards.write_shard(tmp / shards.shard_name(0), cols, attrs)
-        manifest = {
-            "schema_version": shards.SCHEMA_VERSION,
-            "name": "render",
-            "complete": True,
-            "config": {"render": cfg.to_dict(), "seed": int(args.seed), "shard_size": 1},
-            "source": {"type": "model", "spec": args.mesh, "path": ref.path},
-            "categories": {"seen": [ref.category]},
-            "mitsuba": variant_info(),
-            "shards": [info],
-            "failures": [],
-            "raycast_agreement": stats,
-        }
-        shards.write_manifest(tmp, manifest)
-        preview.result()
+        with ThreadPoolExecutor(1) as pool:
+            preview = pool.submit(lambda: sample_preview(row).save(tmp / "preview.png", compress_level=1))
+            _write_render_folder(tmp, row, ref, cfg, variant, args, stats)
+            preview.result()
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)
     except BaseException:
-        pool.shutdown(wait=True)
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    pool.shutdown()
     a = stats.get("view_depth_vs_raycast", {})
     c = stats.get("coord_depth_vs_raycast", {})
     print(f"wrote {out}: variant {variant}, silhouette IoU {stats.get('silhouette_iou', float('nan')):.4f}, "
@@ -150,9 +156,9 @@ def main(argv=None) -> int:
                    help="ground-truth maps: see-through-corrected projection (default), the paper's plain recipe, "
                         "or exact ray casts")
     r.add_argument("--U", type=int, default=50, help="sub-pixel buffer size of the ground-truth projection")
-    r.add_argument("--check-stride", type=int, default=4,
+    r.add_argument("--check-stride", type=int, default=None,
                    help="the ray-traced check casts through every N-th row and column (1: every pixel; "
-                        "the figures in the manifest are then exact rather than a 1 / N**2 sample)")
+                        "the figures in the manifest are then exact rather than a 1 / N**2 sample; default 4)")
     r.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     r.set_defaults(func=cmd_render)
 

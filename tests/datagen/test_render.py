@@ -129,6 +129,16 @@ def test_bad_mesh_leaves_no_output(tmp_path):
     assert not list(tmp_path.glob("never*"))
 
 
+def test_bad_check_stride_is_refused_before_rendering(tmp_path):
+    from datagen import cli
+
+    out = tmp_path / "never"
+    assert cli.main(["render", "procedural/table/1", "--out", str(out), "--check-stride", "0"]) == 2
+    assert not out.exists() and not list(tmp_path.iterdir())
+    with pytest.raises(ValueError, match="check_stride"):
+        RenderConfig.from_dict({"check_stride": 1.5})
+
+
 def test_datagen_renders_without_torch(tmp_path):
     """datagen imports and renders with torch made unimportable."""
     code = (
