@@ -64,9 +64,8 @@ def main():
     print(f"whole render command:                   {ours:.3f} s (median of {args.repeat})")
     print(f"everything beyond the RGB render:       {ours - bare:.3f} s")
     med = {k: float(np.median([s[k] for s in t_steps])) for k in t_steps[0]}
-    inside = med["total"] - med["rgb"]
     print("  inside render_model (medians): " + ", ".join(f"{k} {med[k]:.3f} s" for k in med if k not in ("rgb", "total"))
-          + f"; scene set-up and close, shard, manifest and preview: {ours - med['rgb'] - inside:.3f} s")
+          + f"; scene set-up and close, shard, manifest and preview: {ours - med['total']:.3f} s")
     print(f"ratio={ours / bare:.3f}")
 
 

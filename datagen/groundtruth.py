@@ -128,6 +128,8 @@ def _filter_pass_numpy(depth, index, tolerance, votes):
     return depth, index, n_fix
 
 
+# The compiled kernels are module-level functions so that numba's disk cache is
+# found again by the next process (see datagen/projection.py).
 if _numba is not None:
     _DY = np.array([d[0] for d in _NEIGHBOURS], np.int64)
     _DX = np.array([d[1] for d in _NEIGHBOURS], np.int64)
@@ -176,11 +178,6 @@ else:  # pragma: no cover - exercised where numba is absent
     _filter_nb = None
 
 
-def _get_filter_kernel():
-    """The compiled filter pass (module level, so numba's disk cache is reused), or None."""
-    return _filter_nb
-
-
 def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 0.01, votes: int = 7,
                        iterations: int = 2, backend: str = "auto") -> tuple[np.ndarray, np.ndarray, int]:
     """Replace see-through specks and fill holes from the 8-neighbourhood.
@@ -194,7 +191,7 @@ def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 
     """
     depth = np.ascontiguousarray(depth, dtype=np.float32).copy()
     index = np.ascontiguousarray(index, dtype=np.int64).copy()
-    kernel = _get_filter_kernel() if backend == "auto" else None
+    kernel = _filter_nb if backend == "auto" else None
     changed = 0
     for _ in range(iterations):
         if kernel is not None:
@@ -243,11 +240,6 @@ else:  # pragma: no cover - exercised where numba is absent
     _plane_nb = None
 
 
-def _get_plane_kernel():
-    """The compiled tangent-plane pass (module level, so numba's disk cache is reused), or None."""
-    return _plane_nb
-
-
 def plane_depth(depth: np.ndarray, index: np.ndarray, points: np.ndarray, normals: np.ndarray, K: np.ndarray,
                 extrinsics: np.ndarray, max_correction: float = 0.02, min_cos: float = 0.02,
                 backend: str = "auto") -> np.ndarray:
@@ -261,7 +253,7 @@ def plane_depth(depth: np.ndarray, index: np.ndarray, points: np.ndarray, normal
     Returns:
         (V, H, W) float32 corrected depth (0 stays 0).
     """
-    kernel = _get_plane_kernel() if backend == "auto" else None
+    kernel = _plane_nb if backend == "auto" else None
     if kernel is not None:
         out = np.empty_like(depth, dtype=np.float32)
         kernel(np.ascontiguousarray(depth, np.float32), np.ascontiguousarray(index, np.int64),

@@ -113,11 +113,6 @@ else:  # pragma: no cover - exercised where numba is absent
     _scatter_nb = _centred_nb = None
 
 
-def _get_kernel():
-    """The compiled z-buffer scatter, or None without numba."""
-    return _scatter_nb
-
-
 def _centre_numpy(pts, E, K, H, W, U, zmin, tol, buf):
     V, P = len(E), len(pts)
     idx = np.arange(P, dtype=np.uint64)
@@ -243,7 +238,7 @@ def project_points(
     K = np.asarray(K, dtype=np.float64)
     V = len(E)
     buf = np.full(V * height * width + 1, EMPTY_KEY, dtype=np.uint64)
-    kernel = _get_kernel() if backend in ("auto", "numba") else None
+    kernel = _scatter_nb if backend in ("auto", "numba") else None
     if backend == "numba" and kernel is None:
         raise RuntimeError("numba is not importable; use backend='numpy'")
     if kernel is not None and len(pts):
