@@ -20,6 +20,11 @@
 #   categories   seen: trained on; unseen: evaluation only.
 #   limit        optional: at most this many models per category (int or mapping),
 #                a stable pseudo-random subset (sha256("subset/" + key)).
+#   strict_materials  optional, default false: refuse (record as failed) a model
+#                whose MTL file or texture image is missing. When false, such a
+#                model renders with a default material (the MTL's Kd when only the
+#                texture is missing, else grey 0.7) and the manifest lists it under
+#                `degraded` with the reason (shard dataset `degraded`).
 #   splits       rule: sha256 | fixed-test
 #                  sha256: u = int(sha256(key).hexdigest()[:8], 16) / 2**32;
 #                    test iff u < test_fraction; val iff test_fraction <= u <

@@ -51,6 +51,7 @@ class ShardTask:
     out: str
     variant: str
     env: dict
+    strict_materials: bool = False
 
 
 def printable(text: str) -> str:
@@ -58,8 +59,11 @@ def printable(text: str) -> str:
     return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
-def mesh_for_ref(ref):
-    """The normalised Mesh of a ModelRef (procedural, or a file through datagen.mesh)."""
+def mesh_for_ref(ref, strict_materials: bool = False):
+    """The normalised Mesh of a ModelRef (procedural, or a file through datagen.mesh).
+
+    ``strict_materials``: refuse (MeshError) a model whose MTL or texture is missing
+    instead of loading it degraded (``Mesh.degraded``)."""
     from . import mesh as meshlib
 
     extra = dict(ref.extra) if ref.extra else {}
@@ -68,12 +72,20 @@ def mesh_for_ref(ref):
 
         m = make_shape(extra.get("category", ref.category), int(extra["index"]), int(extra.get("seed", 0)))
         return meshlib.normalise(meshlib.validate_mesh(m))
-    return meshlib.prepare_mesh(ref.path, root=ref.root)
+    return meshlib.prepare_mesh(ref.path, root=ref.root, strict_materials=strict_materials)
 
 
-def parse_model_spec(spec: str):
-    """A ModelRef from a command-line spec: a mesh path, or ``procedural/<category>/<index>[/<seed>]``."""
-    from .sources import ModelRef, make_extra
+def add_mesh_columns(row: dict, mesh) -> dict:
+    """The shard's per-model ``degraded`` dataset: the mesh's reasons joined by ``"; "``, empty when complete."""
+    row["degraded"] = "; ".join(getattr(mesh, "degraded", ()))
+    return row
+
+
+def parse_model_spec(spec: str, root=None):
+    """A ModelRef from a command-line spec: a mesh path (root, key and category by
+    :func:`datagen.sources.model_ref_for_file`, so ShapeNetCore layouts are recognised;
+    ``root`` for other layouts), or ``procedural/<category>/<index>[/<seed>]``."""
+    from .sources import ModelRef, make_extra, model_ref_for_file
 
     p = Path(spec)
     if spec.startswith("procedural/") and not p.exists():
@@ -84,13 +96,14 @@ def parse_model_spec(spec: str):
         seed = int(parts[3]) if len(parts) == 4 else 0
         return ModelRef(key=f"procedural/{cat}/{idx}", category=cat, split="test", path=None, root=None,
                         synset=None, extra=make_extra(category=cat, index=idx, seed=seed))
-    return ModelRef(key=p.name, category=p.parent.name or "model", split="test", path=str(p),
-                    root=str(p.parent), synset=None, extra=())
+    return model_ref_for_file(p, root)
 
 
-def _plan_hash(render: dict, build_seed: int, keys: list[str]) -> str:
-    blob = json.dumps({"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION},
-                      sort_keys=True)
+def _plan_hash(render: dict, build_seed: int, keys: list[str], strict_materials: bool = False) -> str:
+    plan = {"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION}
+    if strict_materials:  # (only when set, so that the shards of earlier builds keep their hash)
+        plan["strict_materials"] = True
+    blob = json.dumps(plan, sort_keys=True)
     return hashlib.sha256(blob.encode("utf-8", "surrogateescape")).hexdigest()[:16]
 
 
@@ -102,7 +115,7 @@ def empty_shapes(cfg: RenderConfig) -> dict:
         "view_depth": ((8, r, r), np.float32), "view_texture": ((8, r, r, 3), np.uint8),
         "points": ((cfg.points, 6), np.float32),
         "gt_off_fraction": ((), np.float32), "coord_off_fraction": ((), np.float32),
-        "silhouette_iou": ((), np.float32),
+        "silhouette_iou": ((), np.float32), "degraded": ((), str),
     }
 
 
@@ -140,14 +153,17 @@ def trim_heap() -> None:
         _LIBC.malloc_trim(0)
 
 
-def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
-    """Render a list of ModelRefs; returns (rows, kept refs, failures [(key, reason)], stats list)."""
+def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None, strict_materials: bool = False):
+    """Render a list of ModelRefs; returns (rows, kept refs, failures [(key, reason)], stats list).
+
+    Each row carries ``degraded`` (:func:`add_mesh_columns`); with ``strict_materials`` a model
+    with a missing MTL or texture is a failure instead."""
     from .mesh import MeshError
 
     rows, kept, failures, stats = [], [], [], []
     for ref in refs:
         try:
-            mesh = mesh_for_ref(ref)
+            mesh = mesh_for_ref(ref, strict_materials)
             row, st = render_model(mesh, cfg, model_seed(build_seed, ref.key))
         except MeshError as e:
             failures.append((printable(ref.key), printable(str(e.problem))))
@@ -157,7 +173,7 @@ def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None):
             msg = str(e).splitlines()[0] if str(e) else ""
             failures.append((printable(ref.key), printable(f"{type(e).__name__}: {msg}")))
         else:
-            rows.append(add_check_columns(row, st))
+            rows.append(add_mesh_columns(add_check_columns(row, st), mesh))
             kept.append(ref)
             stats.append(st)
         if on_model is not None:
@@ -176,7 +192,8 @@ def run_shard(task: ShardTask) -> dict:
     select_variant(task.variant)
     cfg = RenderConfig.from_dict(task.render)
     t0 = time.perf_counter()
-    rows, kept, failures, stats = render_rows(task.refs, cfg, task.build_seed)
+    rows, kept, failures, stats = render_rows(task.refs, cfg, task.build_seed, strict_materials=task.strict_materials)
+    degraded = [(printable(r.key), printable(row["degraded"])) for r, row in zip(kept, rows) if row["degraded"]]
     cols = shards.stack_rows(rows, [printable(r.key) for r in kept], [printable(r.category) for r in kept],
                              [r.split for r in kept],
                              empty_shapes(cfg))
@@ -184,8 +201,9 @@ def run_shard(task: ShardTask) -> dict:
     attrs["plan_hash"] = task.plan_hash
     attrs["planned_keys"] = json.dumps([printable(r.key) for r in task.refs])
     attrs["failures"] = json.dumps(failures)
+    attrs["degraded"] = json.dumps(degraded)
     info = shards.write_shard(Path(task.out) / shards.shard_name(task.index), cols, attrs)
-    info.update(index=task.index, failures=failures, seconds=time.perf_counter() - t0,
+    info.update(index=task.index, failures=failures, degraded=degraded, seconds=time.perf_counter() - t0,
                 agreement=_summarise(stats), models=len(task.refs))
     return info
 
@@ -222,6 +240,7 @@ def _existing_shard(path: Path, plan_hash: str) -> dict | None:
             ok = f.attrs.get("plan_hash") == plan_hash
             rows = int(f.attrs.get("rows", -1))
             failures = json.loads(f.attrs.get("failures", "[]"))
+            degraded = json.loads(f.attrs.get("degraded", "[]"))  # (absent from older shards)
     except shards.ShardError as e:
         log.warning("%s; rebuilding it", e)
         ok = False
@@ -230,7 +249,7 @@ def _existing_shard(path: Path, plan_hash: str) -> dict | None:
         path.unlink()
         return None
     return {"file": path.name, "rows": rows, "sha256": shards.sha256_file(path), "bytes": path.stat().st_size,
-            "failures": [tuple(x) for x in failures], "resumed": True}
+            "failures": [tuple(x) for x in failures], "degraded": [tuple(x) for x in degraded], "resumed": True}
 
 
 def plan(entry: dict, source_root=None, limit: int | None = None):
@@ -249,11 +268,13 @@ def plan(entry: dict, source_root=None, limit: int | None = None):
 
 
 def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dict, n_shards, variant_info,
-                  source_root, complete: bool) -> dict:
+                  source_root, complete: bool, strict_materials: bool = False) -> dict:
     failures = []
+    degraded = []
     agreement = {}
     for i in sorted(done):
         failures += [{"key": k, "reason": r} for k, r in done[i].get("failures", [])]
+        degraded += [{"key": k, "reason": r} for k, r in done[i].get("degraded", [])]
         for k, v in (done[i].get("agreement") or {}).items():
             agreement.setdefault(k, []).append(v)
     failed = {f["key"] for f in failures}
@@ -275,7 +296,8 @@ def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dic
         "name": name,
         "description": entry.get("description", ""),
         "complete": bool(complete),
-        "config": {"render": cfg_dict, "seed": build_seed, "shard_size": shard_size},
+        "config": {"render": cfg_dict, "seed": build_seed, "shard_size": shard_size,
+                   "strict_materials": bool(strict_materials)},
         "conventions": {
             "frame": "object frame, bounding box centred, unit diagonal",
             "camera": "pinhole, OpenCV axes (x right, y down, z forward), world-to-camera [R|t]",
@@ -293,17 +315,21 @@ def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dic
         "shards_planned": int(n_shards),
         "shards": [{k: done[i][k] for k in ("file", "rows", "sha256", "bytes")} for i in sorted(done)],
         "failures": failures,
+        # models rendered with the default material (missing MTL or texture), with the reason
+        "degraded": degraded,
         "raycast_agreement": agg,
     }
 
 
 def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "loky", scheduler: str | None = None,
           limit: int | None = None, catalogue=None, entry: dict | None = None, progress: bool = True,
-          recycle: int = 8) -> dict:
+          recycle: int = 8, strict_materials: bool | None = None) -> dict:
     """Build (or resume) catalogue dataset ``name`` into folder ``out``; returns the manifest.
 
     ``recycle``: with the loky backend and several jobs, worker processes are replaced after
     rendering this many shards each, so that memory stays flat over long builds.
+    ``strict_materials``: models with a missing MTL or texture fail instead of being rendered
+    degraded; None takes the entry's ``strict_materials`` (default false).
     """
     from .mitsuba_render import select_variant, variant_info
     from .sources import catalogue_entry
@@ -312,11 +338,13 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
         entry = catalogue_entry(name, catalogue)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if strict_materials is None:
+        strict_materials = bool(entry.get("strict_materials", False))
     cfg_dict, build_seed, shard_size, refs = plan(entry, source_root, limit)
     if not refs:
         raise BuildError(f"dataset {name!r}: the source lists no models")
     chunks = [refs[i:i + shard_size] for i in range(0, len(refs), shard_size)]
-    hashes = [_plan_hash(cfg_dict, build_seed, [r.key for r in c]) for c in chunks]
+    hashes = [_plan_hash(cfg_dict, build_seed, [r.key for r in c], strict_materials) for c in chunks]
 
     mpath = out / shards.MANIFEST
     if mpath.exists():
@@ -324,6 +352,9 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
         if old.get("name") != name or old.get("config", {}).get("render") != cfg_dict:
             raise BuildError(f"{out} holds another build ({old.get('name')!r} with other settings); "
                              "use another --out or delete it")
+        if bool(old.get("config", {}).get("strict_materials", False)) != strict_materials:
+            raise BuildError(f"{out} holds a build with strict_materials={not strict_materials}; "
+                             "use another --out or the same setting")
     for stale in out.glob("*" + shards.PARTIAL_SUFFIX):
         log.info("removing leftover %s", stale)
         stale.unlink()
@@ -346,10 +377,11 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
         info = _existing_shard(out / shards.shard_name(i), h)
         if info is not None:
             done[i] = info
-    todo = [ShardTask(i, chunks[i], cfg_dict, build_seed, hashes[i], str(out), variant, env)
+    todo = [ShardTask(i, chunks[i], cfg_dict, build_seed, hashes[i], str(out), variant, env, strict_materials)
             for i in range(len(chunks)) if i not in done]
     write = lambda complete: shards.write_manifest(out, make_manifest(  # noqa: E731
-        name, entry, cfg_dict, build_seed, shard_size, refs, done, len(chunks), vinfo, source_root, complete))
+        name, entry, cfg_dict, build_seed, shard_size, refs, done, len(chunks), vinfo, source_root, complete,
+        strict_materials))
     write(not todo)
     if todo:
         log.info("%s: %d models in %d shards, %d to render (%d done)", name, len(refs), len(chunks),

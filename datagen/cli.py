@@ -12,13 +12,16 @@ from pathlib import Path
 
 log = logging.getLogger("datagen")
 
+_STRICT_HELP = ("refuse a model whose MTL file or texture image is missing, instead of rendering it with the "
+                "default material (its Kd, else grey 0.7) and recording it as degraded")
+
 
 def _setup_logging(verbose: bool) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
 
 
-def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, stats: dict) -> None:
+def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, stats: dict, degraded) -> None:
     """The shard and manifest of a one-model ``render`` into ``folder``."""
     from . import shards
     from .build import empty_shapes, shard_attrs
@@ -30,19 +33,21 @@ def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, 
         "schema_version": shards.SCHEMA_VERSION,
         "name": "render",
         "complete": True,
-        "config": {"render": cfg.to_dict(), "seed": int(args.seed), "shard_size": 1},
-        "source": {"type": "model", "spec": args.mesh, "path": ref.path},
+        "config": {"render": cfg.to_dict(), "seed": int(args.seed), "shard_size": 1,
+                   "strict_materials": bool(args.strict_materials)},
+        "source": {"type": "model", "spec": args.mesh, "path": ref.path, "root": ref.root, "key": ref.key},
         "categories": {"seen": [ref.category]},
         "mitsuba": variant_info(),
         "shards": [info],
         "failures": [],
+        "degraded": [{"key": ref.key, "reason": r} for r in degraded],
         "raycast_agreement": stats,
     }
     shards.write_manifest(folder, manifest)
 
 
 def cmd_render(args) -> int:
-    from .build import mesh_for_ref, parse_model_spec
+    from .build import add_mesh_columns, mesh_for_ref, parse_model_spec
     from .groundtruth import GTConfig
     from .mesh import MeshError
     from .mitsuba_render import select_variant, variant_info
@@ -61,15 +66,15 @@ def cmd_render(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     try:
-        ref = parse_model_spec(args.mesh)
-        mesh = mesh_for_ref(ref)
+        ref = parse_model_spec(args.mesh, args.root)
+        mesh = mesh_for_ref(ref, args.strict_materials)
     except (MeshError, ValueError, KeyError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     variant = select_variant()
     log.info("Mitsuba variant %s (%s)", variant, variant_info().get("reason", ""))
     row, stats = render_model(mesh, cfg, args.seed)
-    add_check_columns(row, stats)
+    add_mesh_columns(add_check_columns(row, stats), mesh)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=out.name + ".partial-", dir=out.parent))
@@ -79,7 +84,7 @@ def cmd_render(args) -> int:
     try:
         with ThreadPoolExecutor(1) as pool:
             preview = pool.submit(lambda: sample_preview(row).save(tmp / "preview.png", compress_level=1))
-            _write_render_folder(tmp, row, ref, cfg, variant, args, stats)
+            _write_render_folder(tmp, row, ref, cfg, variant, args, stats, mesh.degraded)
             preview.result()
         if out.exists():
             shutil.rmtree(out)
@@ -89,7 +94,9 @@ def cmd_render(args) -> int:
         raise
     a = stats.get("view_depth_vs_raycast", {})
     c = stats.get("coord_depth_vs_raycast", {})
-    print(f"wrote {out}: variant {variant}, silhouette IoU {stats.get('silhouette_iou', float('nan')):.4f}, "
+    for reason in mesh.degraded:
+        print(f"degraded {ref.key}: {reason}")
+    print(f"wrote {out} ({ref.key}, category {ref.category}): variant {variant}, silhouette IoU {stats.get('silhouette_iou', float('nan')):.4f}, "
           f"view_depth off {a.get('off_fraction', float('nan')):.4f}, coord off {c.get('off_fraction', float('nan')):.4f}, "
           f"{stats['timings']['total']:.2f} s")
     return 0
@@ -100,14 +107,19 @@ def cmd_build(args) -> int:
 
     try:
         m = build(args.name, args.out, source_root=args.source_root, jobs=args.jobs, backend=args.backend,
-                  scheduler=args.scheduler, limit=args.limit, catalogue=args.catalogue, progress=not args.quiet)
-    except BuildError as e:
+                  scheduler=args.scheduler, limit=args.limit, catalogue=args.catalogue, progress=not args.quiet,
+                  strict_materials=True if args.strict_materials else None)
+    except (BuildError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     rows = sum(s["rows"] for s in m["shards"])
-    print(f"{args.out}: {rows} models in {len(m['shards'])} shards, {len(m['failures'])} failed")
+    degraded = m.get("degraded", [])
+    print(f"{args.out}: {rows} models in {len(m['shards'])} shards, {len(m['failures'])} failed, "
+          f"{len(degraded)} degraded")
     for f in m["failures"]:
         print(f"  failed {f['key']}: {f['reason']}")
+    for d in degraded:
+        print(f"  degraded {d['key']}: {d['reason']}")
     return 1 if m["failures"] else 0
 
 
@@ -159,6 +171,11 @@ def main(argv=None) -> int:
     r.add_argument("--check-stride", type=int, default=None,
                    help="the ray-traced check casts through every N-th row and column (1: every pixel; "
                         "the figures in the manifest are then exact rather than a 1 / N**2 sample; default 4)")
+    r.add_argument("--root", default=None,
+                   help="folder the model may read its MTL and textures from, and its key is relative to "
+                        "(default: the ShapeNetCore model folder for <synset>/<id>/model.obj and "
+                        "<synset>/<id>/models/model_normalized.obj, else the mesh file's folder)")
+    r.add_argument("--strict-materials", action="store_true", help=_STRICT_HELP)
     r.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     r.set_defaults(func=cmd_render)
 
@@ -172,6 +189,8 @@ def main(argv=None) -> int:
     b.add_argument("--limit", type=int, default=None, help="at most N models per category")
     b.add_argument("--catalogue", default=None, help="another catalogue file instead of data_manifest.yaml")
     b.add_argument("--quiet", action="store_true")
+    b.add_argument("--strict-materials", action="store_true",
+                   help=_STRICT_HELP + " (or the catalogue entry's strict_materials: true)")
     b.set_defaults(func=cmd_build)
 
     v = sub.add_parser("verify", help="check checksums, schema, counts, values; non-zero exit on any problem")

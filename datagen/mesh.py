@@ -6,12 +6,26 @@ optional texture), OFF, STL, GLB / glTF (``baseColorTexture``,
 ``baseColorFactor``, vertex colours; scene node transforms applied).
 OBJ is read by a small vectorised numpy parser (ShapeNet files have many
 groups, unused ``vt``, faces with and without ``vt``, negative indices and
-polygons); the other formats go through trimesh.
+polygons); where its token counts disagree, a line-by-line pass decides (it
+names a bad line, or its values are used). It is kept over trimesh's OBJ reader
+because that is not faster (1.2M textured faces in 4 materials, 89 MB: 2.7 to
+3.3 s here with validation, trimesh 2.7 to 3.0 s without), it reads
+tab-separated lines as nothing and refuses ``#`` comments after a face, and
+its MTL and image look-ups would need our confinement wrapped around them. The other formats go through trimesh.
 
 Every bad input raises :class:`MeshError` naming the file and the problem.
 Texture files are confined to a ``root`` folder (default: the mesh file's
 folder): a texture path that resolves, after symlinks, outside it is refused
 before it is opened.
+
+Missing materials (common in real ShapeNet copies): a missing MTL file or
+texture image does not refuse the model. It loads with a default material and
+``Mesh.degraded`` says why, one line per missing file: a part whose texture is
+missing takes its material's ``Kd`` (glTF: ``baseColorFactor``), or
+:data:`~datagen.meshdata.DEFAULT_COLOR` (neutral grey 0.7) when there is none;
+every material of a missing MTL file takes the grey. ``strict_materials=True``
+refuses such a model instead. A texture that exists but is not a decodable
+image, or lies outside ``root``, is refused either way.
 
 Frames: all coordinates are in the object frame; :func:`normalise` centres the
 bounding box of the vertices that faces use on the origin and scales its
@@ -23,13 +37,14 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import struct
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from datagen.meshdata import Mesh, MeshPart
+from datagen.meshdata import DEFAULT_COLOR, Mesh, MeshPart
 
 log = logging.getLogger(__name__)
 
@@ -92,7 +107,7 @@ def _one_line(exc: BaseException) -> str:
 # public API
 
 
-def load_mesh(path, *, root=None, max_faces: int = MAX_FACES) -> Mesh:
+def load_mesh(path, *, root=None, max_faces: int = MAX_FACES, strict_materials: bool = False) -> Mesh:
     """Load a mesh file into a :class:`Mesh`, one part per material.
 
     Args:
@@ -103,19 +118,22 @@ def load_mesh(path, *, root=None, max_faces: int = MAX_FACES) -> Mesh:
             ``<synset>/<id>`` because its MTL refers to ``../images/``.
         max_faces: refuse models with more triangles than this (after
             triangulating polygons).
+        strict_materials: refuse a model whose MTL file or texture image is
+            missing instead of loading it with the default material.
 
     Returns:
         Mesh in the file's own frame and units (not normalised). Parts keep
         only the vertices their faces use; degenerate faces are dropped (count
         logged). Vertices (n, 3) float64, faces (m, 3) int64, uv (n, 2)
         float64 OBJ convention or None, vertex_colors (n, 3) float32 or None,
-        color (3,) float32, texture (h, w, 3) uint8 or None.
+        color (3,) float32, texture (h, w, 3) uint8 or None; ``degraded``
+        lists the missing material files (module docstring).
 
     Raises:
         MeshError: for every bad input (missing/empty/unparseable file, no
             faces, non-finite vertices, out-of-range indices, zero total area,
-            too many faces, texture outside ``root``, missing or undecodable
-            texture).
+            too many faces, texture outside ``root``, undecodable texture;
+            with ``strict_materials`` a missing MTL file or texture).
     """
     fpath = Path(os.fsdecode(os.fspath(path)))
     if not fpath.exists():
@@ -136,11 +154,17 @@ def load_mesh(path, *, root=None, max_faces: int = MAX_FACES) -> Mesh:
     if max_faces is not None and max_faces <= 0:
         raise ValueError(f"max_faces must be positive, got {max_faces}")
 
+    degraded: list[str] = []
     if suffix == ".obj":
-        parts = _load_obj(fpath, root_resolved, max_faces, size)
+        parts = _load_obj(fpath, root_resolved, max_faces, size, degraded)
     else:
-        parts = _load_with_trimesh(fpath, suffix, root_resolved, max_faces, size)
-    mesh = Mesh(parts=parts, source=os.fsdecode(os.fspath(fpath)))
+        parts = _load_with_trimesh(fpath, suffix, root_resolved, max_faces, size, degraded)
+    degraded = list(dict.fromkeys(degraded))
+    if degraded and strict_materials:
+        raise MeshError(fpath, "; ".join(degraded) + " (strict materials)")
+    for reason in degraded:
+        log.warning("%s: %s; rendering with the default material", display_path(fpath), reason)
+    mesh = Mesh(parts=parts, source=os.fsdecode(os.fspath(fpath)), degraded=tuple(degraded))
     return _clean_mesh(mesh, max_faces)
 
 
@@ -196,7 +220,7 @@ def normalise(mesh: Mesh) -> Mesh:
                 name=p.name,
             )
         )
-    return Mesh(parts=parts, source=mesh.source)
+    return Mesh(parts=parts, source=mesh.source, degraded=mesh.degraded)
 
 
 def prepare_mesh(path, **kw) -> Mesh:
@@ -500,7 +524,7 @@ def _clean_mesh(mesh: Mesh, max_faces: int | None) -> Mesh:
         raise MeshError(src, f"zero total surface area: all {n_tri} faces are degenerate")
     if dropped:
         log.info("%s: dropped %d degenerate faces of %d", display_path(src), dropped, n_tri)
-    return Mesh(parts=parts, source=src)
+    return Mesh(parts=parts, source=src, degraded=tuple(mesh.degraded))
 
 
 def _inside(path: Path, root: Path) -> bool:
@@ -510,12 +534,14 @@ def _inside(path: Path, root: Path) -> bool:
         return False
 
 
-def _resolve_confined(mesh_path: Path, base: Path, name: str, root: Path, what: str) -> Path:
+def _resolve_confined(mesh_path: Path, base: Path, name: str, root: Path, what: str,
+                      missing: list | None = None) -> Path | None:
     """Resolve ``name`` (relative to ``base``) and refuse it if it lies outside ``root``.
 
     Nothing is opened here; only ``os.path.realpath`` style resolution (which
     follows symlinks) and, for a missing file, a case-insensitive look-up of
-    the name in its (confined) folder.
+    the name in its (confined) folder. A missing file raises, or, when
+    ``missing`` is a list, appends the reason to it and returns None.
     """
     name = name.replace("\\", "/")
     cand = Path(name)
@@ -541,7 +567,11 @@ def _resolve_confined(mesh_path: Path, base: Path, name: str, root: Path, what: 
                         mesh_path, f"{what} {name!r} resolves outside the model folder {display_path(root)}; refused"
                     )
                 return real
-    raise MeshError(mesh_path, f"missing {what} {name!r} (looked for {display_path(resolved)})")
+    reason = f"missing {what} {name!r} (looked for {display_path(resolved)})"
+    if missing is None:
+        raise MeshError(mesh_path, reason)
+    missing.append(reason)
+    return None
 
 
 def _open_image(path: Path):
@@ -681,12 +711,18 @@ def _parse_rows(path: Path, txt: _ObjText, body: np.ndarray, idx: np.ndarray, ki
     vals = _parse_floats(body.tobytes())
     need = 3 if kind == "v" else 1
     if vals is None or len(vals) != int(k.sum()) or (k < need).any():
+        # The vectorised pass disagrees: parse line by line, which is the authority
+        # (a bad line is named; otherwise its values are used).
+        per_line = []
         for i in idx:
             toks = txt.line(i).split(b"#", 1)[0].split(None, 1)
             x = _parse_floats(toks[1] if len(toks) > 1 else b"")
             if x is None or len(x) < need:
                 raise MeshError(path, f"malformed {kind} line {i + 1}: {txt.show(i)} (truncated file?)")
-        raise MeshError(path, f"malformed {kind} lines")
+            per_line.append(x)
+        log.debug("%s: %s lines parsed line by line", display_path(path), kind)
+        k = np.array([len(x) for x in per_line], dtype=np.int64)
+        vals = np.concatenate(per_line)
     width = 6 if (kind == "v" and (k >= 6).all()) else min_cols
     if (k == width).all():
         return vals.reshape(n, width)
@@ -697,7 +733,7 @@ def _parse_rows(path: Path, txt: _ObjText, body: np.ndarray, idx: np.ndarray, ki
     return np.where(have, vals[np.minimum(take, len(vals) - 1)], 0.0)
 
 
-def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[MeshPart]:
+def _load_obj(path: Path, root: Path, max_faces: int | None, size: int, degraded: list) -> list[MeshPart]:
     if max_faces is not None and size > _PRECOUNT_BYTES:
         nf = _count_face_lines(path, max_faces)
         if nf > max_faces:
@@ -762,8 +798,9 @@ def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[
                 work[h : txt.ends[i] - (1 if data[txt.ends[i] - 1 : txt.ends[i]] == b"\n" else 0)] = 32
     per_byte = np.repeat(kind, txt.ends - txt.starts)
     if len(data) and data[-1:] != b"\n":
-        work = np.concatenate([work, [10]])
-        per_byte = np.concatenate([per_byte, [kind[-1]]])
+        # (a list would promote the uint8 bytes to int64 and garble the text)
+        work = np.concatenate([work, np.array([10], dtype=np.uint8)])
+        per_byte = np.concatenate([per_byte, kind[-1:]])
 
     V = _parse_rows(path, txt, work[per_byte == 1], v_idx, "v", 3)
     if len(f_idx) == 0:
@@ -787,7 +824,9 @@ def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[
         raise MeshError(path, f"too many faces: {n_tri} triangles, more than max_faces={max_faces}")
 
     # Materials: the last usemtl before each face line.
-    materials = _read_mtllibs(path, libs, root)
+    n_missing_libs = len(degraded)
+    materials = _read_mtllibs(path, libs, root, degraded)
+    lib_missing = len(degraded) > n_missing_libs
     if use_idx:
         mat_of_line = np.searchsorted(np.asarray(use_idx), f_idx, side="right") - 1
     else:
@@ -807,10 +846,12 @@ def _load_obj(path: Path, root: Path, max_faces: int | None, size: int) -> list[
         fv = corners_v[sel]
         ft = corners_t[sel]
         mat = materials.get(name)
-        if mat is None and name != "default":
+        if mat is None and name != "default" and not lib_missing:
             log.warning("%s: material %r is not defined in the MTL files; using the default colour", display_path(path), name)
-        color = np.asarray(mat["Kd"] if mat and mat.get("Kd") is not None else (0.7, 0.7, 0.7), dtype=np.float32)
+        color = np.asarray(mat["Kd"] if mat and mat.get("Kd") is not None else DEFAULT_COLOR, dtype=np.float32)
         tex_file = mat.get("map_Kd") if mat else None
+        if mat and mat.get("missing"):
+            degraded.append(f"material {name!r}: {mat['missing']}")
         texture = None
         if tex_file is not None:
             texture = _read_texture(path, tex_file, tex_cache)
@@ -893,11 +934,15 @@ def _parse_faces(path, txt: _ObjText, body: np.ndarray, f_idx, v_idx, vt_idx, nv
     del text
     expected = k * fields
     if nums is None or len(nums) != int(expected.sum()):
+        # As for v lines: line by line is the authority.
+        per_line = []
         for i, kk in zip(f_idx, expected):
             x = _parse_ints(txt.line(i).split(b"#", 1)[0].strip()[1:].replace(b"/", b" "))
             if x is None or len(x) != kk:
                 raise MeshError(path, f"malformed face on line {i + 1}: {txt.show(i)} (truncated file?)")
-        raise MeshError(path, "malformed face lines")
+            per_line.append(x)
+        log.debug("%s: face lines parsed line by line", display_path(path))
+        nums = np.concatenate(per_line)
     if (nums == 0).any():
         pos = int(np.flatnonzero(nums == 0)[0])
         j = int(np.searchsorted(np.cumsum(expected), pos, side="right"))
@@ -969,13 +1014,16 @@ def _is_number(s: str) -> bool:
         return False
 
 
-def _read_mtllibs(path: Path, libs: list[str], root: Path) -> dict:
-    """Materials of all ``mtllib`` files: name -> {"Kd": (3,) or None, "map_Kd": Path or None}."""
+def _read_mtllibs(path: Path, libs: list[str], root: Path, degraded: list) -> dict:
+    """Materials of all ``mtllib`` files: name -> {"Kd": (3,) or None, "map_Kd": Path or None,
+    "missing": why its texture is missing, or None}. A missing MTL file is appended to ``degraded``."""
     materials: dict = {}
     for lib in libs:
         if not lib:
             continue
-        mtl = _resolve_confined(path, path.parent, lib, root, "material library")
+        mtl = _resolve_confined(path, path.parent, lib, root, "material library", degraded)
+        if mtl is None:
+            continue
         try:
             text = os.fsdecode(mtl.read_bytes())
         except OSError as e:
@@ -990,7 +1038,7 @@ def _read_mtllibs(path: Path, libs: list[str], root: Path) -> dict:
             key, _, rest = ln.partition(" ")
             rest = rest.strip()
             if key == "newmtl":
-                cur = {"Kd": None, "map_Kd": None, "map_name": None}
+                cur = {"Kd": None, "map_Kd": None, "map_name": None, "missing": None}
                 materials[rest or "default"] = cur
             elif cur is None:
                 continue
@@ -1011,7 +1059,9 @@ def _read_mtllibs(path: Path, libs: list[str], root: Path) -> dict:
                     # Confinement is checked for every texture, used or not,
                     # before anything is opened.
                     cur["map_name"] = name
-                    cur["map_Kd"] = _resolve_confined(path, mtl.parent, name, root, "texture")
+                    missing: list = []
+                    cur["map_Kd"] = _resolve_confined(path, mtl.parent, name, root, "texture", missing)
+                    cur["missing"] = missing[0] if missing else None
     return materials
 
 
@@ -1019,8 +1069,13 @@ def _read_mtllibs(path: Path, libs: list[str], root: Path) -> dict:
 # other formats through trimesh
 
 
-def _precheck(path: Path, suffix: str, root: Path, max_faces: int | None, size: int) -> None:
-    """Cheap header checks before handing a file to trimesh."""
+def _precheck(path: Path, suffix: str, root: Path, max_faces: int | None, size: int, degraded: list) -> dict:
+    """Cheap header checks before handing a file to trimesh.
+
+    Returns the element counts the header declares (``{"vertex": n, "face": m}``
+    for PLY and OFF, else empty), so that a truncated text file can be told.
+    """
+    counts: dict = {}
     with open(path, "rb") as fh:
         head = fh.read(65536)
     if suffix == ".stl":
@@ -1041,28 +1096,33 @@ def _precheck(path: Path, suffix: str, root: Path, max_faces: int | None, size: 
             raise MeshError(path, "not a PLY file (no 'ply ... end_header' header)")
         for raw in head[:end].split(b"\n"):
             toks = raw.split()
-            if len(toks) >= 3 and toks[0] == b"element" and toks[1] == b"face":
+            if len(toks) >= 3 and toks[0] == b"element" and toks[1] in (b"vertex", b"face"):
                 try:
                     n = int(toks[2])
                 except ValueError:
                     raise MeshError(path, f"malformed PLY header line {raw!r}") from None
-                if max_faces is not None and n > max_faces:
+                counts[toks[1].decode()] = n
+                if toks[1] == b"face" and max_faces is not None and n > max_faces:
                     raise MeshError(path, f"too many faces: {n} faces, more than max_faces={max_faces}")
             if len(toks) >= 3 and toks[0] == b"comment" and toks[1].lower() == b"texturefile":
                 name = os.fsdecode(raw.split(None, 2)[2].strip())
-                _resolve_confined(path, path.parent, name, root, "texture")
+                if _resolve_confined(path, path.parent, name, root, "texture", degraded) is not None:
+                    counts["texture"] = 1
     elif suffix == ".off":
         text = head.decode("latin-1")
         toks = [t for ln in text.split("\n") for t in ln.split("#", 1)[0].split()]
-        if not toks or not toks[0].upper().endswith("OFF"):
+        # "OFF", "COFF", "NOFF", ...; ModelNet fuses the counts to it: "OFF490 518 0".
+        m = re.fullmatch(r"([A-Z]*OFF)(\d*)", toks[0].upper()) if toks else None
+        if m is None:
             raise MeshError(path, "not an OFF file (no OFF header)")
-        if len(toks) >= 4:
+        nums = ([m.group(2)] if m.group(2) else []) + toks[1:3]
+        if len(nums) >= 2:
             try:
-                nfaces = int(toks[2])
+                counts = {"vertex": int(nums[0]), "face": int(nums[1])}
             except ValueError:
-                raise MeshError(path, "malformed OFF header") from None
-            if max_faces is not None and nfaces > max_faces:
-                raise MeshError(path, f"too many faces: {nfaces} faces, more than max_faces={max_faces}")
+                raise MeshError(path, "malformed OFF header (expected vertex, face and edge counts)") from None
+            if max_faces is not None and counts["face"] > max_faces:
+                raise MeshError(path, f"too many faces: {counts['face']} faces, more than max_faces={max_faces}")
     elif suffix in (".glb", ".gltf"):
         if suffix == ".glb":
             if head[:4] != b"glTF" or len(head) < 20:
@@ -1089,12 +1149,18 @@ def _precheck(path: Path, suffix: str, root: Path, max_faces: int | None, size: 
                 if isinstance(uri, str) and not uri.startswith("data:"):
                     if "://" in uri:
                         raise MeshError(path, f"glTF {kind[:-1]} URI {uri!r} is not a local file; refused")
-                    what = "texture" if kind == "images" else "glTF buffer"
-                    _resolve_confined(path, path.parent, unquote(uri), root, what)
+                    # a missing image degrades the model (trimesh then loads it untextured);
+                    # a missing buffer holds geometry: refused
+                    if kind == "images":
+                        _resolve_confined(path, path.parent, unquote(uri), root, "texture", degraded)
+                    else:
+                        _resolve_confined(path, path.parent, unquote(uri), root, "glTF buffer")
+    return counts
 
 
-def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | None, size: int) -> list[MeshPart]:
-    _precheck(path, suffix, root, max_faces, size)
+def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | None, size: int,
+                       degraded: list) -> list[MeshPart]:
+    counts = _precheck(path, suffix, root, max_faces, size, degraded)
     import trimesh
 
     try:
@@ -1107,7 +1173,13 @@ def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | Non
     except MeshError:
         raise
     except Exception as e:
-        raise MeshError(path, f"cannot read {suffix[1:].upper()} file: {_one_line(e)}") from None
+        what = suffix[1:].upper()
+        if suffix == ".ply" and "length" in str(e):
+            raise MeshError(path, f"truncated or malformed binary PLY file ({_one_line(e)})") from None
+        if isinstance(e, IndexError) or "outside the range" in str(e):
+            # trimesh indexes per-vertex data with the faces before it checks them
+            raise MeshError(path, f"face index out of range in {what} file ({_one_line(e)})") from None
+        raise MeshError(path, f"cannot read {what} file: {_one_line(e)}") from None
 
     parts: list[MeshPart] = []
     if isinstance(scene, trimesh.Scene):
@@ -1118,18 +1190,28 @@ def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | Non
                 continue
             parts.append(_part_from_trimesh(path, geom, str(node), np.asarray(transform, dtype=np.float64)))
     elif isinstance(scene, trimesh.Trimesh):
-        parts.append(_part_from_trimesh(path, scene, path.stem, None))
+        # a PLY's texture is its TextureFile; without one trimesh makes up a grey 2 x 2 image
+        own_texture = suffix != ".ply" or "texture" in counts
+        parts.append(_part_from_trimesh(path, scene, path.stem, None, own_texture))
     else:
         raise MeshError(path, f"no triangle mesh in file (got {type(scene).__name__})")
     parts = [p for p in parts if len(p.faces)]
     if not parts:
         raise MeshError(path, "no faces")
+    # trimesh reads a cut-off text PLY or OFF without complaint: compare with the header
+    if counts and isinstance(scene, trimesh.Trimesh):
+        nv, nf = len(scene.vertices), len(scene.faces)
+        if nv < counts.get("vertex", 0) or nf < counts.get("face", 0):
+            raise MeshError(path, f"truncated {suffix[1:].upper()} file: the header declares {counts.get('vertex')} "
+                                  f"vertices and {counts.get('face')} faces, the file holds {nv} and {nf}")
     return parts
 
 
-def _part_from_trimesh(path: Path, tm, name: str, transform) -> MeshPart:
+def _part_from_trimesh(path: Path, tm, name: str, transform, own_texture: bool = True) -> MeshPart:
     v = np.asarray(tm.vertices, dtype=np.float64)
     f = np.asarray(tm.faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise MeshError(path, f"face index out of range (indices {f.min()}..{f.max()}, {len(v)} vertices)")
     if transform is not None and not np.allclose(transform, np.eye(4)):
         v = v @ transform[:3, :3].T + transform[:3, 3]
         if np.linalg.det(transform[:3, :3]) < 0:
@@ -1137,7 +1219,7 @@ def _part_from_trimesh(path: Path, tm, name: str, transform) -> MeshPart:
     uv = None
     texture = None
     vcolors = None
-    color = np.array([0.7, 0.7, 0.7], dtype=np.float32)
+    color = np.array(DEFAULT_COLOR, dtype=np.float32)
     visual = tm.visual
     kind = getattr(visual, "kind", None)
     if kind == "texture":
@@ -1149,11 +1231,11 @@ def _part_from_trimesh(path: Path, tm, name: str, transform) -> MeshPart:
         factor = getattr(mat, "baseColorFactor", None)
         if factor is None:
             factor = getattr(mat, "diffuse", None)
-        if factor is not None:
+        if factor is not None and own_texture:  # (a PLY has no colour of its own beside its texture)
             factor = np.asarray(factor, dtype=np.float64).reshape(-1)[:3]
             factor = factor / 255.0 if factor.max() > 1.0 else factor
             color = factor.astype(np.float32)
-        if visual.uv is not None and img is not None and len(visual.uv) == len(v):
+        if visual.uv is not None and img is not None and own_texture and len(visual.uv) == len(v):
             try:
                 texture = _pil_to_rgb(img)
             except Exception as e:

@@ -13,6 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: Colour of a part without a material of its own (no MTL, or its MTL file is
+#: missing): neutral grey, linear RGB in [0, 1].
+DEFAULT_COLOR = (0.7, 0.7, 0.7)
+
 
 @dataclass
 class MeshPart:
@@ -33,17 +37,23 @@ class MeshPart:
     faces: np.ndarray
     uv: np.ndarray | None = None
     vertex_colors: np.ndarray | None = None
-    color: np.ndarray = field(default_factory=lambda: np.array([0.7, 0.7, 0.7], dtype=np.float32))
+    color: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_COLOR, dtype=np.float32))
     texture: np.ndarray | None = None
     name: str = "default"
 
 
 @dataclass
 class Mesh:
-    """A model: its parts and where it came from (a path or a generator id)."""
+    """A model: its parts and where it came from (a path or a generator id).
+
+    ``degraded``: why the model is rendered with a default material instead of
+    its own (one line per reason, e.g. a missing MTL file or texture image;
+    :func:`datagen.mesh.load_mesh`); empty when it is complete.
+    """
 
     parts: list[MeshPart]
     source: str = ""
+    degraded: tuple[str, ...] = ()
 
     @property
     def n_faces(self) -> int:

@@ -521,12 +521,22 @@ def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int, st
         directions: (H * W, 3) float64 unit directions ``R^T K^-1 [u+0.5, v+0.5, 1]``
         (normalised), row-major over (v, u).
     """
+    v, u = np.mgrid[0:height:stride, 0:width:stride]
+    return pixel_rays_at(extrinsic, K, v.ravel(), u.ravel())
+
+
+def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Rays through the centres of the pixels ``(rows[i], cols[i])`` of one view.
+
+    Returns:
+        origin: (3,) float64 camera centre, object frame; directions: (N, 3) float64 unit vectors.
+    """
     E = np.asarray(extrinsic, dtype=np.float64)
     R, t = E[:3, :3], E[:3, 3]
     K = np.asarray(K, dtype=np.float64)
-    v, u = np.mgrid[0:height:stride, 0:width:stride]
-    y = ((v.ravel() + 0.5) - K[1, 2]) / K[1, 1]
-    x = ((u.ravel() + 0.5) - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    y = ((np.asarray(rows) + 0.5) - K[1, 2]) / K[1, 1]
+    x = ((np.asarray(cols) + 0.5) - K[0, 2] - K[0, 1] * y) / K[0, 0]
     # R^T [x, y, 1] = x R[0] + y R[1] + R[2], written out (much faster than an (N, 3) matmul)
     d = np.empty((len(x), 3))
     for j in range(3):
@@ -694,24 +704,41 @@ class MitsubaScene:
             (None when ``with_part`` is False).
         """
         E = _check_extrinsics(extrinsics)
-        self._check_open()
-        _ensure_variant(self.variant)
         V = len(E)
         H = W = len(range(0, self.resolution, stride))
-        rays = [pixel_rays(e, self.K, self.resolution, self.resolution, stride) for e in E]
-        origins = np.concatenate([np.broadcast_to(o, d.shape) for o, d in rays])
-        dirs = np.concatenate([d for _, d in rays])
+        v, y, x = np.mgrid[0:V, 0 : self.resolution : stride, 0 : self.resolution : stride]
+        depth, hit, position, part = self.cast_pixels(E, v.ravel(), y.ravel(), x.ravel(), with_part)
+        return (depth.reshape(V, H, W), hit.reshape(V, H, W), position.reshape(V, H, W, 3),
+                part.reshape(V, H, W) if with_part else None)
+
+    def cast_pixels(self, extrinsics: np.ndarray, views: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                    with_part: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Exact hits of the rays through the centres of the listed pixels ``(views[i], rows[i], cols[i])``.
+
+        Returns:
+            depth (N,) float32 camera z (0 on a miss), hit (N,) bool, position (N, 3) float32
+            object frame (0 on a miss), part (N,) int16 (-1 on a miss; None unless ``with_part``).
+        """
+        E = _check_extrinsics(extrinsics)
+        self._check_open()
+        _ensure_variant(self.variant)
+        views = np.asarray(views, dtype=np.int64)
+        rows, cols = np.asarray(rows), np.asarray(cols)
+        origins = np.empty((len(views), 3))
+        dirs = np.empty((len(views), 3))
+        for v in np.unique(views):
+            sel = np.flatnonzero(views == v)
+            o, d = pixel_rays_at(E[v], self.K, rows[sel], cols[sel])
+            origins[sel] = o
+            dirs[sel] = d
         t, idx = self._intersect(origins, dirs, with_part)
         ok = np.isfinite(t)
         pts = np.zeros((len(dirs), 3))
         pts[ok] = origins[ok] + t[ok, None] * dirs[ok]
-        fwd = np.repeat(E[:, 2, :3], H * W, axis=0)  # camera z of the hit: R[2] . (p - c)
+        fwd = E[views, 2, :3]  # camera z of the hit: R[2] . (p - c)
         z = np.where(ok, ((pts - origins) * fwd).sum(1), 0.0)
-        depth = z.astype(np.float32).reshape(V, H, W)
-        hit = ok.reshape(V, H, W)
-        position = np.where(ok[:, None], pts, 0).astype(np.float32).reshape(V, H, W, 3)
-        part = idx.reshape(V, H, W) if with_part else None
-        return depth, hit, position, part
+        return (z.astype(np.float32), ok, np.where(ok[:, None], pts, 0).astype(np.float32),
+                idx if with_part else None)
 
     def _check_open(self) -> None:
         if self.scene is None:

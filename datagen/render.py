@@ -152,14 +152,28 @@ def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s
     t = time.perf_counter()
     use_filter = gt.method != "paper" and gt.filter
     all_E = np.concatenate([fixed_E, in_E])
+    cast, hint, hint_views, edge_stats = None, None, None, {}
+    if gt.method == "dense" and gt.edge_rays:
+        def cast(v, y, x):
+            z, hit, _, _ = scene.cast_pixels(all_E, v, y, x)
+            return z, hit
+
+        hint = np.concatenate([np.zeros((len(fixed_E),) + mask.shape[1:], bool), mask])
+        hint_views = np.arange(len(all_E)) >= 8
     depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,
                                      gt.tolerance, gt.votes, gt.iterations, proj_nrm, gt.max_correction,
-                                     gt.centre_tolerance if gt.method != "paper" else None, texture_views=8)
+                                     gt.centre_tolerance if gt.method != "paper" else None, texture_views=8,
+                                     cast=cast, hint_mask=hint, hint_views=hint_views,
+                                     edge_tolerance=gt.edge_tolerance, stats=edge_stats)
     view_depth, view_texture = depth[:8], texture[:8]
     in_depth = depth[8:]
     timings["project"] = time.perf_counter() - t
 
     stats = {"projection_points": int(len(proj_xyz))}
+    if cast is not None:
+        # the silhouette by the pixel-centre rule: the alpha decided only which pixels to cast through
+        stats["edge_rays"] = edge_stats
+        mask = in_depth > 0
     if config.raycast_check or gt.method == "raycast":
         t = time.perf_counter()
         st = 1 if gt.method == "raycast" else int(config.check_stride)

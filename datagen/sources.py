@@ -473,14 +473,69 @@ def _wanted_synsets(categories, taxonomy) -> set[str] | None:
     return wanted
 
 
+#: Where each ShapeNetCore version keeps a model's mesh inside its folder
+#: ``<synset>/<id>``, in the order ``version="auto"`` tries them. The model
+#: folder is the model's root (v2's MTL refers to ``../images/``).
+SHAPENET_LAYOUTS: dict[str, tuple[str, ...]] = {"v2": ("models", "model_normalized.obj"), "v1": ("model.obj",)}
+
+
 def _shapenet_mesh(model_dir: Path, version: str) -> tuple[Path, str] | None:
-    v2 = model_dir / "models" / "model_normalized.obj"
-    v1 = model_dir / "model.obj"
-    if version in ("auto", "v2") and v2.is_file():
-        return v2, "v2"
-    if version in ("auto", "v1") and v1.is_file():
-        return v1, "v1"
+    for ver, rel in SHAPENET_LAYOUTS.items():
+        if version in ("auto", ver) and model_dir.joinpath(*rel).is_file():
+            return model_dir.joinpath(*rel), ver
     return None
+
+
+def _shapenet_ref(model_dir: Path, mesh: Path, version: str, category: str, split: str) -> ModelRef:
+    """The ref of one ShapeNet model: key ``<synset>/<id>``, root the model folder."""
+    synset = model_dir.parent.name
+    return ModelRef(key=f"{synset}/{model_dir.name}", category=category, split=split, path=str(mesh),
+                    root=str(model_dir), synset=synset, extra=make_extra(model_id=model_dir.name, version=version))
+
+
+def shapenet_model_dir(mesh_path: str | os.PathLike) -> tuple[Path, str] | None:
+    """(model folder ``<synset>/<id>``, version) when ``mesh_path`` is a ShapeNetCore
+    model file in its own layout (:data:`SHAPENET_LAYOUTS`, synset an 8-digit id), else None."""
+    p = Path(os.path.abspath(mesh_path))
+    for ver, rel in SHAPENET_LAYOUTS.items():
+        model_dir = p
+        for _ in rel:
+            model_dir = model_dir.parent
+        if model_dir.joinpath(*rel) == p and _SYNSET_RE.match(model_dir.parent.name) and model_dir.name:
+            return model_dir, ver
+    return None
+
+
+def model_ref_for_file(path: str | os.PathLike, root: str | os.PathLike | None = None,
+                       split: str = "test") -> ModelRef:
+    """The ref of one mesh file given on its own (``datagen render``), by the build's rules.
+
+    * ``root`` given: the model may read from ``root`` (which must hold the file),
+      key = the path relative to it, category = the file's folder name (``root``'s
+      own name for a file directly in it), as for a folder source.
+    * a ShapeNetCore v1 / v2 model file (:func:`shapenet_model_dir`): root the model
+      folder, key ``<synset>/<id>``, category the synset's name (``taxonomy.json`` of
+      the ShapeNet root if present, else the built-in table), as :func:`list_shapenet`.
+    * otherwise: root the file's folder, key the file name, category the folder's name.
+    """
+    p = Path(os.path.abspath(path))
+    if root is not None:
+        r = Path(os.path.abspath(root))
+        if not r.is_dir():
+            raise ValueError(f"--root {r}: not a folder")
+        try:
+            rel = p.relative_to(r)
+        except ValueError:
+            raise ValueError(f"{p}: not inside --root {r}") from None
+        cat = p.parent.name if p.parent != r else r.name
+        return ModelRef(key=rel.as_posix(), category=cat or "model", split=split, path=str(p), root=str(r))
+    found = shapenet_model_dir(p)
+    if found is not None:
+        model_dir, ver = found
+        tax_file = model_dir.parent.parent / "taxonomy.json"
+        taxonomy = read_taxonomy(tax_file) if tax_file.is_file() else None
+        return _shapenet_ref(model_dir, p, ver, synset_name(model_dir.parent.name, taxonomy), split)
+    return ModelRef(key=p.name, category=p.parent.name or "model", split=split, path=str(p), root=str(p.parent))
 
 
 def list_shapenet(
@@ -560,17 +615,7 @@ def list_shapenet(
                 split = "test"
             else:
                 split = split_of(key, test_fraction, val_fraction)
-            refs.append(
-                ModelRef(
-                    key=key,
-                    category=category,
-                    split=split,
-                    path=str(mesh),
-                    root=str(model_dir),
-                    synset=name,
-                    extra=make_extra(model_id=model_dir.name, version=ver),
-                )
-            )
+            refs.append(_shapenet_ref(model_dir, mesh, ver, category, split))
     for s in sorted((wanted or set()) - present):
         if s in SYNSET_NAMES or (taxonomy and s in taxonomy):
             _skip(skipped, root / s, f"requested category {synset_name(s, taxonomy)!r} ({s}) not found")
@@ -921,6 +966,8 @@ def validate_entry(name: str, entry: Mapping, where: str = "catalogue") -> None:
     for k in ("root", "denylist", "split_file"):
         if src.get(k) is not None and not isinstance(src[k], str):
             raise bad(f"source.{k} must be a path string or null")
+    if "strict_materials" in entry and not isinstance(entry["strict_materials"], bool):
+        raise bad(f"strict_materials must be true or false, got {entry['strict_materials']!r}")
     limit = entry.get("limit")
     if limit is not None and not (_is_int(limit) and limit > 0) and not (
         isinstance(limit, Mapping) and all(_is_int(v) and v > 0 for v in limit.values())
@@ -1125,6 +1172,7 @@ __all__ = [
     "PAPER_CATEGORIES", "PIX3D_SEEN", "PIX3D_UNSEEN", "RENDER_KEYS", "SHAPENET_SEEN", "SHAPENET_UNSEEN",
     "SOURCE_TYPES", "SPLITS", "SYNSET_NAMES", "apply_limit", "catalogue_entry", "list_folder",
     "list_pix3d", "list_procedural", "list_shapenet", "load_catalogue", "load_denylist",
-    "load_split_file", "make_extra", "read_taxonomy", "resolve_denylist", "resolve_source",
+    "load_split_file", "make_extra", "model_ref_for_file", "read_taxonomy", "resolve_denylist", "resolve_source",
+    "shapenet_model_dir",
     "shapenet_synset", "split_of", "split_value", "summarise", "synset_name", "validate_entry",
 ]

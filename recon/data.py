@@ -13,6 +13,11 @@ split. The datasets read single rows on demand:
   shard whose string columns cannot be read at indexing time is logged; its rows
   keep their place (split unknown, so they pass every split filter and the error
   surfaces on access) unless ``skip_unreadable=True`` drops them.
+* Degraded models (rendered with a default material because their MTL file or
+  texture image was missing; the shard's ``degraded`` dataset holds the reason,
+  empty when fine) are kept by default; ``exclude_degraded=True`` (every dataset
+  here and :func:`make_dataset`) drops them. Shards written before that dataset
+  existed read as having no degraded rows.
 
 Kinds of :func:`make_dataset` (all tensors; encodings from :mod:`recon.encoding`):
 
@@ -145,7 +150,9 @@ class BuildIndex:
         offsets: (S + 1,) int64 cumulative rows (``offsets[s]`` is the first global
         index of shard s).
         keys, categories, splits: per global row, ``str`` or None for rows of an
-        unreadable shard. errors: shard file name -> message for unreadable shards.
+        unreadable shard. degraded: per global row, the reason its model was rendered
+        with a default material, ``""`` when it was not (or the shard predates the
+        ``degraded`` dataset), None for rows of an unreadable shard. errors: shard file name -> message for unreadable shards.
         attrs: file attributes of the first readable shard (``K``, ``view_extrinsic``,
         ``resolution``, ...). shapes: per shard, dataset name -> shape (readable shards).
     """
@@ -160,6 +167,7 @@ class BuildIndex:
         self.keys: list = []
         self.categories: list = []
         self.splits: list = []
+        self.degraded: list = []
         self.errors: dict[str, str] = {}
         self.attrs: dict = {}
         self.shapes: list[dict] = []
@@ -174,6 +182,9 @@ class BuildIndex:
                         cols[c] = decode_strings(f[c][()])
                         if len(cols[c]) != n:
                             raise ShardError(f"{path}: {c!r} has {len(cols[c])} rows, the manifest says {n}")
+                    cols["degraded"] = decode_strings(f["degraded"][()]) if "degraded" in f else [""] * n
+                    if len(cols["degraded"]) != n:
+                        raise ShardError(f"{path}: 'degraded' has {len(cols['degraded'])} rows, the manifest says {n}")
                     if not self.attrs:
                         self.attrs = {k: (v.tolist() if isinstance(v, np.ndarray) and v.ndim == 0 else v)
                                       for k, v in f.attrs.items()}
@@ -183,8 +194,9 @@ class BuildIndex:
                 log.warning("unreadable shard: %s", msg)
                 self.errors[name] = msg
                 self.shapes.append({})
-                cols = {c: [None] * n for c in _STRINGS}
+                cols = {c: [None] * n for c in _STRINGS + ("degraded",)}
             self.keys += cols["key"]
+            self.degraded += cols["degraded"]
             self.categories += cols["category"]
             self.splits += cols["split"]
 
@@ -203,16 +215,18 @@ class BuildIndex:
     def shard_of(self, i: int) -> int:
         return bisect.bisect_right(self.offsets, int(i)) - 1
 
-    def select(self, split=None, skip_unreadable: bool = False) -> np.ndarray:
+    def select(self, split=None, skip_unreadable: bool = False, exclude_degraded: bool = False) -> np.ndarray:
         """(M,) int64 global rows whose split is ``split`` (a name, a list of names, or
         None / ``"all"`` for every row). Rows of unreadable shards (split unknown) are
-        kept unless ``skip_unreadable``."""
+        kept unless ``skip_unreadable``; degraded rows are dropped with ``exclude_degraded``."""
         if split is None or split == "all":
             wanted = None
         else:
             wanted = {split} if isinstance(split, str) else set(split)
         out = []
         for i, s in enumerate(self.splits):
+            if exclude_degraded and self.degraded[i]:
+                continue
             if s is None:
                 if not skip_unreadable:
                     out.append(i)
@@ -243,11 +257,12 @@ class BuildIndex:
 class _ShardDataset(Dataset):
     """Base: an index, the selected rows and a lazy reader."""
 
-    def __init__(self, folder, split="train", skip_unreadable: bool = False, max_open: int = 64):
+    def __init__(self, folder, split="train", skip_unreadable: bool = False, max_open: int = 64,
+                 exclude_degraded: bool = False):
         self.folder = Path(folder)
         self.index = BuildIndex(self.folder)
         self.split = split
-        self.rows = self.index.select(split, skip_unreadable)
+        self.rows = self.index.select(split, skip_unreadable, exclude_degraded)
         self.reader = ShardReader(self.folder, max_open)
 
     def _read(self, g: int, columns, select=None) -> dict:
@@ -268,8 +283,9 @@ class CoordDataset(_ShardDataset):
         seed: seeds ``views="random"``.
     """
 
-    def __init__(self, folder, split="train", views="all", seed: int = 0, skip_unreadable: bool = False):
-        super().__init__(folder, split, skip_unreadable)
+    def __init__(self, folder, split="train", views="all", seed: int = 0, skip_unreadable: bool = False,
+                 exclude_degraded: bool = False):
+        super().__init__(folder, split, skip_unreadable, exclude_degraded=exclude_degraded)
         shape = self.index.column_shape("rgb")
         if shape is None:
             raise ShardError(f"{self.folder}: no readable shard with an 'rgb' dataset")
@@ -320,10 +336,11 @@ class Stage2Dataset(_ShardDataset):
 
     KINDS = ("mdcn", "mtdcn", "views")
 
-    def __init__(self, folder, split="train", kind: str = "mdcn", skip_unreadable: bool = False):
+    def __init__(self, folder, split="train", kind: str = "mdcn", skip_unreadable: bool = False,
+                 exclude_degraded: bool = False):
         if kind not in self.KINDS:
             raise ValueError(f"kind must be one of {self.KINDS}, got {kind!r}")
-        super().__init__(folder, split, skip_unreadable)
+        super().__init__(folder, split, skip_unreadable, exclude_degraded=exclude_degraded)
         self.kind = kind
 
     def __getitem__(self, i: int) -> dict:
@@ -374,14 +391,14 @@ class ModelRows:
     ``mask`` (Vi, H, W) bool, ``coord`` (Vi, H, W, 3) float16, ``coord_mask``,
     ``in_extrinsic`` (Vi, 4, 4) float32, ``view_depth`` (8, H, W) float32,
     ``view_texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32) plus ``key``,
-    ``category``, ``split`` (str) and ``row`` (the global row index).
+    ``category``, ``split``, ``degraded`` (str) and ``row`` (the global row index).
     :meth:`read` reads only some columns.
     """
 
-    def __init__(self, folder, split=None, skip_unreadable: bool = False):
+    def __init__(self, folder, split=None, skip_unreadable: bool = False, exclude_degraded: bool = False):
         self.folder = Path(folder)
         self.index = BuildIndex(self.folder)
-        self.rows = self.index.select(split, skip_unreadable)
+        self.rows = self.index.select(split, skip_unreadable, exclude_degraded)
         self.reader = ShardReader(self.folder)
 
     def __len__(self) -> int:
@@ -394,7 +411,7 @@ class ModelRows:
         name, row = self.index.locate(g)
         out = self.reader.read(name, row, columns)
         out.update(key=self.index.keys[g], category=self.index.categories[g],
-                   split=self.index.splits[g], row=g)
+                   split=self.index.splits[g], degraded=self.index.degraded[g], row=g)
         return out
 
     def __getitem__(self, i: int) -> dict:
@@ -426,7 +443,8 @@ def make_dataset(kind: str, folder, split="train", views="all", seed: int = 0, *
         folder: dataset folder. split: split name, list of names, or None for all.
         views: for ``"coord"``: ``"all"``, ``"one"`` (view 0), ``"random"`` or an int.
         seed: for ``views="random"``.
-        kw: ``skip_unreadable`` (drop rows of shards unreadable at indexing time).
+        kw: ``skip_unreadable`` (drop rows of shards unreadable at indexing time),
+            ``exclude_degraded`` (drop models rendered with a default material).
     """
     if kind == "coord":
         return CoordDataset(folder, split, views, seed, **kw)

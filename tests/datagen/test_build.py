@@ -267,3 +267,48 @@ def test_shapenet_fixture_builds(tmp_path):
     assert sum(s["rows"] for s in m["shards"]) >= 2
     assert not m["failures"], m["failures"]
     assert verify(out) == []
+
+
+def test_missing_materials_degraded_or_strict(tmp_path):
+    """Missing MTL / textures: rendered degraded and listed (shard + manifest), or failures when strict."""
+    from datagen.build import BuildError
+    from datagen.sources import CatalogueError
+
+    root = tmp_path / "corpus"
+    missing = meshfixtures.write_missing_material_corpus(root / "mat")
+    meshfixtures.write_box_obj(root / "good", "box")
+    cat_path = write_catalogue(tmp_path / "cat.yaml", folder_root=root)
+    data = yaml.safe_load(cat_path.read_text())
+    entry = data["datasets"]["meshes"]
+    entry["source"]["category"] = "mesh"
+    entry["categories"] = {"seen": ["mesh"]}
+    entry["render"]["shard_size"] = 8
+    data["datasets"]["strict"] = {**entry, "strict_materials": True}
+    cat_path.write_text(yaml.safe_dump(data))
+    keys = {str(Path(p).relative_to(root).as_posix()): w["missing"] for p, w in missing.items()}
+
+    out = tmp_path / "out"
+    m = build("meshes", out, catalogue=cat_path, progress=False)
+    assert m["failures"] == [] and sum(s["rows"] for s in m["shards"]) == 4
+    assert m["config"]["strict_materials"] is False
+    listed = {d["key"]: d["reason"] for d in m["degraded"]}
+    assert set(listed) == set(keys)
+    assert all(name in listed[k] and "\n" not in listed[k] for k, name in keys.items())
+    rows = read_all(out)
+    assert {k: str(r["degraded"].decode() if isinstance(r["degraded"], bytes) else r["degraded"])
+            for k, r in rows.items()} == {**listed, "good/box.obj": ""}
+    assert verify(out) == []
+    with pytest.raises(BuildError, match="strict_materials"):
+        build("meshes", out, catalogue=cat_path, progress=False, strict_materials=True)
+
+    # the catalogue field (the CLI's --strict-materials passes strict_materials=True the same way)
+    m = build("strict", tmp_path / "strict", catalogue=cat_path, progress=False)
+    assert m["config"]["strict_materials"] is True and m["degraded"] == []
+    failed = {f["key"]: f["reason"] for f in m["failures"]}
+    assert set(failed) == set(keys) and all(name in failed[k] for k, name in keys.items())
+    assert sum(s["rows"] for s in m["shards"]) == 1
+
+    data["datasets"]["strict"]["strict_materials"] = "yes"
+    cat_path.write_text(yaml.safe_dump(data))
+    with pytest.raises(CatalogueError, match="strict_materials"):
+        build("strict", tmp_path / "x", catalogue=cat_path, progress=False)

@@ -559,10 +559,105 @@ def test_outside_texture_never_opened(bad_corpus, monkeypatch):
     np.testing.assert_array_equal(mesh.parts[0].texture, mf.quadrant_texture(8))
 
 
-def test_missing_texture_names_it(bad_corpus):
-    folder, _ = bad_corpus
-    with pytest.raises(MeshError, match="nothere.png"):
-        load_mesh(folder / "missing_texture" / "model.obj")
+# ---------------------------------------------------------------------------
+# every valid file trimesh reads loads (issue 13)
+
+
+def test_valid_objs_load_like_trimesh(tmp_path):
+    import trimesh
+
+    compared = 0
+    for path, n_tri in mf.write_valid_objs(tmp_path).items():
+        mesh = load_mesh(path)
+        assert mesh.n_faces == n_tri, (path, mesh.n_faces)
+        assert mesh.degraded == ()
+        try:
+            ref = trimesh.load(path, force="mesh", process=False)
+        except Exception:  # noqa: BLE001 - trimesh's reader refuses tabs; ours must not
+            assert Path(path).name == "comments_blank_crlf_tabs.obj"
+            continue
+        assert len(ref.faces) == n_tri
+        assert _area(mesh) == pytest.approx(ref.area, rel=1e-9), path
+        compared += 1
+    assert compared >= 8
+
+
+def test_obj_meshlab_and_vertex_colours_without_final_newline(tmp_path):
+    # the two files of issue 13: vn between v, v x y z r g b, no newline at the end
+    paths = mf.write_valid_objs(tmp_path)
+    mesh = load_mesh(tmp_path / "meshlab.obj")
+    np.testing.assert_allclose(mesh.parts[0].vertex_colors, np.tile([0.752941, 0.2, 0.1], (4, 1)), rtol=1e-6)
+    mesh = load_mesh(tmp_path / "vertex_colours.obj")
+    _check_tetra_colours(mesh)
+    mesh = load_mesh(tmp_path / "vertex_colours_0_255.obj")
+    np.testing.assert_allclose(np.sort(mesh.parts[0].vertex_colors.sum(1)), [1, 1, 1])
+    assert len(paths) == len(mf.VALID_OBJS) + 1
+
+
+def test_obj_several_materials_and_textures(tmp_path):
+    mf.write_valid_objs(tmp_path)
+    mesh = load_mesh(tmp_path / "multi.obj")
+    a, b, c = (_part(mesh, n) for n in "abc")
+    assert len(a.faces) == 2 and len(b.faces) == 1 and len(c.faces) == 1
+    assert tuple(a.texture[0, 0]) == (255, 0, 0) and tuple(b.texture[0, 0]) == (0, 0, 255)
+    assert c.texture is None and tuple(c.color) == (0, 1, 0)
+
+
+def test_off_fused_header(tmp_path):
+    # ModelNet writes "OFF<vertices> <faces> <edges>" on one line
+    text = mf.write_off(tmp_path).read_text().replace("OFF\n", "OFF", 1)
+    assert text.startswith("OFF4 4 0\n")
+    (tmp_path / "fused.off").write_text(text)
+    mesh = load_mesh(tmp_path / "fused.off")
+    assert mesh.n_faces == 4 and _area(mesh) == pytest.approx(_area(load_mesh(tmp_path / "tetra.off")))
+
+
+# ---------------------------------------------------------------------------
+# missing materials: degraded, or refused with strict_materials
+
+
+def test_missing_materials_degrade(tmp_path):
+    corpus = mf.write_missing_material_corpus(tmp_path)
+    assert len(corpus) == 3
+    for path, want in corpus.items():
+        mesh = load_mesh(path)
+        assert len(mesh.degraded) == 1 and want["missing"] in mesh.degraded[0], mesh.degraded
+        assert "missing" in mesh.degraded[0]
+        (part,) = mesh.parts
+        assert part.texture is None
+        np.testing.assert_allclose(part.color, want["color"], rtol=1e-6)
+        # the reasons survive validation and normalisation
+        assert prepare_mesh(path).degraded == mesh.degraded
+        with pytest.raises(MeshError, match=want["missing"]) as e:
+            load_mesh(path, strict_materials=True)
+        assert str(e.value).startswith(display_path(path) + ": ") and "\n" not in str(e.value)
+    assert load_mesh(mf.write_textured_obj(tmp_path / "ok"), strict_materials=True).degraded == ()
+
+
+def test_ply_and_gltf_missing_texture_degrade(tmp_path):
+    ply = tmp_path / "ply" / "m.ply"
+    ply.parent.mkdir()
+    ply.write_text("ply\nformat ascii 1.0\ncomment TextureFile tex.png\nelement vertex 3\nproperty float x\n"
+                   "property float y\nproperty float z\nproperty float s\nproperty float t\nelement face 1\n"
+                   "property list uchar int vertex_indices\nend_header\n0 0 0 0 0\n1 0 0 1 0\n0 1 0 0 1\n3 0 1 2\n")
+    mesh = load_mesh(ply)
+    assert "tex.png" in mesh.degraded[0] and mesh.parts[0].texture is None
+    np.testing.assert_allclose(mesh.parts[0].color, M.DEFAULT_COLOR)
+    mf.write_png(ply.parent / "tex.png", mf.quadrant_texture(8))
+    mesh = load_mesh(ply)
+    assert mesh.degraded == () and mesh.parts[0].texture.shape == (8, 8, 3)
+
+    import json
+
+    g = mf.write_textured_gltf(tmp_path / "gltf")
+    doc = json.loads(g.read_text())
+    doc["images"][0] = {"uri": "gone.png"}
+    g.write_text(json.dumps(doc))
+    mesh = load_mesh(g)
+    assert "gone.png" in mesh.degraded[0]
+    assert all(p.texture is None for p in mesh.parts)
+    with pytest.raises(MeshError, match="gone.png"):
+        load_mesh(g, strict_materials=True)
 
 
 def test_other_errors(tmp_path):

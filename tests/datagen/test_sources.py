@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import random
 import shutil
@@ -351,6 +352,7 @@ def test_catalogue_refuses_python_tags(tmp_path):
         (lambda e: e["render"].pop("U"), "render.U is missing"),
         (lambda e: e["render"].update(elevation_range=[10, -10]), "render.elevation_range"),
         (lambda e: e["splits"].update(rule="random"), "splits.rule"),
+        (lambda e: e.update(strict_materials="yes"), "strict_materials must be true or false"),
     ],
 )
 def test_catalogue_invalid_entries(tmp_path, edit, message):
@@ -440,3 +442,46 @@ def test_procedural_entry_with_count_mapping(tmp_path):
                  "chair": {"train": s["chair"]["train"], "val": 0, "test": s["chair"]["test"]}}
     assert sum(s["chair"].values()) == 3
     assert {r.get("seed") for r in refs} == {3}
+
+
+# ------------------------------------------------------ one mesh file given on its own
+
+
+@pytest.mark.parametrize("make, version", [(fx.make_shapenet_v2, "v2"), (fx.make_shapenet_v1, "v1")])
+@pytest.mark.parametrize("with_taxonomy", [True, False])
+def test_model_ref_for_file_is_the_listing_ref(tmp_path, make, version, with_taxonomy):
+    """``datagen render <ShapeNet model file>`` gets the ref the build lists (root, key, category)."""
+    make(tmp_path, with_taxonomy=with_taxonomy)
+    listed = list_shapenet(tmp_path)
+    assert len(listed) >= 6
+    for ref in listed:
+        assert ref.get("version") == version
+        alone = sources.model_ref_for_file(ref.path)
+        assert alone == dataclasses.replace(ref, split="test")
+        assert alone.root == str(Path(ref.path).parent.parent if version == "v2" else Path(ref.path).parent)
+    chair = next(r for r in listed if r.synset == "03001627")
+    assert sources.model_ref_for_file(chair.path).category == "chair"
+    odd = next(r for r in listed if r.synset == fx.UNKNOWN_SYNSET)
+    # the unknown synset: its taxonomy name, else its id
+    assert sources.model_ref_for_file(odd.path).category == ("widget" if with_taxonomy else fx.UNKNOWN_SYNSET)
+
+
+def test_model_ref_for_file_other_layouts_and_root(tmp_path):
+    f = tmp_path / "things" / "lamp" / "a.obj"
+    f.parent.mkdir(parents=True)
+    f.write_text("v 0 0 0\n")
+    ref = sources.model_ref_for_file(f)
+    assert (ref.key, ref.category, ref.root, ref.synset) == ("a.obj", "lamp", str(f.parent), None)
+    # a models/model_normalized.obj whose grandparent is not a synset id is no ShapeNet model
+    g = tmp_path / "x" / "y" / "models" / "model_normalized.obj"
+    g.parent.mkdir(parents=True)
+    g.write_text("v 0 0 0\n")
+    assert sources.shapenet_model_dir(g) is None
+    assert sources.model_ref_for_file(g).root == str(g.parent)
+    ref = sources.model_ref_for_file(f, root=tmp_path / "things")
+    assert (ref.key, ref.category, ref.root) == ("lamp/a.obj", "lamp", str(tmp_path / "things"))
+    assert sources.model_ref_for_file(f, root=f.parent).category == "lamp"
+    with pytest.raises(ValueError, match="not inside --root"):
+        sources.model_ref_for_file(f, root=tmp_path / "x")
+    with pytest.raises(ValueError, match="not a folder"):
+        sources.model_ref_for_file(f, root=tmp_path / "nope")

@@ -229,3 +229,27 @@ def test_stage2_items_channel_order(tmp_path):
 def test_make_dataset_rejects_unknown_kind(build):
     with pytest.raises(ValueError, match="unknown dataset kind"):
         make_dataset("depth", build)
+
+
+def test_exclude_degraded_and_shards_without_the_dataset(tmp_path):
+    folder = make_fake_build(tmp_path / "b", n_models=6, views=2, res=16, splits=["train"] * 6)
+    ix = BuildIndex(folder)
+    assert ix.degraded == [""] * 6  # shards written before the dataset existed: nothing degraded
+    assert list(ix.select("train", exclude_degraded=True)) == list(range(6))
+    # shard 0 (rows 0..2) gets the dataset, row 1 degraded; shard 1 stays as older builds wrote it
+    with h5py.File(folder / "shard-00000.h5", "a") as f:
+        f.create_dataset("degraded", data=np.array(["", "missing texture 'a.jpg'", ""], dtype=object),
+                         dtype=shards.STRING_DTYPE)
+    ix = BuildIndex(folder)
+    assert ix.degraded == ["", "missing texture 'a.jpg'", "", "", "", ""]
+    assert list(ix.select("train")) == list(range(6))
+    assert list(ix.select("train", exclude_degraded=True)) == [0, 2, 3, 4, 5]
+    for kind in ("coord", "gt_views"):
+        ds = make_dataset(kind, folder, "train", views="one", exclude_degraded=True) if kind == "coord" \
+            else make_dataset(kind, folder, "train", exclude_degraded=True)
+        keys = {ds[i]["key"] for i in range(len(ds))}
+        assert ix.keys[1] not in keys and len(keys) == 5
+    assert len(make_dataset("coord", folder, "train", views="one")) == 6
+    rows = ModelRows(folder, "train", exclude_degraded=True)
+    assert len(rows) == 5 and rows[0]["degraded"] == ""
+    assert ModelRows(folder, "train")[1]["degraded"] == "missing texture 'a.jpg'"

@@ -1,0 +1,158 @@
+"""Fidelity of a rendered row against an independent ray cast (the targets of docs/DESIGN.md).
+
+The build's own check (``datagen.render``) measures the maps against Mitsuba
+ray casts. This module is the independent referee used by ``bench/fidelity.py``
+and the real-mesh tests: it casts rays with Embree through trimesh (the
+``embreex`` package), builds the rays from the shard's own ``K`` and extrinsics
+with nothing but the written convention (OpenCV axes, ``x_cam = R x + t``, pixel
+centres at ``(u + 0.5, v + 0.5)``, depth = camera z), and reports the worst view
+of every figure.
+
+Figures (worst over views):
+
+- ``rgb_mask_iou``: IoU of ``mask`` and the ray-cast hit mask of the input views.
+- ``coord_mask_iou``: the same for ``coord_mask``.
+- ``coord_mean_error``: mean distance between ``coord`` and the ray's hit point over
+  the pixels both mark.
+- ``depth_median_error``: median |view_depth - ray z| over the pixels both mark (fixed views).
+- ``depth_off_fraction``: share of the ray's object pixels of a fixed view where
+  ``view_depth`` is empty or off by more than 0.02.
+- ``points_off_surface``: largest distance of a sample of the stored points to the mesh.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Target of every figure: (comparison, bound). ">=" figures must reach the bound, "<=" stay under it.
+TARGETS: dict[str, tuple[str, float]] = {
+    "rgb_mask_iou": (">=", 0.98),
+    "coord_mask_iou": (">=", 0.98),
+    "coord_mean_error": ("<=", 0.0045),
+    "depth_median_error": ("<=", 0.003),
+    "depth_off_fraction": ("<=", 0.02),
+    "points_off_surface": ("<=", 1e-4),
+}
+#: A fixed-view depth pixel further than this from the ray's depth is off.
+DEPTH_OFF = 0.02
+
+
+def _trimesh_of(mesh):
+    """One trimesh.Trimesh of all parts of a datagen Mesh (object frame)."""
+    import trimesh
+
+    verts, faces, n = [], [], 0
+    for p in mesh.parts:
+        f = np.asarray(p.faces, dtype=np.int64)
+        if not len(f):
+            continue
+        verts.append(np.asarray(p.vertices, dtype=np.float64))
+        faces.append(f + n)
+        n += len(p.vertices)
+    return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
+
+
+def camera_rays(K: np.ndarray, E: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray]:
+    """Origin (3,) and unit directions (res * res, 3), row-major, of the pixel-centre rays of one view."""
+    K = np.asarray(K, np.float64)
+    E = np.asarray(E, np.float64)
+    v, u = np.mgrid[0:res, 0:res]
+    pix = np.stack([u.ravel() + 0.5, v.ravel() + 0.5, np.ones(res * res)], axis=1)
+    cam = np.linalg.solve(K, pix.T).T  # K^-1 [u, v, 1]: camera-space direction with z = 1
+    R, t = E[:3, :3], E[:3, 3]
+    d = cam @ R  # R^T d per row
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return -R.T @ t, d
+
+
+def reference(tm, K: np.ndarray, extrinsics: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Embree ray cast: depth (V, H, W) camera z (0 where empty), hit (V, H, W), position (V, H, W, 3)."""
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    caster = RayMeshIntersector(tm)
+    V = len(extrinsics)
+    depth = np.zeros((V, res * res), np.float64)
+    hit = np.zeros((V, res * res), bool)
+    pos = np.zeros((V, res * res, 3), np.float64)
+    for i, E in enumerate(np.asarray(extrinsics, np.float64)):
+        o, d = camera_rays(K, E, res)
+        loc, ray, _ = caster.intersects_location(np.broadcast_to(o, d.shape), d, multiple_hits=False)
+        hit[i, ray] = True
+        pos[i, ray] = loc
+        depth[i, ray] = loc @ E[2, :3] + E[2, 3]
+    return depth.reshape(V, res, res), hit.reshape(V, res, res), pos.reshape(V, res, res, 3)
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    inter = (a & b).reshape(len(a), -1).sum(1)
+    union = (a | b).reshape(len(a), -1).sum(1)
+    return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+
+
+def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_points: int = 512,
+              seed: int = 0) -> dict:
+    """Worst-view figures of one row (arrays without the N axis) against an Embree ray cast.
+
+    Args:
+        mesh: the normalised datagen Mesh the row was rendered from.
+        row: ``mask``, ``in_extrinsic``, ``coord``, ``coord_mask``, ``view_depth``, ``points``.
+        K: (3, 3) intrinsics of the row's resolution. view_extrinsic: (8, 4, 4) fixed views.
+    Returns:
+        figures (see the module docstring), each a float, plus ``per_view`` lists.
+    """
+    import trimesh
+
+    tm = _trimesh_of(mesh)
+    res = int(row["mask"].shape[-1])
+    in_depth, in_hit, in_pos = reference(tm, K, row["in_extrinsic"], res)
+    fx_depth, fx_hit, _ = reference(tm, K, view_extrinsic, res)
+
+    mask = np.asarray(row["mask"], bool)
+    cmask = np.asarray(row["coord_mask"], bool)
+    coord = np.asarray(row["coord"], np.float64)
+    rgb_iou = _iou(mask, in_hit)
+    coord_iou = _iou(cmask, in_hit)
+    both = cmask & in_hit
+    err = np.linalg.norm(coord - in_pos, axis=-1)
+    coord_err = np.array([err[v][both[v]].mean() if both[v].any() else 0.0 for v in range(len(both))])
+
+    vd = np.asarray(row["view_depth"], np.float64)
+    dboth = (vd > 0) & fx_hit
+    derr = np.abs(vd - fx_depth)
+    med = np.array([np.median(derr[v][dboth[v]]) if dboth[v].any() else 0.0 for v in range(len(vd))])
+    off = fx_hit & ((vd <= 0) | (derr > DEPTH_OFF))
+    off_frac = off.reshape(len(vd), -1).sum(1) / np.maximum(fx_hit.reshape(len(vd), -1).sum(1), 1)
+    depth_iou = _iou(vd > 0, fx_hit)
+
+    pts = np.asarray(row["points"])[:, :3].astype(np.float64)
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(pts), size=min(n_points, len(pts)), replace=False)
+    _, dist, _ = trimesh.proximity.closest_point(tm, pts[pick])
+
+    return {
+        "rgb_mask_iou": float(rgb_iou.min()),
+        "coord_mask_iou": float(coord_iou.min()),
+        "coord_mean_error": float(coord_err.max()),
+        "depth_median_error": float(med.max()),
+        "depth_off_fraction": float(off_frac.max()),
+        "points_off_surface": float(np.max(dist)),
+        "depth_mask_iou": float(depth_iou.min()),
+        "per_view": {
+            "rgb_mask_iou": [round(float(x), 5) for x in rgb_iou],
+            "coord_mask_iou": [round(float(x), 5) for x in coord_iou],
+            "coord_mean_error": [round(float(x), 6) for x in coord_err],
+            "depth_median_error": [round(float(x), 6) for x in med],
+            "depth_off_fraction": [round(float(x), 5) for x in off_frac],
+        },
+    }
+
+
+def failed_targets(figures: dict) -> list[str]:
+    """Names of the figures that miss their target (NaN misses)."""
+    bad = []
+    for name, (op, bound) in TARGETS.items():
+        x = figures.get(name, float("nan"))
+        ok = (x >= bound) if op == ">=" else (x <= bound)
+        if not ok:
+            bad.append(name)
+    return bad

@@ -1,0 +1,50 @@
+"""Every mesh of the real-mesh corpus (tests/corpus, PROVENANCE.yaml) loads, or is refused with a
+one-line reason naming the file when PROVENANCE says it is broken (issue 13)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import pytest
+import yaml
+
+from datagen.mesh import SUPPORTED_SUFFIXES, MeshError, display_path, prepare_mesh
+from datagen.sources import SYNSET_NAMES, model_ref_for_file, shapenet_model_dir
+
+CORPUS = Path(__file__).resolve().parents[1] / "corpus"
+pytestmark = pytest.mark.skipif(not (CORPUS / "PROVENANCE.yaml").is_file(), reason="tests/corpus is absent")
+
+
+def _cases():
+    if not (CORPUS / "PROVENANCE.yaml").is_file():
+        return []
+    entries = yaml.safe_load((CORPUS / "PROVENANCE.yaml").read_text())["files"]
+    out = []
+    for p in sorted(CORPUS.rglob("*")):
+        if p.is_file() and p.suffix.lower() in SUPPORTED_SUFFIXES:
+            rel = p.relative_to(CORPUS).as_posix()
+            exp = [e.get("expect", "load") for e in entries
+                   if rel == e["path"].rstrip("/") or rel.startswith(e["path"].rstrip("/") + "/")]
+            out.append(pytest.param(p, exp[0] if exp else "load", id=rel))
+    return out
+
+
+@pytest.mark.parametrize("path, expect", _cases())
+def test_corpus_mesh_loads_or_is_refused_for_its_reason(path, expect, caplog):
+    ref = model_ref_for_file(path)
+    if shapenet_model_dir(path) is not None:  # the ShapeNet-like layouts: synset name, <synset>/<id>
+        synset = path.relative_to(CORPUS).parts[1]
+        assert ref.category == SYNSET_NAMES[synset] and ref.key.startswith(synset + "/")
+    with caplog.at_level(logging.ERROR):
+        if expect == "load":
+            mesh = prepare_mesh(path, root=ref.root)
+            assert mesh.n_faces > 0
+        else:
+            with pytest.raises(MeshError) as e:
+                prepare_mesh(path, root=ref.root)
+            msg = str(e.value)
+            assert msg.startswith(display_path(path) + ": ") and "\n" not in msg
+            assert expect.startswith("refuse")
+            words = {"past": "out of range", "truncated": "truncated"}
+            assert any(k in expect and v in msg for k, v in words.items()), (expect, msg)
