@@ -229,7 +229,66 @@ def prepare_mesh(path, **kw) -> Mesh:
     return normalise(validate_mesh(mesh, max_faces=kw.get("max_faces")))
 
 
-def sample_texture(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+try:  # optional compiled texture lookup
+    import numba as _numba
+except Exception:  # pragma: no cover - exercised where numba is absent
+    _numba = None
+
+if _numba is not None:
+
+    @_numba.njit(cache=True, nogil=True)
+    def _bilinear_nb(image, x0, y0, x1, y1, fx, fy, out):  # pragma: no cover - compiled
+        """The numpy path's float32 arithmetic per point, reading the image directly (no packing)."""
+        for i in range(len(x0)):
+            a, b, c, d = (y0[i], x0[i]), (y0[i], x1[i]), (y1[i], x0[i]), (y1[i], x1[i])
+            for ch in range(3):
+                c00 = np.float32(image[a[0], a[1], ch])
+                c10 = np.float32(image[b[0], b[1], ch])
+                c01 = np.float32(image[c[0], c[1], ch])
+                c11 = np.float32(image[d[0], d[1], ch])
+                top = c00 + fx[i] * (c10 - c00)
+                bot = c01 + fx[i] * (c11 - c01)
+                v = (top + fy[i] * (bot - top)) * np.float32(1.0 / 255.0)
+                out[i, ch] = min(max(v, np.float32(0.0)), np.float32(1.0))
+else:  # pragma: no cover
+    _bilinear_nb = None
+
+
+if _numba is not None:
+
+    @_numba.njit(cache=True, nogil=True)
+    def _interp_nb(base, d1, d2, w1, w2, idx, out):  # pragma: no cover - compiled
+        for i in range(len(idx)):
+            k = idx[i]
+            for j in range(base.shape[1]):
+                out[i, j] = (base[k, j] + d1[k, j] * w1[i, 0]) + d2[k, j] * w2[i, 0]
+else:  # pragma: no cover
+    _interp_nb = None
+
+
+def _interp(base, d1, d2, w1, w2, idx, backend: str = "auto"):
+    """``base[idx] + d1[idx] * w1 + d2[idx] * w2`` (rows; w1, w2 (n, 1)), in that order of operations.
+
+    The compiled loop gives the numpy result bit for bit (no fused multiply-add), without
+    the four (n, C) temporaries.
+    """
+    if backend == "auto" and _interp_nb is not None:
+        out = np.empty((len(idx), base.shape[1]), base.dtype)
+        _interp_nb(np.ascontiguousarray(base), np.ascontiguousarray(d1, base.dtype),
+                   np.ascontiguousarray(d2, base.dtype), np.ascontiguousarray(w1, base.dtype),
+                   np.ascontiguousarray(w2, base.dtype), np.ascontiguousarray(idx, np.int64), out)
+        return out
+    out = np.take(base, idx, axis=0)
+    t = np.take(d1, idx, axis=0)
+    t *= w1
+    out += t
+    t = np.take(d2, idx, axis=0)
+    t *= w2
+    out += t
+    return out
+
+
+def sample_texture(image: np.ndarray, uv: np.ndarray, backend: str = "auto") -> np.ndarray:
     """Bilinear, wrapped (repeat) texture lookup.
 
     Args:
@@ -237,6 +296,8 @@ def sample_texture(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
         uv: (n, 2) texture coordinates, OBJ convention (v = 0 is the bottom
             row). Texel (i, j) (column i, row j) has its centre at
             ``((i + 0.5) / w, 1 - (j + 0.5) / h)``.
+        backend: "auto" (compiled when numba is available: reads the image in place, so
+            the cost does not grow with the texture's size) or "numpy"; both give the same.
 
     Returns:
         (n, 3) float32 colours in [0, 1].
@@ -248,10 +309,6 @@ def sample_texture(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     if uv.ndim != 2 or uv.shape[1] != 2:
         raise ValueError(f"uv must be (n, 2), got shape {uv.shape}")
     h, w = image.shape[:2]
-    # One 32-bit word per texel (RGB + pad) so that each corner is one gather.
-    rgba = np.zeros((h * w, 4), dtype=np.uint8)
-    rgba[:, :3] = image[:, :, :3].reshape(h * w, 3)
-    words = rgba.view(np.uint32).reshape(h * w)
     x = uv[:, 0] * w - 0.5
     y = (1.0 - uv[:, 1]) * h - 0.5
     bad = ~(np.isfinite(x) & np.isfinite(y))
@@ -260,13 +317,13 @@ def sample_texture(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
         y = np.where(bad, 0.0, y)
     x0f = np.floor(x)
     y0f = np.floor(y)
-    fx = (x - x0f).astype(np.float32)[:, None]
-    fy = (y - y0f).astype(np.float32)[:, None]
+    fx = (x - x0f).astype(np.float32)
+    fy = (y - y0f).astype(np.float32)
     x0 = x0f.astype(np.int64)
     y0 = y0f.astype(np.int64)
     # Wrap (repeat); the common case of uv in [0, 1] needs only the -1 -> w-1 fix.
     for q, size in ((x0, w), (y0, h)):
-        if q.min() < -1 or q.max() >= size:
+        if q.size and (q.min() < -1 or q.max() >= size):
             np.mod(q, size, out=q)
         else:
             q[q < 0] += size
@@ -274,8 +331,18 @@ def sample_texture(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     x1[x1 == w] = 0
     y1 = y0 + 1
     y1[y1 == h] = 0
-    y0 *= w
-    y1 *= w
+    if backend == "auto" and _bilinear_nb is not None:
+        out = np.empty((len(x0), 3), np.float32)
+        _bilinear_nb(image, x0, y0, x1, y1, fx, fy, out)
+        return out
+    # One 32-bit word per texel (RGB + pad) so that each corner is one gather.
+    rgba = np.zeros((h * w, 4), dtype=np.uint8)
+    rgba[:, :3] = image[:, :, :3].reshape(h * w, 3)
+    words = rgba.view(np.uint32).reshape(h * w)
+    fx = fx[:, None]
+    fy = fy[:, None]
+    y0 = y0 * w
+    y1 = y1 * w
 
     def corner(rows, cols):
         return np.take(words, rows + cols).view(np.uint8).reshape(-1, 4)[:, :3].astype(np.float32)
@@ -377,14 +444,7 @@ def sample_surface(mesh: Mesh, n: int, seed_or_rng=0):
     r2 = np.ascontiguousarray(r[:, 1:2])
 
     def interp(base, d1, d2, w1, w2, idx):
-        out = np.take(base, idx, axis=0)
-        t = np.take(d1, idx, axis=0)
-        t *= w1
-        out += t
-        t = np.take(d2, idx, axis=0)
-        t *= w2
-        out += t
-        return out
+        return _interp(base, d1, d2, w1, w2, idx)
 
     cat = np.concatenate
     positions = interp(cat(A), cat(E1), cat(E2), r1, r2, fo)
