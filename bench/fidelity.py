@@ -37,32 +37,9 @@ import yaml
 from datagen import fidelity
 from datagen.build import mesh_for_ref, parse_model_spec
 
-MESH_SUFFIXES = {".obj", ".off", ".ply", ".stl", ".glb", ".gltf"}
 COLUMNS = [("rgb_mask_iou", "rgbIoU", "{:.4f}"), ("coord_mask_iou", "crdIoU", "{:.4f}"),
            ("coord_mean_error", "crdErr", "{:.4f}"), ("depth_median_error", "dMed", "{:.4f}"),
            ("depth_off_fraction", "dOff", "{:.4f}"), ("points_off_surface", "ptsOff", "{:.0e}")]
-
-
-def mesh_files(root: Path) -> list[Path]:
-    return sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
-
-
-def expectations(root: Path) -> dict[str, str]:
-    """path prefix (relative to root) -> "load" or "refuse: ..." from root/PROVENANCE.yaml, if any."""
-    f = root / "PROVENANCE.yaml"
-    if not f.exists():
-        return {}
-    doc = yaml.safe_load(f.read_text()) or []
-    entries = doc.get("files", []) if isinstance(doc, dict) else doc
-    return {str(e["path"]).rstrip("/"): str(e.get("expect", "load")) for e in entries if isinstance(e, dict)}
-
-
-def expected(rel: str, table: dict[str, str]) -> str:
-    best = ""
-    for prefix in table:
-        if (rel == prefix or rel.startswith(prefix + "/")) and len(prefix) > len(best):
-            best = prefix
-    return table.get(best, "load")
 
 
 def render_and_check(path: Path, out: Path, args, gt: str) -> tuple[dict | None, str]:
@@ -112,20 +89,18 @@ def main(argv=None) -> int:
     if not args.dir.is_dir():
         print(f"error: {args.dir} is not a folder", file=sys.stderr)
         return 2
-    files = mesh_files(args.dir)
+    files = fidelity.corpus_meshes(args.dir)
     if not files:
         print(f"error: no mesh files under {args.dir}", file=sys.stderr)
         return 2
-    table = expectations(args.dir)
     methods = ["dense"] + ([args.compare] if args.compare else [])
     tmp = Path(tempfile.mkdtemp(prefix="fidelity-"))
     results, met, counted, wrong_refusals = [], {m: 0 for m in methods}, 0, []
     print("target: " + ", ".join(f"{k} {op} {b:g}" for k, (op, b) in fidelity.TARGETS.items())
           + "; rays = share of pixels decided by the ray cast")
     try:
-        for i, path in enumerate(files):
+        for i, (path, expect) in enumerate(files):
             rel = path.relative_to(args.dir).as_posix()
-            expect = expected(rel, table)
             for gt in methods:
                 figures, refusal = render_and_check(path, tmp / f"m{i}-{gt}", args, gt)
                 print(line(rel[-58:], gt, figures, refusal), flush=True)

@@ -22,6 +22,8 @@ Figures (worst over views):
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 #: Target of every figure: (comparison, bound). ">=" figures must reach the bound, "<=" stay under it.
@@ -156,3 +158,31 @@ def failed_targets(figures: dict) -> list[str]:
         if not ok:
             bad.append(name)
     return bad
+
+
+def corpus_meshes(root) -> list[tuple[Path, str]]:
+    """Every mesh file under ``root`` with what is expected of it: ``"load"``, or ``"refuse: ..."``.
+
+    Expectations come from ``root/PROVENANCE.yaml`` when there is one (its ``files`` entries:
+    ``path`` of a file or folder, relative to ``root``, and ``expect``; the longest matching
+    path wins); every other file is expected to load.
+    """
+    import yaml
+
+    from .mesh import SUPPORTED_SUFFIXES
+
+    root = Path(root)
+    table: dict[str, str] = {}
+    prov = root / "PROVENANCE.yaml"
+    if prov.is_file():
+        doc = yaml.safe_load(prov.read_text()) or {}
+        entries = doc.get("files", []) if isinstance(doc, dict) else doc
+        table = {str(e["path"]).rstrip("/"): str(e.get("expect", "load")) for e in entries if isinstance(e, dict)}
+    out = []
+    for p in sorted(root.rglob("*")):
+        if not (p.is_file() and p.suffix.lower() in SUPPORTED_SUFFIXES):
+            continue
+        rel = p.relative_to(root).as_posix()
+        hits = [k for k in table if rel == k or rel.startswith(k + "/")]
+        out.append((p, table[max(hits, key=len)] if hits else "load"))
+    return out

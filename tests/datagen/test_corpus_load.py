@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from datagen.mesh import SUPPORTED_SUFFIXES, MeshError, display_path, prepare_mesh
+from datagen.fidelity import corpus_meshes
+from datagen.mesh import MeshError, display_path, prepare_mesh
 from datagen.sources import SYNSET_NAMES, model_ref_for_file, shapenet_model_dir
 
 CORPUS = Path(__file__).resolve().parents[1] / "corpus"
@@ -19,15 +20,7 @@ pytestmark = pytest.mark.skipif(not (CORPUS / "PROVENANCE.yaml").is_file(), reas
 def _cases():
     if not (CORPUS / "PROVENANCE.yaml").is_file():
         return []
-    entries = yaml.safe_load((CORPUS / "PROVENANCE.yaml").read_text())["files"]
-    out = []
-    for p in sorted(CORPUS.rglob("*")):
-        if p.is_file() and p.suffix.lower() in SUPPORTED_SUFFIXES:
-            rel = p.relative_to(CORPUS).as_posix()
-            exp = [e.get("expect", "load") for e in entries
-                   if rel == e["path"].rstrip("/") or rel.startswith(e["path"].rstrip("/") + "/")]
-            out.append(pytest.param(p, exp[0] if exp else "load", id=rel))
-    return out
+    return [pytest.param(p, expect, id=p.relative_to(CORPUS).as_posix()) for p, expect in corpus_meshes(CORPUS)]
 
 
 @pytest.mark.parametrize("path, expect", _cases())

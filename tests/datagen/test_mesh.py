@@ -380,6 +380,25 @@ def test_prepare_textured_box(tmp_path):
 # sampling
 
 
+def test_compiled_texture_lookup_and_interpolation_equal_numpy():
+    pytest.importorskip("numba")
+    from datagen import mesh as meshlib
+
+    rng = np.random.default_rng(0)
+    for shape in [(64, 48, 3), (5, 7, 4)]:
+        img = rng.integers(0, 256, shape).astype(np.uint8)
+        uv = rng.uniform(-1.5, 2.5, (20_000, 2))
+        uv[:3] = np.nan
+        np.testing.assert_array_equal(sample_texture(img, uv), sample_texture(img, uv, backend="numpy"))
+    for dt in (np.float64, np.float32):
+        base, d1, d2 = (rng.normal(size=(300, 3)).astype(dt) for _ in range(3))
+        w1, w2 = (rng.random((5000, 1)).astype(dt) for _ in range(2))
+        idx = rng.integers(0, 300, 5000)
+        a = meshlib._interp(base, d1, d2, w1, w2, idx)
+        assert a.dtype == dt
+        np.testing.assert_array_equal(a, meshlib._interp(base, d1, d2, w1, w2, idx, backend="numpy"))
+
+
 def test_sample_texture_convention_and_reference():
     img = mf.quadrant_texture(4)
     np.testing.assert_allclose(sample_texture(img, [[0.25, 0.75]])[0], _rgb((255, 0, 0)))

@@ -129,6 +129,20 @@ def test_ray_cast_sphere_known_answer(variant):
     assert depth.dtype == np.float32 and pos.dtype == np.float32 and part.dtype == np.int16
 
 
+def test_cast_pixels_equals_the_full_ray_cast_at_those_pixels():
+    res = 48
+    E = np.stack([camera.look_at((0.7, 1.1, 1.5)), camera.look_at((-1.2, 0.4, -1.4))])
+    with mr.MitsubaScene(tm_mesh(sphere(0.4, subdivisions=4)), resolution=res) as scene:
+        depth, hit, pos, _ = scene.ray_cast(E, with_part=False)
+        rng = np.random.default_rng(0)
+        v, y, x = rng.integers(0, 2, 500), rng.integers(0, res, 500), rng.integers(0, res, 500)
+        d, h, p, part = scene.cast_pixels(E, v, y, x)
+    assert part is None and 0 < h.sum() < len(h)
+    np.testing.assert_array_equal(h, hit[v, y, x])
+    np.testing.assert_allclose(d, depth[v, y, x], atol=1e-6)
+    np.testing.assert_allclose(p, pos[v, y, x], atol=1e-6)
+
+
 def test_ray_cast_part_index(variant):
     left, right = sphere(0.15, (-0.25, 0, 0)), sphere(0.15, (0.25, 0, 0))
     empty = MeshPart(np.zeros((0, 3)), np.zeros((0, 3), np.int64), name="empty")
