@@ -6,12 +6,20 @@ comes from the build seed and its key (:func:`datagen.render.model_seed`), so
 the arrays do not depend on ``--jobs``, the backend or the order of work.
 
 Workers get plain data (the models of one shard and the settings), render, and
-write their shard under a temporary name that is renamed once complete; they
-never write the manifest. The parent collects results under a progress bar and
-rewrites ``manifest.yaml`` after every shard. Rerunning a build skips every
-shard whose final file exists with the planned contents (its ``plan_hash``),
-deletes leftover ``.partial`` files, and renders the rest, so an interrupted
-build ends with exactly the dataset an uninterrupted one gives.
+write their shard under a unique temporary name that is published once
+complete, and only if no file has its name yet (a Dask task that runs twice
+finds its twin's identical file and keeps it); they never write the manifest.
+The parent collects results under a progress bar and rewrites ``manifest.yaml``
+after every shard.
+
+A build holds an exclusive lock on its output folder (:func:`datagen.files.folder_lock`):
+a second build into the same folder is refused with one line naming the
+holder. Rerunning a build removes the leftovers of killed runs
+(:func:`datagen.shards.remove_leftovers`) and keeps a finished shard only when
+its sha256 equals the one the previous manifest recorded and its stored keys
+equal the plan (``plan_hash``, ``planned_keys`` and the ``key`` dataset); any
+other shard is rebuilt and the log says why. So an interrupted build ends with
+exactly the dataset an uninterrupted one gives.
 """
 
 from __future__ import annotations
@@ -27,7 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import camera, shards
+from . import camera, limits, shards
+from .errors import InputError, expected
+from .files import LOCK_NAME, TMP_PREFIX, folder_lock
 from .render import RenderConfig, add_check_columns, model_seed, render_model
 
 log = logging.getLogger(__name__)
@@ -35,6 +45,7 @@ log = logging.getLogger(__name__)
 PACKAGE_VERSION = "0.1.0"
 
 
+@expected
 class BuildError(RuntimeError):
     """A build cannot start or go on (bad catalogue entry, foreign output folder, ...)."""
 
@@ -202,7 +213,7 @@ def run_shard(task: ShardTask) -> dict:
     attrs["planned_keys"] = json.dumps([printable(r.key) for r in task.refs])
     attrs["failures"] = json.dumps(failures)
     attrs["degraded"] = json.dumps(degraded)
-    info = shards.write_shard(Path(task.out) / shards.shard_name(task.index), cols, attrs)
+    info = shards.write_shard(Path(task.out) / shards.shard_name(task.index), cols, attrs, replace=False)
     info.update(index=task.index, failures=failures, degraded=degraded, seconds=time.perf_counter() - t0,
                 agreement=_summarise(stats), models=len(task.refs))
     return info
@@ -231,32 +242,49 @@ def _summarise(stats: list[dict]) -> dict:
     return summary
 
 
-def _existing_shard(path: Path, plan_hash: str) -> dict | None:
-    """Info of a complete shard with the planned contents, else None (a stale one is removed)."""
+def _existing_shard(path: Path, plan_hash: str, keys: list[str], recorded: dict | None) -> dict | None:
+    """Info of a finished shard that may be kept on resume, else None (the shard is removed and
+    the log says why). Kept only when its sha256 equals ``recorded`` (the previous manifest's
+    entry) and its stored keys equal the plan."""
     if not path.exists():
         return None
-    try:
-        with shards.open_shard(path) as f:
-            ok = f.attrs.get("plan_hash") == plan_hash
-            rows = int(f.attrs.get("rows", -1))
-            failures = json.loads(f.attrs.get("failures", "[]"))
-            degraded = json.loads(f.attrs.get("degraded", "[]"))  # (absent from older shards)
-    except shards.ShardError as e:
-        log.warning("%s; rebuilding it", e)
-        ok = False
-    if not ok:
-        log.warning("%s does not hold the planned models; rebuilding it", path)
+    why = None
+    if recorded is None or not recorded.get("sha256"):
+        why = "it is not recorded in the previous manifest"
+    else:
+        digest = shards.sha256_file(path)
+        if digest != recorded["sha256"]:
+            why = f"its sha256 {digest[:12]}... differs from the manifest's {str(recorded['sha256'])[:12]}..."
+    if why is None:
+        try:
+            with shards.open_shard(path) as f:
+                planned = json.loads(f.attrs.get("planned_keys", "null"))
+                stored = shards.decode_strings(f["key"][()]) if "key" in f else None
+                failures = json.loads(f.attrs.get("failures", "[]"))
+                degraded = json.loads(f.attrs.get("degraded", "[]"))  # (absent from older shards)
+                rows = int(f.attrs.get("rows", -1))
+                if f.attrs.get("plan_hash") != plan_hash:
+                    why = "it was built with other settings (plan_hash)"
+                elif planned != [printable(k) for k in keys]:
+                    why = "its planned keys differ from the plan"
+                elif stored is None or stored != [k for k in planned if k not in {x[0] for x in failures}]:
+                    why = "its stored keys differ from the plan"
+        except (shards.ShardError, ValueError, TypeError, KeyError, OSError) as e:
+            why = f"it is unreadable ({' '.join(str(e).split())})"
+    if why is not None:
+        log.warning("%s: rebuilding it: %s", path.name, why)
         path.unlink()
         return None
-    return {"file": path.name, "rows": rows, "sha256": shards.sha256_file(path), "bytes": path.stat().st_size,
+    return {"file": path.name, "rows": rows, "sha256": recorded["sha256"], "bytes": path.stat().st_size,
             "failures": [tuple(x) for x in failures], "degraded": [tuple(x) for x in degraded], "resumed": True}
 
 
-def plan(entry: dict, source_root=None, limit: int | None = None):
+def plan(entry: dict, source_root=None, limit: int | None = None, name: str = ""):
     """(render config dict, build seed, shard size, refs sorted by key) of a catalogue entry."""
     from .sources import resolve_source
 
     render = dict(entry.get("render", {}))
+    limits.check_render_settings(render, f"dataset {name!r}: render settings" if name else "render settings")
     shard_size = int(render.pop("shard_size", 16))
     build_seed = int(render.pop("seed", entry.get("source", {}).get("seed", 0)))
     cfg = RenderConfig.from_dict(render)
@@ -326,27 +354,58 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
           recycle: int = 8, strict_materials: bool | None = None) -> dict:
     """Build (or resume) catalogue dataset ``name`` into folder ``out``; returns the manifest.
 
-    ``recycle``: with the loky backend and several jobs, worker processes are replaced after
-    rendering this many shards each, so that memory stays flat over long builds.
+    ``recycle``: with several jobs (loky) or a local Dask cluster, worker processes are replaced
+    after rendering this many shards each, so that memory stays flat over long builds (the
+    workers of an external ``scheduler`` are left alone).
     ``strict_materials``: models with a missing MTL or texture fail instead of being rendered
     degraded; None takes the entry's ``strict_materials`` (default false).
     """
-    from .mitsuba_render import select_variant, variant_info
     from .sources import catalogue_entry
 
+    check_build_args(out, jobs=jobs, limit=limit, recycle=recycle, backend=backend)
     if entry is None:
         entry = catalogue_entry(name, catalogue)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     if strict_materials is None:
         strict_materials = bool(entry.get("strict_materials", False))
-    cfg_dict, build_seed, shard_size, refs = plan(entry, source_root, limit)
+    cfg_dict, build_seed, shard_size, refs = plan(entry, source_root, limit, name)
     if not refs:
         raise BuildError(f"dataset {name!r}: the source lists no models")
+    with folder_lock(out, f"build {name}"):
+        return _build_locked(name, out, entry, cfg_dict, build_seed, shard_size, refs, source_root, jobs, backend,
+                             scheduler, progress, recycle, strict_materials)
+
+
+def check_build_args(out, *, jobs: int = 1, limit: int | None = None, recycle: int = 8, backend: str = "loky") -> None:
+    """Refuse bad build arguments before any work (InputError naming the option)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "--out names a file, not a folder")
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
+        raise InputError(out, "output folder is not writable")
+    for opt, v, lo in (("--jobs", jobs, 1), ("--limit", limit, 1), ("recycle", recycle, 1)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < lo):
+            raise InputError(opt, f"must be an integer of at least {lo}, got {v!r}")
+    if backend not in ("loky", "dask"):
+        raise InputError("--backend", f"unknown backend {backend!r} (loky, dask)")
+
+
+def _foreign_entries(out: Path) -> list[str]:
+    """Names in ``out`` that no build writes (a folder without a manifest must hold only these)."""
+    ours = (shards.MANIFEST, LOCK_NAME)
+    return sorted(p.name for p in out.iterdir()
+                  if p.name not in ours and not p.name.startswith(TMP_PREFIX) and not p.name.startswith("shard-"))
+
+
+def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs, source_root, jobs, backend,
+                  scheduler, progress, recycle, strict_materials) -> dict:
+    from .mitsuba_render import select_variant, variant_info
+
     chunks = [refs[i:i + shard_size] for i in range(0, len(refs), shard_size)]
     hashes = [_plan_hash(cfg_dict, build_seed, [r.key for r in c], strict_materials) for c in chunks]
 
     mpath = out / shards.MANIFEST
+    recorded: dict = {}
     if mpath.exists():
         old = shards.read_manifest(out)
         if old.get("name") != name or old.get("config", {}).get("render") != cfg_dict:
@@ -355,9 +414,13 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
         if bool(old.get("config", {}).get("strict_materials", False)) != strict_materials:
             raise BuildError(f"{out} holds a build with strict_materials={not strict_materials}; "
                              "use another --out or the same setting")
-    for stale in out.glob("*" + shards.PARTIAL_SUFFIX):
-        log.info("removing leftover %s", stale)
-        stale.unlink()
+        recorded = {s.get("file"): s for s in old.get("shards", []) if isinstance(s, dict)}
+    else:
+        foreign = _foreign_entries(out)
+        if foreign:
+            raise BuildError(f"{out}: holds files that are not of a build ({', '.join(foreign[:3])}"
+                             f"{', ...' if len(foreign) > 3 else ''}); use an empty or new --out folder")
+    shards.remove_leftovers(out)
     for extra in out.glob("shard-*.h5"):
         try:
             idx = int(extra.stem.split("-")[1])
@@ -370,11 +433,14 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
     variant = select_variant()
     vinfo = variant_info()
     log.info("Mitsuba variant: %s", variant)
-    env = {k: os.environ[k] for k in ("DRJIT_LIBLLVM_PATH",) if k in os.environ}
+    # (workers on other hosts see the caps of this one)
+    env = {k: os.environ[k] for k in ("DRJIT_LIBLLVM_PATH", *(c.env for c in limits.CAPS.values()))
+           if k in os.environ}
 
     done: dict[int, dict] = {}
     for i, h in enumerate(hashes):
-        info = _existing_shard(out / shards.shard_name(i), h)
+        info = _existing_shard(out / shards.shard_name(i), h, [r.key for r in chunks[i]],
+                               recorded.get(shards.shard_name(i)))
         if info is not None:
             done[i] = info
     todo = [ShardTask(i, chunks[i], cfg_dict, build_seed, hashes[i], str(out), variant, env, strict_materials)
@@ -435,8 +501,14 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
                                        dashboard_address=None)
                 client = Client(cluster)
             try:
-                with parallel_config(backend="dask", n_jobs=-1 if scheduler else max(jobs, 1)):
-                    consume(Parallel(return_as="generator_unordered")(delayed(run_shard)(t) for t in todo))
+                # a local cluster's workers are restarted every `recycle` shards each, as with loky
+                step = len(todo) if scheduler else max(jobs, 1) * max(int(recycle), 1)
+                for i in range(0, len(todo), step):
+                    with parallel_config(backend="dask", n_jobs=-1 if scheduler else max(jobs, 1)):
+                        consume(Parallel(return_as="generator_unordered")(
+                            delayed(run_shard)(t) for t in todo[i:i + step]))
+                    if i + step < len(todo):
+                        client.restart(wait_for_workers=True)
             finally:
                 client.close()
                 if cluster is not None:

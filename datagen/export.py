@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import publish_folder
 from .inspection import read_sample
 
 
@@ -47,11 +48,29 @@ def write_ply(path, points: np.ndarray) -> None:
 
 
 def export(folder, key: str, out) -> list[Path]:
-    from PIL import Image
+    """Write the files of the module docstring into the new folder ``out`` (absent or empty).
+
+    They are written into a temporary folder beside ``out`` that is renamed to ``out`` once
+    complete, so a failure leaves nothing behind."""
+    import shutil
+    import tempfile
 
     key, row, attrs = read_sample(folder, key)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=out.name + ".partial-", dir=out.parent))
+    try:
+        names = [p.name for p in _write_sample(tmp, key, row, attrs)]
+        publish_folder(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return [out / n for n in names]
+
+
+def _write_sample(out: Path, key: str, row: dict, attrs: dict) -> list[Path]:
+    from PIL import Image
+
     files = []
     for i, d in enumerate(row["view_depth"]):
         files.append(out / f"view_depth_{i}.exr")

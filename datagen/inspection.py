@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from . import shards
+from .errors import InputError
 
 
 def find_key(folder: Path, manifest: dict, key: str | None):
@@ -19,7 +20,7 @@ def find_key(folder: Path, manifest: dict, key: str | None):
             return path, 0, keys[0]
         if key in keys:
             return path, keys.index(key), key
-    raise KeyError(f"{folder}: no sample with key {key!r}")
+    raise InputError("--key", f"no sample with key {key!r} in {folder}")
 
 
 def read_sample(folder, key: str | None = None) -> tuple[str, dict, dict]:
@@ -64,7 +65,13 @@ def inspect(folder, key: str | None = None, png: str | None = None) -> str:
         from .preview import sample_preview
 
         key, row, _ = read_sample(folder, key)
-        sample_preview(row).save(png)
+        import io
+
+        from .files import atomic_write
+
+        buf = io.BytesIO()
+        sample_preview(row).save(buf, format="PNG")
+        atomic_write(png, buf.getvalue())
         lines.append(f"picture of {key} written to {png}")
     elif key is not None:
         key, row, _ = read_sample(folder, key)

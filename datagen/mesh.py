@@ -34,6 +34,7 @@ diagonal to 1 (docs/DESIGN.md, "Frames and units").
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -44,14 +45,16 @@ from pathlib import Path
 
 import numpy as np
 
+from datagen import limits
+from datagen.errors import InputError, expected
 from datagen.meshdata import DEFAULT_COLOR, Mesh, MeshPart
 
 log = logging.getLogger(__name__)
 
-#: Default limit on the number of triangles of a model.
-MAX_FACES = 3_000_000
-#: Largest texture accepted, in pixels (width x height).
-MAX_TEXTURE_PIXELS = 64 * 1024 * 1024
+#: Default limit on the number of triangles of a model (the cap in force: :func:`datagen.limits.max_faces`).
+MAX_FACES = limits.FACES.default
+#: Default largest texture, in pixels (the cap in force: :func:`datagen.limits.max_image_pixels`).
+MAX_TEXTURE_PIXELS = limits.IMAGE_PIXELS.default
 #: Files larger than this are streamed once to count face lines before parsing.
 _PRECOUNT_BYTES = 32 * 1024 * 1024
 #: A face is degenerate when twice its area is at most this times the squared
@@ -73,6 +76,7 @@ def display_path(path) -> str:
     return s.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
+@expected
 class MeshError(ValueError):
     """A mesh file (or in-memory mesh) that cannot be used.
 
@@ -96,6 +100,14 @@ class MeshError(ValueError):
         return (type(self), (self.path, self.problem))
 
 
+def _capped(mesh_path, check, *args, what: str | None = None):
+    """``check(*args)`` of :mod:`datagen.limits`; its refusal becomes a MeshError naming the mesh."""
+    try:
+        return check(*args)
+    except InputError as e:
+        raise MeshError(mesh_path, f"{what}: {e.problem}" if what else e.problem) from None
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     if len(text) > 200:
@@ -107,7 +119,7 @@ def _one_line(exc: BaseException) -> str:
 # public API
 
 
-def load_mesh(path, *, root=None, max_faces: int = MAX_FACES, strict_materials: bool = False) -> Mesh:
+def load_mesh(path, *, root=None, max_faces: int | None = None, strict_materials: bool = False) -> Mesh:
     """Load a mesh file into a :class:`Mesh`, one part per material.
 
     Args:
@@ -117,7 +129,9 @@ def load_mesh(path, *, root=None, max_faces: int = MAX_FACES, strict_materials: 
             default: the mesh file's folder. ShapeNetCore v2 passes
             ``<synset>/<id>`` because its MTL refers to ``../images/``.
         max_faces: refuse models with more triangles than this (after
-            triangulating polygons).
+            triangulating polygons and expanding glTF instances); default the
+            cap of :mod:`datagen.limits` (``DENSEPC_MAX_FACES``). File size and
+            texture pixels are capped there too, before anything is decoded.
         strict_materials: refuse a model whose MTL file or texture image is
             missing instead of loading it with the default material.
 
@@ -140,7 +154,7 @@ def load_mesh(path, *, root=None, max_faces: int = MAX_FACES, strict_materials: 
         raise MeshError(fpath, "no such file")
     if not fpath.is_file():
         raise MeshError(fpath, "not a regular file")
-    size = fpath.stat().st_size
+    size = _capped(fpath, limits.check_file_bytes, fpath)
     if size == 0:
         raise MeshError(fpath, "empty file (0 bytes)")
     suffix = fpath.suffix.lower()
@@ -151,7 +165,9 @@ def load_mesh(path, *, root=None, max_faces: int = MAX_FACES, strict_materials: 
         root_resolved = root_path.resolve(strict=True)
     except OSError as e:
         raise MeshError(fpath, f"model root folder {display_path(root_path)} is not usable: {_one_line(e)}") from None
-    if max_faces is not None and max_faces <= 0:
+    if max_faces is None:
+        max_faces = _capped(fpath, limits.max_faces)
+    if max_faces <= 0:
         raise ValueError(f"max_faces must be positive, got {max_faces}")
 
     degraded: list[str] = []
@@ -526,9 +542,13 @@ def _clean_mesh(mesh: Mesh, max_faces: int | None) -> Mesh:
             )
         lo = np.minimum(lo, used.min(0))
         hi = np.maximum(hi, used.max(0))
-    extent = hi - lo
-    scale = float(np.abs(extent).max())
-    diag2 = (scale * float(np.linalg.norm(extent / scale))) ** 2 if scale > 0 else 0.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        extent = hi - lo
+    scale = float(np.abs(extent).max()) if np.isfinite(extent).all() else float("inf")
+    diag = scale * float(np.linalg.norm(extent / scale)) if 0 < scale < float("inf") else scale
+    if not diag < 1e150:  # its square (the degenerate-face test) must stay finite
+        raise MeshError(src, f"vertex coordinates are too large (bounding box extent {extent.tolist()})")
+    diag2 = diag ** 2
 
     parts = []
     dropped = 0
@@ -607,7 +627,10 @@ def _resolve_confined(mesh_path: Path, base: Path, name: str, root: Path, what: 
     cand = Path(name)
     if not cand.is_absolute():
         cand = base / cand
-    resolved = cand.resolve()
+    try:
+        resolved = cand.resolve()
+    except (OSError, RuntimeError) as e:  # a symlink loop
+        raise MeshError(mesh_path, f"{what} {name!r} cannot be resolved ({_one_line(e)}); refused") from None
     if not _inside(resolved, root):
         raise MeshError(
             mesh_path,
@@ -621,7 +644,10 @@ def _resolve_confined(mesh_path: Path, base: Path, name: str, root: Path, what: 
         low = resolved.name.lower()
         for entry in folder.iterdir():
             if entry.name.lower() == low:
-                real = entry.resolve()
+                try:
+                    real = entry.resolve()
+                except (OSError, RuntimeError) as e:
+                    raise MeshError(mesh_path, f"{what} {name!r} cannot be resolved ({_one_line(e)}); refused") from None
                 if not _inside(real, root):
                     raise MeshError(
                         mesh_path, f"{what} {name!r} resolves outside the model folder {display_path(root)}; refused"
@@ -635,30 +661,32 @@ def _resolve_confined(mesh_path: Path, base: Path, name: str, root: Path, what: 
 
 
 def _open_image(path: Path):
-    """Open an image file with PIL (kept separate so tests can watch what is opened)."""
-    from PIL import Image
-
-    return Image.open(path)
+    """Decode an image file under the pixel cap (kept separate so tests can watch what is opened)."""
+    return limits.open_image(path, "texture")
 
 
 def _read_texture(mesh_path: Path, tex_path: Path, cache: dict) -> np.ndarray:
     if tex_path in cache:
         return cache[tex_path]
-    from PIL import Image
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            with _open_image(tex_path) as im:
-                if im.width * im.height > MAX_TEXTURE_PIXELS:
-                    raise MeshError(mesh_path, f"texture {display_path(tex_path)} is too large ({im.width} x {im.height})")
-                arr = _pil_to_rgb(im)
-    except MeshError:
-        raise
-    except Exception as e:  # PIL raises many types for bad data
-        raise MeshError(mesh_path, f"texture {display_path(tex_path)} is not a decodable image ({_one_line(e)})") from None
+    with _as_mesh_error(mesh_path, f"texture {display_path(tex_path)}"):
+        with _open_image(tex_path) as im:
+            arr = _pil_to_rgb(im)
     cache[tex_path] = arr
     return arr
+
+
+@contextlib.contextmanager
+def _as_mesh_error(mesh_path, shown: str):
+    """Within: a cap refusal of :mod:`datagen.limits` or any image decoding error becomes a
+    MeshError naming the mesh and ``shown`` (the texture)."""
+    try:
+        yield
+    except MeshError:
+        raise
+    except InputError as e:
+        raise MeshError(mesh_path, f"{shown}: {e.problem}") from None
+    except Exception as e:  # PIL raises many types for bad data
+        raise MeshError(mesh_path, f"{shown} is not a decodable image ({_one_line(e)})") from None
 
 
 def _pil_to_rgb(im) -> np.ndarray:
@@ -1201,6 +1229,7 @@ def _precheck(path: Path, suffix: str, root: Path, max_faces: int | None, size: 
             raise MeshError(path, f"malformed glTF JSON ({_one_line(e)})") from None
         if not isinstance(doc, dict):
             raise MeshError(path, "malformed glTF JSON (not an object)")
+        _gltf_face_count(path, doc, max_faces)
         from urllib.parse import unquote
 
         for kind in ("buffers", "images"):
@@ -1218,20 +1247,92 @@ def _precheck(path: Path, suffix: str, root: Path, max_faces: int | None, size: 
     return counts
 
 
+def _gltf_face_count(path: Path, doc: dict, max_faces: int | None) -> int:
+    """Triangles of a glTF scene after expanding every node instance (from the JSON, before any
+    geometry is read); refused over ``max_faces`` or when the node graph has a cycle.
+
+    Malformed parts count as nothing here (trimesh then refuses them)."""
+
+    def items(key):
+        v = doc.get(key)
+        return v if isinstance(v, list) else []
+
+    accessors, meshes, nodes = items("accessors"), items("meshes"), items("nodes")
+
+    def count(i):
+        a = accessors[i] if isinstance(i, int) and 0 <= i < len(accessors) else None
+        c = a.get("count") if isinstance(a, dict) else None
+        return c if isinstance(c, int) and c > 0 else 0
+
+    def mesh_faces(m):
+        mesh = meshes[m] if isinstance(m, int) and 0 <= m < len(meshes) else None
+        prims = mesh.get("primitives") if isinstance(mesh, dict) else None
+        total = 0
+        for p in prims if isinstance(prims, list) else []:
+            if not isinstance(p, dict):
+                continue
+            attrs = p.get("attributes") if isinstance(p.get("attributes"), dict) else {}
+            n = count(p["indices"]) if "indices" in p else count(attrs.get("POSITION"))
+            mode = p.get("mode", 4)
+            total += n // 3 if mode == 4 else max(n - 2, 0) if mode in (5, 6) else 0
+        return total
+
+    memo: dict[int, int] = {}
+    active: set[int] = set()
+
+    def node_faces(i, depth=0):
+        if not isinstance(i, int) or not 0 <= i < len(nodes) or not isinstance(nodes[i], dict):
+            return 0
+        if i in memo:
+            return memo[i]
+        if i in active or depth > 512:
+            raise MeshError(path, "glTF node graph has a cycle (or is nested over 512 deep)")
+        active.add(i)
+        nd = nodes[i]
+        total = mesh_faces(nd.get("mesh")) if "mesh" in nd else 0
+        kids = nd.get("children")
+        for c in kids if isinstance(kids, list) else []:
+            total += node_faces(c, depth + 1)
+        active.discard(i)
+        memo[i] = total
+        return total
+
+    scenes = items("scenes")
+    roots = []
+    for sc in scenes:
+        if isinstance(sc, dict) and isinstance(sc.get("nodes"), list):
+            roots += sc["nodes"]
+    if not scenes:
+        roots = list(range(len(nodes)))
+    total = sum(node_faces(r) for r in roots)
+    if max_faces is not None and total > max_faces:
+        raise MeshError(path, f"too many faces: {total} triangles after expanding instances, more than "
+                              f"max_faces={max_faces} (raise it with {limits.FACES.env})")
+    return total
+
+
 def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | None, size: int,
                        degraded: list) -> list[MeshPart]:
     counts = _precheck(path, suffix, root, max_faces, size, degraded)
     import trimesh
 
+    from PIL import Image
+
+    pil_cap = Image.MAX_IMAGE_PIXELS
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
+            # trimesh only opens textures (their header); they are decoded in _part_from_trimesh,
+            # after the pixel cap of datagen.limits is checked, so PIL's own check is off here
+            Image.MAX_IMAGE_PIXELS = None
             if suffix in (".glb", ".gltf"):
                 scene = trimesh.load_scene(str(path), file_type=suffix[1:])
             else:
                 scene = trimesh.load_mesh(str(path), file_type=suffix[1:], process=False)
     except MeshError:
         raise
+    except RecursionError:
+        raise MeshError(path, f"cannot read {suffix[1:].upper()} file: nesting too deep") from None
     except Exception as e:
         what = suffix[1:].upper()
         if suffix == ".ply" and "length" in str(e):
@@ -1240,14 +1341,21 @@ def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | Non
             # trimesh indexes per-vertex data with the faces before it checks them
             raise MeshError(path, f"face index out of range in {what} file ({_one_line(e)})") from None
         raise MeshError(path, f"cannot read {what} file: {_one_line(e)}") from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = pil_cap
 
     parts: list[MeshPart] = []
     if isinstance(scene, trimesh.Scene):
+        total = 0
         for node in scene.graph.nodes_geometry:
             transform, geom_name = scene.graph[node]
             geom = scene.geometry.get(geom_name)
             if not isinstance(geom, trimesh.Trimesh):
                 continue
+            total += len(geom.faces)  # an instance is expanded only once the total is known to fit
+            if max_faces is not None and total > max_faces:
+                raise MeshError(path, f"too many faces: more than {total} triangles after expanding instances, "
+                                      f"more than max_faces={max_faces} (raise it with {limits.FACES.env})")
             parts.append(_part_from_trimesh(path, geom, str(node), np.asarray(transform, dtype=np.float64)))
     elif isinstance(scene, trimesh.Trimesh):
         # a PLY's texture is its TextureFile; without one trimesh makes up a grey 2 x 2 image
@@ -1296,10 +1404,9 @@ def _part_from_trimesh(path: Path, tm, name: str, transform, own_texture: bool =
             factor = factor / 255.0 if factor.max() > 1.0 else factor
             color = factor.astype(np.float32)
         if visual.uv is not None and img is not None and own_texture and len(visual.uv) == len(v):
-            try:
+            with _as_mesh_error(path, f"texture of material {name!r}"):
+                limits.check_pixels(getattr(img, "width", 0), getattr(img, "height", 0), path, "texture")
                 texture = _pil_to_rgb(img)
-            except Exception as e:
-                raise MeshError(path, f"texture of material {name!r} is not a decodable image ({_one_line(e)})") from None
             # glTF multiplies the texture by baseColorFactor.
             if getattr(mat, "baseColorFactor", None) is not None and not np.allclose(color, 1.0):
                 texture = np.clip(texture * color[None, None, :] + 0.5, 0, 255).astype(np.uint8)

@@ -159,7 +159,7 @@ def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s
             return z, hit
 
         hint = np.concatenate([np.zeros((len(fixed_E),) + mask.shape[1:], bool), mask])
-        hint_views = np.arange(len(all_E)) >= 8
+        hint_views = np.arange(len(all_E)) >= len(fixed_E)
     depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,
                                      gt.tolerance, gt.votes, gt.iterations, proj_nrm, gt.max_correction,
                                      gt.centre_tolerance if gt.method != "paper" else None, texture_views=8,

@@ -1,28 +1,47 @@
 """All disk I/O of built datasets: shards, manifests, checksums.
 
 A dataset is a folder: ``manifest.yaml`` plus ``shard-NNNNN.h5`` files, one row
-per model (schema in docs/DESIGN.md). A shard is written under
-``<name>.partial``, flushed, closed and then renamed, so a file with a final
-name is always complete. The manifest is plain YAML (``yaml.safe_dump`` of
-plain data) and is read with ``yaml.safe_load`` only.
+per model (schema in docs/DESIGN.md). A shard is written under a unique
+temporary name ``<name>.partial-<random>`` (two writers never share one),
+flushed, closed and then renamed, so a file with a final name is always
+complete. The manifest is plain YAML (``yaml.safe_dump`` of plain data), written
+with :func:`datagen.files.atomic_write` and read with ``yaml.safe_load`` only.
+
+Checksums: besides the whole-file sha256 of the manifest, every shard carries
+the attribute ``checksums`` (JSON): a sha256 of every dataset's contents (dtype,
+shape and values; strings as UTF-8) and of every other attribute, computed
+while it is written. :func:`checksum_problems` recomputes them from an open
+shard; :func:`check_once` does so at most once per shard file per process (the
+training readers call it lazily, on first use). Shards written before these
+checksums existed have no ``checksums`` attribute and stay readable.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import os
+import tempfile
+import threading
 from pathlib import Path
 
 import h5py
 import numpy as np
 import yaml
 
+from .errors import expected
+from .files import TMP_PREFIX, atomic_write
+
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.yaml"
+#: Shards are written as ``<final name><PARTIAL_SUFFIX>-<random>``; a leftover matches ``*.partial*``.
 PARTIAL_SUFFIX = ".partial"
+#: Shard attribute holding the per-dataset and per-attribute checksums (JSON).
+CHECKSUMS_ATTR = "checksums"
+CHECKSUMS_VERSION = 1
 
 #: Datasets every model shard must hold, with (dtype kind, ndim) as stored.
 REQUIRED = {
@@ -38,9 +57,25 @@ REQUIRED = {
     "view_texture": ("uint8", 5),
     "points": ("float32", 3),
 }
+#: Datasets of a stage-2 shard (besides ``key``, ``category``, ``split``): dtype and what it holds.
+STAGE2_COLUMNS = {
+    "view": ("int32", "(N,) input view of the source row the partial views come from"),
+    "source_row": ("int64", "(N,) global row index in the source model build"),
+    "part_depth": ("float32", "(N, 8, H, W) camera z of the projected partial cloud, 0 empty"),
+    "part_texture": ("uint8", "(N, 8, H, W, 3) colour of the projected partial cloud, 0 empty"),
+    "view_depth": ("float32", "(N, 8, H, W) ground-truth depth, copied from the source"),
+    "view_texture": ("uint8", "(N, 8, H, W, 3) ground-truth texture, copied from the source"),
+}
+#: What a stage-2 shard must hold, as (dtype kind, ndim) like :data:`REQUIRED`.
+STAGE2_REQUIRED = {
+    "key": ("str", 1), "category": ("str", 1), "split": ("str", 1), "view": ("int32", 1),
+    "source_row": ("int64", 1), "part_depth": ("float32", 4), "part_texture": ("uint8", 5),
+    "view_depth": ("float32", 4), "view_texture": ("uint8", 5),
+}
 STRING_DTYPE = h5py.string_dtype("utf-8")
 
 
+@expected
 class ShardError(RuntimeError):
     """A shard or manifest is missing, corrupt or not of this schema; the message names the file (and row)."""
 
@@ -81,11 +116,12 @@ def _is_string_column(arr) -> bool:
 
 
 def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: dict | None = None,
-                compression: str | None = "lzf", compression_level: int = 1) -> dict:
+                compression: str | None = "lzf", compression_level: int = 1, replace: bool = True) -> dict:
     """Write one shard atomically and return ``{"file", "rows", "sha256", "bytes"}``.
 
     Args:
-        path: final file name (``shard-NNNNN.h5``); written as ``path + ".partial"`` then renamed.
+        path: final file name (``shard-NNNNN.h5``); written under a unique temporary name
+            (``<name>.partial-<random>``) then renamed.
         columns: name -> array with the row axis first (all the same length N). String
             columns are lists/arrays of ``str``.
         attrs: file attributes (numbers, strings, arrays).
@@ -94,9 +130,14 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
             or None.
             Array datasets are chunked one row (and, for image stacks, one view) per chunk so
             random access reads what it needs.
+        replace: replace an existing ``path``. With False (builds, where a task may run
+            twice), the file is published only if ``path`` is absent; when it exists with the
+            same contents (per-dataset checksums) the new copy is dropped and the existing
+            file's info returned, and with other contents ShardError is raised.
+
+    The attribute ``checksums`` (module docstring) is added to ``attrs``.
     """
     path = Path(path)
-    tmp = path.with_name(path.name + PARTIAL_SUFFIX)
     n = None
     for name, arr in columns.items():
         m = len(arr)
@@ -105,13 +146,17 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
         elif m != n:
             raise ValueError(f"{path}: column {name!r} has {m} rows, expected {n}")
     n = n or 0
-    if tmp.exists():
-        tmp.unlink()
+    fd, tmp_name = tempfile.mkstemp(prefix=path.name + PARTIAL_SUFFIX + "-", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
     try:
+        digests = {}
         with h5py.File(tmp, "w", libver="latest") as f:
             for name, arr in columns.items():
                 if _is_string_column(arr):
-                    f.create_dataset(name, data=np.asarray(list(arr), dtype=object), dtype=STRING_DTYPE)
+                    values = list(arr)
+                    f.create_dataset(name, data=np.asarray(values, dtype=object), dtype=STRING_DTYPE)
+                    digests[name] = _strings_digest(values)
                     continue
                 a = np.ascontiguousarray(arr)
                 kw = {}
@@ -125,22 +170,192 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
                         kw.update(compression=compression)
                     kw["fletcher32"] = True
                 f.create_dataset(name, data=a, **kw)
+                digests[name] = _array_digest(a.dtype, a.shape, [a.tobytes()])
             for k, v in (attrs or {}).items():
                 f.attrs[k] = v
             f.attrs["schema_version"] = SCHEMA_VERSION
             f.attrs["rows"] = n
             f.attrs["complete"] = True
+            f.attrs[CHECKSUMS_ATTR] = json.dumps({"version": CHECKSUMS_VERSION, "datasets": digests,
+                                                  "attrs": _attrs_digests(f)}, sort_keys=True)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         digest = sha256_file(tmp)
         size = tmp.stat().st_size
-        os.replace(tmp, path)
+        info = {"file": path.name, "rows": int(n), "sha256": digest, "bytes": int(size)}
+        if replace:
+            os.replace(tmp, path)
+        else:
+            info = _publish_once(tmp, path, info)
         _fsync_dir(path.parent)
-    except BaseException:
+    finally:
         if tmp.exists():
             tmp.unlink()
-        raise
-    return {"file": path.name, "rows": int(n), "sha256": digest, "bytes": int(size)}
+    return info
+
+
+def _publish_once(tmp: Path, path: Path, info: dict) -> dict:
+    """Give ``tmp`` the name ``path`` only if no file has it (atomic: a hard link fails when
+    ``path`` exists). An existing file with the same contents is kept; other contents raise."""
+    try:
+        os.link(tmp, path)
+        return info
+    except FileExistsError:
+        pass
+    with open_shard(tmp) as a, open_shard(path) as b:
+        same = a.attrs.get(CHECKSUMS_ATTR) == b.attrs.get(CHECKSUMS_ATTR) and not checksum_problems(b, path)
+    if not same:
+        raise ShardError(f"{path}: another writer published this shard with other contents")
+    log.info("%s: already written with the same contents (a task ran twice); keeping it", path)
+    return {"file": path.name, "rows": info["rows"], "sha256": sha256_file(path), "bytes": path.stat().st_size}
+
+
+# ----------------------------------------------------------------------------
+# per-dataset and per-attribute checksums
+
+
+def _array_digest(dtype, shape, blobs) -> str:
+    h = hashlib.sha256()
+    h.update(f"{np.dtype(dtype).str}{tuple(int(x) for x in shape)}".encode())
+    for b in blobs:
+        h.update(b)
+    return h.hexdigest()
+
+
+def _as_bytes(v) -> bytes:
+    if isinstance(v, bytes):
+        return v
+    return str(v).encode("utf-8", "surrogateescape")
+
+
+def _strings_digest(values) -> str:
+    h = hashlib.sha256()
+    h.update(b"str")
+    for v in values:
+        b = _as_bytes(v)
+        h.update(len(b).to_bytes(8, "little"))
+        h.update(b)
+    return h.hexdigest()
+
+
+def _value_digest(v) -> str:
+    if isinstance(v, (str, bytes)):
+        return _strings_digest([v])
+    a = np.asarray(v)
+    if a.dtype.kind in ("O", "U", "S"):
+        return _strings_digest([x for x in a.reshape(-1)])
+    return _array_digest(a.dtype, a.shape, [np.ascontiguousarray(a).tobytes()])
+
+
+def _attrs_digests(f) -> dict:
+    return {k: _value_digest(f.attrs[k]) for k in sorted(f.attrs) if k != CHECKSUMS_ATTR}
+
+
+def _dataset_digest(ds) -> str:
+    if ds.dtype.kind == "O" or h5py.check_string_dtype(ds.dtype) is not None:
+        return _strings_digest(ds[()] if ds.shape else [ds[()]])
+    if ds.ndim == 0 or ds.shape[0] == 0:
+        return _array_digest(ds.dtype, ds.shape, [np.ascontiguousarray(ds[()]).tobytes()])
+    return _array_digest(ds.dtype, ds.shape, (np.ascontiguousarray(ds[i]).tobytes() for i in range(ds.shape[0])))
+
+
+def stored_checksums(f) -> dict | None:
+    """The ``checksums`` attribute of an open shard (``{"datasets": ..., "attrs": ...}``), None when absent."""
+    raw = f.attrs.get(CHECKSUMS_ATTR)
+    if raw is None:
+        return None
+    try:
+        data = json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))
+    except ValueError:
+        return {"datasets": {}, "attrs": {}, "broken": True}
+    if not isinstance(data, dict):
+        return {"datasets": {}, "attrs": {}, "broken": True}
+    return data
+
+
+def checksum_problems(f, path, names=None, soft: list | None = None) -> list[str]:
+    """Mismatches between the stored checksums of an open shard and its contents.
+
+    ``names``: the datasets to check (default: all). Attributes are always checked. A shard
+    without the ``checksums`` attribute gives no problems (see :func:`stored_checksums`).
+    Each problem names the file and the dataset or attribute. Two kinds are problems too,
+    or, when ``soft`` is a list, go there instead: a dataset that cannot be read (a chunk
+    fails its fletcher32 check or does not decompress; the readers report it per row) and
+    a dataset or attribute added after the shard was written (not covered).
+    """
+    name = Path(path).name
+    stored = stored_checksums(f)
+    if stored is None:
+        return []
+    if stored.get("broken"):
+        return [f"{name}: attribute {CHECKSUMS_ATTR!r} is not valid JSON"]
+    hard = []
+    soft = hard if soft is None else soft
+    want_ds = stored.get("datasets") or {}
+    want_at = stored.get("attrs") or {}
+    for k, digest in _attrs_digests(f).items():
+        if k not in want_at:
+            soft.append(f"{name}: attribute {k!r} is not covered by the stored checksums (added later)")
+        elif want_at[k] != digest:
+            hard.append(f"{name}: attribute {k!r} does not match its checksum (altered)")
+    for k in want_at:
+        if k not in f.attrs:
+            hard.append(f"{name}: attribute {k!r} is missing (removed after writing)")
+    check = list(f.keys()) if names is None else [n for n in names if n in f]
+    for k in check:
+        if k not in want_ds:
+            soft.append(f"{name}: dataset {k!r} is not covered by the stored checksums (added later)")
+            continue
+        try:
+            digest = _dataset_digest(f[k])
+        except (OSError, ValueError, KeyError, RuntimeError) as e:
+            msg = f"{name}: dataset {k!r} is unreadable ({' '.join(str(e).split())})"
+            soft.append(msg)
+            continue
+        if digest != want_ds[k]:
+            hard.append(f"{name}: dataset {k!r} does not match its checksum (altered)")
+    if names is None:
+        for k in want_ds:
+            if k not in f:
+                hard.append(f"{name}: dataset {k!r} is missing (removed after writing)")
+    return hard
+
+
+_CHECKED: dict = {}
+_CHECKED_LOCK = threading.Lock()
+
+
+def check_once(f, path, names=None) -> None:
+    """Raise ShardError naming the file and dataset when :func:`checksum_problems` finds an
+    altered dataset or attribute; each (file version, dataset) is checked at most once per
+    process. A shard without checksums is logged once and passes. Unreadable chunks are left
+    to the row reads, which name the row (the other rows stay readable); datasets added
+    after writing are logged (``verify`` reports them)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+        ident = (str(path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    except OSError as e:
+        raise ShardError(f"{path}: cannot stat ({e})") from e
+    wanted = (set(f.keys()) if names is None else set(names)) | {"<attrs>"}
+    with _CHECKED_LOCK:
+        done = _CHECKED.setdefault(ident, set())
+        todo = wanted - done
+        first = not done
+    if not todo:
+        return
+    if first and stored_checksums(f) is None:
+        log.info("%s: no per-dataset checksums (written before they existed); contents not checked", path)
+    soft: list = []
+    problems = checksum_problems(f, path, sorted(todo - {"<attrs>"}), soft=soft)
+    for p in soft:
+        if "not covered" in p:
+            log.warning("%s", p)
+    if problems:
+        raise ShardError(f"{path}: " + problems[0].split(": ", 1)[1]
+                         + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""))
+    with _CHECKED_LOCK:
+        _CHECKED[ident] |= todo
 
 
 def open_shard(path: str | os.PathLike, rdcc_nbytes: int = 8 << 20) -> h5py.File:
@@ -194,16 +409,32 @@ def decode_strings(values) -> list[str]:
 def write_manifest(folder: str | os.PathLike, data: dict) -> Path:
     """Write ``manifest.yaml`` atomically with ``yaml.safe_dump`` (plain data only)."""
     folder = Path(folder)
-    path = folder / MANIFEST
-    tmp = folder / (MANIFEST + PARTIAL_SUFFIX)
-    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    path = atomic_write(folder / MANIFEST, yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
     _fsync_dir(folder)
     return path
+
+
+def leftovers(folder: str | os.PathLike) -> list[Path]:
+    """Temporary files and folders of killed runs in ``folder``: ``*.partial*`` (shards, render
+    folders ``<name>.partial-*``) and :data:`datagen.files.TMP_PREFIX` temporaries."""
+    folder = Path(folder)
+    found = set(folder.glob("*" + PARTIAL_SUFFIX + "*")) | set(folder.glob(TMP_PREFIX + "*"))
+    return sorted(found)
+
+
+def remove_leftovers(folder: str | os.PathLike) -> list[Path]:
+    """Delete :func:`leftovers` (only call this while holding the folder's lock)."""
+    import shutil
+
+    gone = []
+    for p in leftovers(folder):
+        log.info("removing leftover %s", p)
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+        gone.append(p)
+    return gone
 
 
 def load_yaml(path: str | os.PathLike) -> dict:

@@ -66,6 +66,8 @@ from typing import Any
 
 import yaml
 
+from .errors import expected
+
 logger = logging.getLogger(__name__)
 
 #: Valid split names.
@@ -180,8 +182,14 @@ _SYNSET_RE = re.compile(r"^\d{8}$")
 _DEFAULT_CATALOGUE = Path(__file__).resolve().parent.parent / "data_manifest.yaml"
 
 
+@expected
 class CatalogueError(ValueError):
     """The dataset catalogue (data_manifest.yaml) is unreadable or invalid."""
+
+
+@expected
+class SourceError(ValueError):
+    """A source listing (ShapeNet, folder, Pix3D, split file, denylist) or its settings are unusable."""
 
 
 # --------------------------------------------------------------------------- refs
@@ -237,11 +245,11 @@ class ModelRef:
 
     def __post_init__(self):
         if not isinstance(self.key, str) or not self.key:
-            raise ValueError(f"ModelRef.key must be a non-empty string, got {self.key!r}")
+            raise SourceError(f"ModelRef.key must be a non-empty string, got {self.key!r}")
         if self.split not in SPLITS:
-            raise ValueError(f"ModelRef {self.key}: split must be one of {SPLITS}, got {self.split!r}")
+            raise SourceError(f"ModelRef {self.key}: split must be one of {SPLITS}, got {self.split!r}")
         if not isinstance(self.category, str) or not self.category:
-            raise ValueError(f"ModelRef {self.key}: category must be a non-empty string")
+            raise SourceError(f"ModelRef {self.key}: category must be a non-empty string")
         extra = self.extra
         if isinstance(extra, Mapping):
             extra = make_extra(**extra)
@@ -250,7 +258,7 @@ class ModelRef:
         try:
             hash(extra)
         except TypeError as exc:
-            raise ValueError(f"ModelRef {self.key}: extra values must be hashable plain data ({exc})") from None
+            raise SourceError(f"ModelRef {self.key}: extra values must be hashable plain data ({exc})") from None
         object.__setattr__(self, "extra", extra)
 
     def get(self, name: str, default: Any = None) -> Any:
@@ -301,11 +309,11 @@ def split_value(key: str) -> float:
 
 def _check_fractions(test_fraction: float, val_fraction: float) -> None:
     if not (0.0 <= test_fraction <= 1.0) or not (0.0 <= val_fraction <= 1.0):
-        raise ValueError(
+        raise SourceError(
             f"test_fraction and val_fraction must lie in [0, 1], got {test_fraction}, {val_fraction}"
         )
     if test_fraction + val_fraction > 1.0:
-        raise ValueError(f"test_fraction + val_fraction must be <= 1, got {test_fraction + val_fraction}")
+        raise SourceError(f"test_fraction + val_fraction must be <= 1, got {test_fraction + val_fraction}")
 
 
 def split_of(
@@ -336,7 +344,7 @@ def load_split_file(path: str | os.PathLike) -> dict[str, str]:
         with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.DictReader(f))
     except OSError as exc:
-        raise ValueError(f"split file {path}: cannot read ({exc})") from None
+        raise SourceError(f"split file {path}: cannot read ({exc})") from None
     out: dict[str, str] = {}
     for i, row in enumerate(rows, start=2):
         row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
@@ -345,10 +353,10 @@ def load_split_file(path: str | os.PathLike) -> dict[str, str]:
         elif row.get("synsetId") and row.get("modelId"):
             key = f"{row['synsetId'].zfill(8)}/{row['modelId']}"
         else:
-            raise ValueError(f"split file {path}, line {i}: needs columns 'key' or 'synsetId' and 'modelId'")
+            raise SourceError(f"split file {path}, line {i}: needs columns 'key' or 'synsetId' and 'modelId'")
         split = row.get("split", "")
         if split not in SPLITS:
-            raise ValueError(f"split file {path}, line {i}: split must be one of {SPLITS}, got {split!r}")
+            raise SourceError(f"split file {path}, line {i}: split must be one of {SPLITS}, got {split!r}")
         out[key] = split
     return out
 
@@ -360,7 +368,7 @@ def _overrides(split_overrides: Mapping[str, str] | str | os.PathLike | None) ->
         return load_split_file(split_overrides)
     bad = {k: v for k, v in split_overrides.items() if v not in SPLITS}
     if bad:
-        raise ValueError(f"split_overrides: splits must be one of {SPLITS}, got {bad}")
+        raise SourceError(f"split_overrides: splits must be one of {SPLITS}, got {bad}")
     return dict(split_overrides)
 
 
@@ -373,7 +381,7 @@ def load_denylist(path: str | os.PathLike) -> frozenset[str]:
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ValueError(f"denylist {path}: cannot read ({exc})") from None
+        raise SourceError(f"denylist {path}: cannot read ({exc})") from None
     keys = set()
     for line in text.splitlines():
         line = line.split("#", 1)[0].strip()
@@ -411,9 +419,9 @@ def read_taxonomy(path: str | os.PathLike) -> dict[str, str]:
     try:
         records = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        raise ValueError(f"taxonomy {path}: cannot read ({exc})") from None
+        raise SourceError(f"taxonomy {path}: cannot read ({exc})") from None
     if not isinstance(records, list):
-        raise ValueError(f"taxonomy {path}: expected a list of records, got {type(records).__name__}")
+        raise SourceError(f"taxonomy {path}: expected a list of records, got {type(records).__name__}")
     out = {}
     for rec in records:
         if isinstance(rec, Mapping) and "synsetId" in rec and "name" in rec:
@@ -441,7 +449,7 @@ def shapenet_synset(category: str) -> str:
     for s, n in SYNSET_NAMES.items():
         if n == c:
             return s
-    raise ValueError(f"unknown ShapeNet category {category!r}; known: {sorted(SYNSET_NAMES.values())}")
+    raise SourceError(f"unknown ShapeNet category {category!r}; known: {sorted(SYNSET_NAMES.values())}")
 
 
 def _synset_matchers(synset: str, taxonomy: Mapping[str, str] | None) -> set[str]:
@@ -466,7 +474,7 @@ def _wanted_synsets(categories, taxonomy) -> set[str] | None:
         if not found and _SYNSET_RE.match(c0):
             found = {c0}
         if not found:
-            raise ValueError(
+            raise SourceError(
                 f"categories: unknown ShapeNet category {c!r} (give a name such as 'chair' or a synset id)"
             )
         wanted |= found
@@ -522,11 +530,11 @@ def model_ref_for_file(path: str | os.PathLike, root: str | os.PathLike | None =
     if root is not None:
         r = Path(os.path.abspath(root))
         if not r.is_dir():
-            raise ValueError(f"--root {r}: not a folder")
+            raise SourceError(f"--root {r}: not a folder")
         try:
             rel = p.relative_to(r)
         except ValueError:
-            raise ValueError(f"{p}: not inside --root {r}") from None
+            raise SourceError(f"{p}: not inside --root {r}") from None
         cat = p.parent.name if p.parent != r else r.name
         return ModelRef(key=rel.as_posix(), category=cat or "model", split=split, path=str(p), root=str(r))
     found = shapenet_model_dir(p)
@@ -570,9 +578,9 @@ def list_shapenet(
     """
     root = Path(root)
     if version not in ("auto", "v1", "v2"):
-        raise ValueError(f"version must be 'auto', 'v1' or 'v2', got {version!r}")
+        raise SourceError(f"version must be 'auto', 'v1' or 'v2', got {version!r}")
     if not root.is_dir():
-        raise ValueError(f"ShapeNet root {root} is not a folder")
+        raise SourceError(f"ShapeNet root {root} is not a folder")
     _check_fractions(test_fraction, val_fraction)
     taxonomy = read_taxonomy(root / "taxonomy.json") if (root / "taxonomy.json").is_file() else None
     wanted = _wanted_synsets(categories, taxonomy)
@@ -655,11 +663,11 @@ def list_folder(
     """
     root = Path(root)
     if not root.is_dir():
-        raise ValueError(f"folder source {root} is not a folder")
+        raise SourceError(f"folder source {root} is not a folder")
     _check_fractions(test_fraction, val_fraction)
     exts = {e.lower().lstrip(".") for e in extensions}
     if not exts:
-        raise ValueError("extensions: give at least one mesh file extension")
+        raise SourceError("extensions: give at least one mesh file extension")
     keep = None if categories is None else ({categories} if isinstance(categories, str) else set(categories))
     test_cats = set(test_only)
     deny = resolve_denylist(denylist)
@@ -742,19 +750,19 @@ def list_procedural(
     categories = list(dict.fromkeys(categories))
     _check_fractions(test_fraction, val_fraction)
     if isinstance(seed, bool) or not isinstance(seed, int):
-        raise ValueError(f"seed must be an int, got {seed!r}")
+        raise SourceError(f"seed must be an int, got {seed!r}")
     test_cats = set(test_only)
     deny = resolve_denylist(denylist)
     refs = []
     for cat in sorted(categories):
         if isinstance(per_category, Mapping):
             if cat not in per_category:
-                raise ValueError(f"per_category has no count for category {cat!r}")
+                raise SourceError(f"per_category has no count for category {cat!r}")
             n = per_category[cat]
         else:
             n = per_category
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise ValueError(f"per_category[{cat!r}] must be a non-negative int, got {n!r}")
+            raise SourceError(f"per_category[{cat!r}] must be a non-negative int, got {n!r}")
         keys = [f"procedural/{cat}/{i}" for i in range(n)]
         splits = ["test"] * n if cat in test_cats else _rank_splits(keys, test_fraction, val_fraction)
         for i, (key, split) in enumerate(zip(keys, splits)):
@@ -769,6 +777,18 @@ def list_procedural(
 
 _PIX3D_REQUIRED = ("img", "category", "mask", "model", "truncated", "occluded")
 _PIX3D_KEEP = ("img_size", "bbox", "focal_length", "cam_position", "inplane_rotation", "rot_mat", "trans_mat")
+
+
+def _inside_root(root: Path, rel: str, where: str, field: str) -> Path:
+    """``root / rel``, refused when it is absolute or leaves ``root`` (after symlinks)."""
+    p = root / rel
+    try:
+        inside = not Path(rel).is_absolute() and p.resolve().is_relative_to(root.resolve())
+    except (OSError, RuntimeError):  # a symlink loop
+        inside = False
+    if not inside:
+        raise SourceError(f"{where}: {field} path {rel!r} leaves the Pix3D root {root}; refused")
+    return p
 
 
 def list_pix3d(
@@ -804,15 +824,15 @@ def list_pix3d(
     try:
         records = json.loads(jpath.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        raise ValueError(f"Pix3D index {jpath}: cannot read ({exc})") from None
+        raise SourceError(f"Pix3D index {jpath}: cannot read ({exc})") from None
     if not isinstance(records, list):
-        raise ValueError(f"Pix3D index {jpath}: expected a list of records")
+        raise SourceError(f"Pix3D index {jpath}: expected a list of records")
     known = set(PIX3D_SEEN) | set(PIX3D_UNSEEN)
     if categories is not None:
         keep = {categories} if isinstance(categories, str) else set(categories)
         unknown = keep - known
         if unknown:
-            raise ValueError(f"categories: unknown Pix3D categories {sorted(unknown)}; known: {sorted(known)}")
+            raise SourceError(f"categories: unknown Pix3D categories {sorted(unknown)}; known: {sorted(known)}")
     else:
         keep = known
     deny = resolve_denylist(denylist)
@@ -823,13 +843,16 @@ def list_pix3d(
         if not isinstance(rec, Mapping) or any(k not in rec for k in _PIX3D_REQUIRED):
             _skip(skipped, where, f"record lacks one of {_PIX3D_REQUIRED}")
             continue
+        bad = [k for k in ("img", "category", "mask", "model") if not isinstance(rec[k], str) or not rec[k]]
+        if bad:
+            raise SourceError(f"{where}: field {bad[0]!r} must be a non-empty string, got {rec[bad[0]]!r}")
         cat = rec["category"]
         if cat not in keep:
             continue
         if rec["truncated"] or rec["occluded"] or (drop_slightly_occluded and rec.get("slightly_occluded")):
             n_dropped += 1
             continue
-        img, mask, model = (root / rec[k] for k in ("img", "mask", "model"))
+        img, mask, model = (_inside_root(root, rec[k], where, k) for k in ("img", "mask", "model"))
         missing = [str(p) for p in (img, mask, model) if not p.is_file()]
         if missing:
             _skip(skipped, where, f"missing files {missing}")
@@ -869,7 +892,7 @@ def list_pix3d(
     keys = [r.key for r in refs]
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})
-        raise ValueError(f"Pix3D index {jpath}: duplicate image keys {dup[:5]}")
+        raise SourceError(f"Pix3D index {jpath}: duplicate image keys {dup[:5]}")
     logger.info("Pix3D: %d images kept, %d truncated/occluded dropped", len(refs), n_dropped)
     refs.sort(key=lambda r: r.key)
     return refs
@@ -1117,7 +1140,10 @@ def resolve_source(
     split_file = _entry_path(entry, src.get("split_file"))
     root = str(source_root) if source_root is not None else _entry_path(entry, src.get("root"))
     if stype != "procedural" and root is None:
-        raise ValueError(f"dataset {name!r}: a {stype} source needs its root folder (--source-root)")
+        raise SourceError(f"dataset {name!r}: a {stype} source needs its root folder (--source-root)")
+    if root is not None and not Path(root).is_dir():
+        what = "--source-root" if source_root is not None else f"dataset {name!r}: source root"
+        raise SourceError(f"{what} {root}: {'not a folder' if Path(root).exists() else 'no such folder'}")
 
     if stype == "procedural":
         pc = src["per_category"]
@@ -1155,7 +1181,7 @@ def _check_procedural_names(categories: list[str], name: str) -> None:
         return
     unknown = [c for c in categories if c not in known]
     if unknown:
-        raise ValueError(f"dataset {name!r}: procedural library has no categories {unknown}; it has {list(known)}")
+        raise SourceError(f"dataset {name!r}: procedural library has no categories {unknown}; it has {list(known)}")
 
 
 def summarise(refs: Iterable[ModelRef]) -> dict[str, dict[str, int]]:

@@ -9,7 +9,12 @@ split. The datasets read single rows on demand:
   kept in a small LRU, never pickled, and dropped after a fork (pid check), so
   the datasets work with ``DataLoader(num_workers > 0)``.
 * A missing or corrupt shard raises :class:`datagen.shards.ShardError` naming the
-  file and the row when the row is read; rows of other shards stay readable. A
+  file and the row when the row is read; rows of other shards stay readable.
+  Corrupt includes altered: the per-dataset and per-attribute checksums a shard
+  carries (:func:`datagen.shards.check_once`) are checked lazily, once per shard
+  per process: its string columns and attributes when the index is built, every
+  dataset when the first row of the shard is read. Shards written before these
+  checksums existed are read unchecked (logged once). A
   shard whose string columns cannot be read at indexing time is logged; its rows
   keep their place (split unknown, so they pass every split filter and the error
   surfaces on access) unless ``skip_unreadable=True`` drops them.
@@ -46,21 +51,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from datagen.shards import ShardError, decode_strings, open_shard, read_manifest, shard_index
+from datagen.shards import (STAGE2_COLUMNS, ShardError, check_once, decode_strings, open_shard, read_manifest,
+                            shard_index)
 
 from . import encoding
 
 log = logging.getLogger(__name__)
 
-#: Datasets of a stage-2 shard (besides ``key``, ``category``, ``split``), with dtype and shape.
-STAGE2_COLUMNS = {
-    "view": ("int32", "(N,) input view of the source row the partial views come from"),
-    "source_row": ("int64", "(N,) global row index in the source model build"),
-    "part_depth": ("float32", "(N, 8, H, W) camera z of the projected partial cloud, 0 empty"),
-    "part_texture": ("uint8", "(N, 8, H, W, 3) colour of the projected partial cloud, 0 empty"),
-    "view_depth": ("float32", "(N, 8, H, W) ground-truth depth, copied from the source"),
-    "view_texture": ("uint8", "(N, 8, H, W, 3) ground-truth texture, copied from the source"),
-}
 _STRINGS = ("key", "category", "split")
 #: Columns of a model row returned by :class:`ModelRows`.
 MODEL_COLUMNS = ("rgb", "mask", "coord", "coord_mask", "in_extrinsic", "view_depth", "view_texture", "points")
@@ -94,6 +91,11 @@ class ShardReader:
             self._handles.move_to_end(name)
             return f
         f = open_shard(self.folder / name)
+        try:
+            check_once(f, self.folder / name)  # every dataset and attribute, once per process
+        except BaseException:
+            f.close()
+            raise
         self._handles[name] = f
         while len(self._handles) > self.max_open:
             _, old = self._handles.popitem(last=False)
@@ -175,6 +177,7 @@ class BuildIndex:
             path = self.folder / name
             try:
                 with open_shard(path) as f:
+                    check_once(f, path, _STRINGS + ("degraded",))  # (the rest on first read of a row)
                     cols = {}
                     for c in _STRINGS:
                         if c not in f:

@@ -1,0 +1,101 @@
+"""Expected failures and how every command reports them.
+
+Every command of the package (``python -m datagen ...``, ``python -m recon ...``,
+``python -m pipelines ...``) runs through :func:`run_command`: an expected failure
+(bad file, bad folder, bad option: an :class:`InputError`, one of the package's
+error types derived from it or registered in :data:`EXPECTED`, or an ``OSError``
+naming a path) becomes one line ``error: <culprit>: <problem>`` on stderr and
+exit status 2, with no traceback; ``--debug`` anywhere on the command line shows
+the traceback instead. Anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from typing import Callable, Sequence
+
+
+class InputError(ValueError):
+    """Bad input: ``InputError(culprit, problem)`` prints as ``"<culprit>: <problem>"``.
+
+    ``culprit`` names the file, folder or option (``--res``) at fault.
+    """
+
+    def __init__(self, culprit, problem: str):
+        self.culprit = str(culprit)
+        self.problem = str(problem)
+        super().__init__(f"{self.culprit}: {self.problem}")
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.culprit, self.problem))
+
+
+#: Error types (besides InputError and OSError) that are expected failures; other modules
+#: add theirs with :func:`expected`.
+EXPECTED: list[type[BaseException]] = [InputError]
+
+
+def expected(cls):
+    """Class decorator: register an error type as an expected failure of every command."""
+    if cls not in EXPECTED:
+        EXPECTED.append(cls)
+    return cls
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (an OSError names its file)."""
+    if isinstance(exc, OSError) and getattr(exc, "filename", None) is not None:
+        text = f"{exc.filename}: {exc.strerror or exc}"
+    else:
+        text = str(exc)
+    text = " ".join(text.split())
+    return text or type(exc).__name__
+
+
+def run_command(fn: Callable[[list[str]], int | None], argv: Sequence[str] | None = None) -> int:
+    """Run ``fn(argv)``; expected failures become one line and exit status 2 (see the module doc)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
+    try:
+        return int(fn(argv) or 0)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except (OSError, *EXPECTED) as e:
+        if debug:
+            raise
+        print(f"error: {one_line(e)}", file=sys.stderr)
+        return 2
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` whose usage errors are :class:`InputError` (one line, exit 2
+    through :func:`run_command`) naming the option: ``--res: must be in 1..4096, got 0``."""
+
+    def error(self, message: str):
+        m = re.match(r"argument (\S+?)(?:/\S+)?: (.*)", message)
+        if m:
+            raise InputError(m.group(1), m.group(2))
+        raise InputError(self.prog, message)
+
+
+def int_in(lo: int | None = None, hi: int | None = None):
+    """An argparse ``type``: an integer in ``lo..hi`` (either end may be open)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            span = f"{'' if lo is None else lo}..{'' if hi is None else hi}"
+            raise argparse.ArgumentTypeError(f"must be in {span}, got {v}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse

@@ -1,0 +1,122 @@
+"""Files written complete-or-not-at-all, and exclusive locks on output folders.
+
+``atomic_write(path, data)`` writes to a unique temporary name in the same folder,
+fsyncs, and renames over ``path``: a reader (or a resumed run) sees the old file or
+the new one, never a torn one. ``folder_lock(folder, what)`` holds an exclusive
+``flock`` on ``folder/.lock`` for the lifetime of a run; a second run into the same
+folder is refused with one line naming the holder's pid and host. The kernel drops
+the lock when its holder dies, so a lock left by a killed run is stale by
+construction and the next run takes it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import socket
+import tempfile
+from pathlib import Path
+
+from .errors import InputError
+
+LOCK_NAME = ".lock"
+#: Prefix of every temporary file of atomic_write (``<prefix><name>.<random>``), for clean-up.
+TMP_PREFIX = ".tmp-"
+
+
+def atomic_write(path, data: bytes | str) -> Path:
+    """Write ``data`` to ``path`` complete-or-not-at-all (temp in the same folder, fsync, rename)."""
+    path = Path(path)
+    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(raw)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_json(path, obj, **kw) -> Path:
+    """``atomic_write`` of ``json.dumps(obj, indent=1, sort_keys=True)`` plus a newline."""
+    kw.setdefault("indent", 1)
+    kw.setdefault("sort_keys", True)
+    return atomic_write(path, json.dumps(obj, **kw) + "\n")
+
+
+@contextlib.contextmanager
+def folder_lock(folder, what: str = "run"):
+    """Hold an exclusive lock on ``folder`` (created if missing) while the block runs.
+
+    Raises:
+        InputError naming the folder and the holder (pid, host, what) when another process holds it.
+    """
+    import fcntl
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 512, 0).decode("utf-8", "replace").strip() or "another process"
+            raise InputError(folder, f"in use by {holder} (wait for it to finish, or stop it)") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{what} pid {os.getpid()} on {socket.gethostname()}".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)  # closing the descriptor drops the flock
+
+
+def check_owned_folder(folder, marker: str, allowed=()) -> None:
+    """Refuse (InputError) a ``folder`` the package did not write.
+
+    The package wrote it when it is a real folder (not a link), holds ``marker`` (its manifest
+    or state file), and every entry matches ``marker``, one of the glob patterns ``allowed``,
+    the lock file or a temporary of :func:`atomic_write`.
+    """
+    import fnmatch
+
+    folder = Path(folder)
+    if folder.is_symlink() or not folder.is_dir():
+        raise InputError(folder, "is not a folder the package wrote (a file or a link); not deleted")
+    if not (folder / marker).is_file():
+        raise InputError(folder, f"holds no {marker}, so the package did not write it; not deleted")
+    patterns = (marker, LOCK_NAME, TMP_PREFIX + "*", *allowed)
+    foreign = sorted(p.name for p in folder.iterdir() if not any(fnmatch.fnmatchcase(p.name, pat) for pat in patterns))
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+        raise InputError(folder, f"holds files the package did not write ({shown}); not deleted")
+
+
+def remove_owned_folder(folder, marker: str, allowed=()) -> None:
+    """Delete ``folder`` after :func:`check_owned_folder`; a folder that does not exist is fine."""
+    import shutil
+
+    folder = Path(folder)
+    if not folder.exists() and not folder.is_symlink():
+        return
+    check_owned_folder(folder, marker, allowed)
+    shutil.rmtree(folder)
+
+
+def publish_folder(tmp, out) -> Path:
+    """Rename a finished temporary folder ``tmp`` (from ``tempfile.mkdtemp``, mode 0700) to
+    ``out``, with the permissions the umask gives a new folder; an empty ``out`` is replaced."""
+    tmp, out = Path(tmp), Path(out)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)
+    if out.is_dir() and not out.is_symlink() and not any(out.iterdir()):
+        out.rmdir()
+    os.rename(tmp, out)
+    return out
