@@ -1,17 +1,16 @@
-"""The whole ``render`` of one procedural model against the bare Mitsuba render of its 8 RGB views.
+"""The whole ``render`` of one model against the bare Mitsuba render of its 8 RGB views.
 
 Same variant, same spp, same views, in the same run. "Ours" is everything
 ``datagen render`` does for one model (load and normalise the mesh, render the
 8 input views, sample the points, project the ground-truth maps, object
 coordinates, the ray-traced check, write the shard, manifest and preview);
 the baseline is ``render_rgb_bare`` of the same 8 views. The ratio's target
-is at most 1.3. Prints both times, the variant, and last ``ratio=<value>``.
+is at most 1.3. Prints both times, the variant, and last ``ratio=<value>`` (the
+largest over the ``--model`` list).
 """
 
 import argparse
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,17 +21,10 @@ import yaml
 from datagen import camera
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.mitsuba_render import render_rgb_bare, select_variant
-from datagen.render import model_seed
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--model", default="procedural/chair/0")
-    ap.add_argument("--res", type=int, default=256)
-    ap.add_argument("--spp", type=int, default=64)
-    ap.add_argument("--repeat", type=int, default=3)
-    args = ap.parse_args()
-    variant = select_variant()
+def measure(model: str, args, variant: str) -> float:
+    """Median times of the whole render command and of the bare RGB render of one model; prints them."""
     from datagen import cli
 
     tmp = Path(tempfile.mkdtemp())
@@ -40,13 +32,13 @@ def main():
     for r in range(args.repeat + 1):  # the first round warms up (compilation, caches)
         out = tmp / f"r{r}"
         t = time.perf_counter()
-        rc = cli.main(["render", args.model, "--out", str(out), "--res", str(args.res), "--spp", str(args.spp),
+        rc = cli.main(["render", model, "--out", str(out), "--res", str(args.res), "--spp", str(args.spp),
                        "--seed", "0"])
         dt = time.perf_counter() - t
         assert rc == 0
         steps = yaml.safe_load((out / "manifest.yaml").read_text())["raycast_agreement"]["timings"]
         # the same 8 views, bare
-        mesh = mesh_for_ref(parse_model_spec(args.model))
+        mesh = mesh_for_ref(parse_model_spec(model))
         ss = np.random.SeedSequence(0)
         s_views, _, _, s_render = (int(s.generate_state(1)[0]) for s in ss.spawn(4))
         E = camera.random_views(8, s_views)
@@ -59,14 +51,28 @@ def main():
             t_steps.append(steps)
     shutil.rmtree(tmp, ignore_errors=True)
     ours, bare = float(np.median(t_ours)), float(np.median(t_bare))
-    print(f"model {args.model}, 8 views at {args.res} x {args.res}, {args.spp} spp, variant {variant}")
-    print(f"bare Mitsuba RGB render of the 8 views: {bare:.3f} s (median of {args.repeat})")
-    print(f"whole render command:                   {ours:.3f} s (median of {args.repeat})")
-    print(f"everything beyond the RGB render:       {ours - bare:.3f} s")
+    print(f"model {model}, 8 views at {args.res} x {args.res}, {args.spp} spp, variant {variant}")
+    print(f"  bare Mitsuba RGB render of the 8 views: {bare:.3f} s (median of {args.repeat})")
+    print(f"  whole render command:                   {ours:.3f} s (median of {args.repeat})")
+    print(f"  everything beyond the RGB render:       {ours - bare:.3f} s")
     med = {k: float(np.median([s[k] for s in t_steps])) for k in t_steps[0]}
-    print("  inside render_model (medians): " + ", ".join(f"{k} {med[k]:.3f} s" for k in med if k not in ("rgb", "total"))
-          + f"; scene set-up and close, shard, manifest and preview: {ours - med['total']:.3f} s")
-    print(f"ratio={ours / bare:.3f}")
+    print("    inside render_model (medians): " + ", ".join(f"{k} {med[k]:.3f} s" for k in med if k not in ("rgb", "total"))
+          + f"; scene set-up and close, mesh loading, shard, manifest and preview: {ours - med['total']:.3f} s")
+    print(f"  {model}: ratio {ours / bare:.3f}", flush=True)
+    return ours / bare
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", nargs="+", default=["procedural/chair/0"],
+                    help="one or more models (mesh files or procedural/<category>/<index>); ratio= is the largest")
+    ap.add_argument("--res", type=int, default=256)
+    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    variant = select_variant()
+    ratios = [measure(m, args, variant) for m in args.model]
+    print(f"ratio={max(ratios):.3f}")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,11 @@
    identical arrays and checksums, no lost or duplicated rows, no partial files.
 3. The same for a training run: SIGKILL ``--kills`` times, resume, compare the final
    weights with an uninterrupted run.
+4. Dask memory: a ``--backend dask`` build of ``--models`` procedural models on a local
+   cluster of ``--jobs`` workers recycled every ``--recycle`` shards each; the summed RSS
+   of the worker processes is sampled every 0.5 s; report the level over the first
+   quarter of the run (after the first recycle) against the last quarter and the peak
+   (target: within 10%).
 """
 
 import argparse
@@ -50,6 +55,63 @@ def memory_curve(n_models: int, res: int, views: int, spp: int) -> dict:
     peak = max(r for _, r in curve)
     return {"after_50_mib": base, "last_mib": last, "peak_mib": peak, "growth_after_50": (last - base) / base,
             "peak_growth_after_50": (peak - base) / base}
+
+
+def _worker_rss_mib(proc) -> float:
+    """Summed RSS of the Dask worker processes below ``proc`` (the processes multiprocessing spawned)."""
+    total = 0
+    for c in proc.children(recursive=True):
+        try:
+            if any("spawn_main" in part for part in c.cmdline()):
+                total += c.memory_info().rss
+        except psutil.Error:
+            pass
+    return total / 2**20
+
+
+def dask_memory(n_models: int, jobs: int, recycle: int, res: int, views: int, spp: int, shard_size: int = 4) -> dict:
+    """Build ``n_models`` procedural models with the Dask backend (workers recycled) while sampling memory."""
+    import math
+    import threading
+
+    from datagen.build import build
+    from datagen.procedural import CATEGORIES
+
+    cats = list(CATEGORIES)[:10]
+    per = math.ceil(n_models / len(cats))
+    entry = {"description": "soak", "source": {"type": "procedural", "seed": 0, "per_category": per},
+             "categories": {"seen": cats, "unseen": []},
+             "splits": {"rule": "sha256", "test_fraction": 0.1, "val_fraction": 0.0, "unseen": "test"},
+             "render": {"views": views, "resolution": res, "spp": spp, "points": 1000, "shard_size": shard_size,
+                        "U": 50, "elevation_range": [-30, 60], "seed": 0}}
+    proc = psutil.Process()
+    samples: list[tuple[float, float]] = []
+    stop = threading.Event()
+
+    def sample():
+        t0 = time.perf_counter()
+        while not stop.wait(0.5):
+            r = _worker_rss_mib(proc)
+            if r > 0:
+                samples.append((time.perf_counter() - t0, r))
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        m = build("soak", Path(tmp) / "out", entry=entry, jobs=jobs, backend="dask", recycle=recycle, progress=False)
+    stop.set()
+    th.join()
+    rows = sum(s["rows"] for s in m["shards"])
+    n = len(samples)
+    first = [r for _, r in samples[n // 8: n // 4 + n // 8]]  # the first quarter after start-up
+    last = [r for _, r in samples[-n // 4:]]
+    base, end = float(np.median(first)), float(np.median(last))
+    peak = max(r for _, r in samples[n // 8:])
+    return {"models": rows, "failures": len(m["failures"]), "seconds": round(time.perf_counter() - t0, 1),
+            "samples": n, "first_quarter_mib": round(base, 1), "last_quarter_mib": round(end, 1),
+            "peak_mib": round(peak, 1), "growth": round((end - base) / base, 4),
+            "peak_growth": round((peak - base) / base, 4)}
 
 
 def kill_resume(kills: int, seed: int) -> dict:
@@ -157,7 +219,15 @@ def main():
     ap.add_argument("--skip-memory", action="store_true")
     ap.add_argument("--skip-kill", action="store_true")
     ap.add_argument("--skip-train-kill", action="store_true")
+    ap.add_argument("--skip-dask", action="store_true")
+    ap.add_argument("--jobs", type=int, default=2, help="Dask workers of the Dask memory run")
+    ap.add_argument("--recycle", type=int, default=4, help="shards per worker between Dask worker restarts")
     args = ap.parse_args()
+    if not args.skip_dask:
+        print(f"dask memory: {args.models} models, {args.jobs} workers recycled every {args.recycle} shards each "
+              f"({args.res} px, {args.views} views, {args.spp} spp)")
+        dm = dask_memory(args.models, args.jobs, args.recycle, args.res, args.views, args.spp)
+        print(f"dask memory: {dm}")
     if not args.skip_memory:
         print(f"memory: {args.models} procedural models in one process ({args.res} px, {args.views} views)")
         mem = memory_curve(args.models, args.res, args.views, args.spp)

@@ -493,26 +493,21 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
         elif backend == "dask":
             from dask.distributed import Client, LocalCluster
 
-            cluster = None
-            if scheduler:
-                client = Client(scheduler)
+            def dask_batch(tasks):
+                with parallel_config(backend="dask", n_jobs=-1 if scheduler else max(jobs, 1)):
+                    consume(Parallel(return_as="generator_unordered")(delayed(run_shard)(t) for t in tasks))
+
+            if scheduler:  # another's cluster: its workers are left alone
+                with Client(scheduler):
+                    dask_batch(todo)
             else:
-                cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
-                client = Client(cluster)
-            try:
-                # a local cluster's workers are restarted every `recycle` shards each, as with loky
-                step = len(todo) if scheduler else max(jobs, 1) * max(int(recycle), 1)
+                # a fresh local cluster every `recycle` shards per worker, as the loky workers are
+                # replaced, so that whatever a renderer leaks cannot accumulate
+                step = max(jobs, 1) * max(int(recycle), 1)
                 for i in range(0, len(todo), step):
-                    with parallel_config(backend="dask", n_jobs=-1 if scheduler else max(jobs, 1)):
-                        consume(Parallel(return_as="generator_unordered")(
-                            delayed(run_shard)(t) for t in todo[i:i + step]))
-                    if i + step < len(todo):
-                        client.restart(wait_for_workers=True)
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+                    with LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, processes=True,
+                                      dashboard_address=None) as cluster, Client(cluster):
+                        dask_batch(todo[i:i + step])
         else:
             raise BuildError(f"unknown backend {backend!r} (loky, dask)")
     finally:

@@ -8,7 +8,6 @@ shows the traceback). Options and paths are checked before any work starts.
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
@@ -16,7 +15,7 @@ from pathlib import Path
 
 from . import limits
 from .errors import ArgumentParser, InputError, int_in, run_command
-from .files import check_owned_folder, publish_folder, remove_owned_folder
+from .files import check_folder, check_owned_folder, check_writable, publish_folder, remove_owned_folder
 
 log = logging.getLogger("datagen")
 
@@ -58,32 +57,6 @@ def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, 
 RENDER_FILES = ("shard-*.h5", "preview.png")
 
 
-def _check_parent_writable(path: Path, option: str) -> None:
-    """The nearest existing folder above ``path`` must be a writable folder."""
-    parent = Path(os.path.abspath(path)).parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError(option if option.startswith("-") else parent, f"{parent} is not a writable folder")
-
-
-def _check_new_folder(out: Path, option: str = "--out") -> None:
-    """``out`` is absent or an empty folder, with a writable parent."""
-    if out.exists() or out.is_symlink():
-        if not out.is_dir():
-            raise InputError(out, f"{option} names a file, not a folder")
-        if any(out.iterdir()):
-            raise InputError(out, f"{option} folder exists and is not empty")
-    _check_parent_writable(out, option)
-
-
-def _check_folder(path: Path, what: str = "dataset folder") -> None:
-    if not path.exists():
-        raise InputError(path, f"no such {what}")
-    if not path.is_dir():
-        raise InputError(path, f"not a folder (expected a {what} holding manifest.yaml)")
-
-
 def cmd_render(args) -> int:
     from .build import add_mesh_columns, mesh_for_ref, parse_model_spec
     from .groundtruth import GTConfig
@@ -98,7 +71,7 @@ def cmd_render(args) -> int:
         if not args.force:
             raise InputError(out, "exists and is not empty (use --force to replace a folder render wrote)")
         check_owned_folder(out, "manifest.yaml", RENDER_FILES)
-    _check_parent_writable(out, "--out")
+    check_writable(out, "--out")
     if not args.mesh.startswith("procedural/") or Path(args.mesh).exists():
         try:
             args.mesh.encode("utf-8")
@@ -167,7 +140,7 @@ def cmd_build(args) -> int:
         raise InputError("--source-root", f"{args.source_root}: not a folder")
     if args.catalogue is not None and not Path(args.catalogue).is_file():
         raise InputError("--catalogue", f"{args.catalogue}: not a file")
-    _check_parent_writable(Path(args.out), "--out")
+    check_writable(args.out, "--out")
     m = build(args.name, args.out, source_root=args.source_root, jobs=args.jobs, backend=args.backend,
               scheduler=args.scheduler, limit=args.limit, catalogue=args.catalogue, progress=not args.quiet,
               strict_materials=True if args.strict_materials else None)
@@ -185,7 +158,7 @@ def cmd_build(args) -> int:
 def cmd_verify(args) -> int:
     from .verify import verify
 
-    _check_folder(Path(args.dir))
+    check_folder(args.dir, what="dataset folder")
     notes: list = []
     problems = verify(args.dir, checksums=not args.no_checksums, notes=notes)
     for n in notes:
@@ -202,12 +175,9 @@ def cmd_verify(args) -> int:
 def cmd_inspect(args) -> int:
     from .inspection import inspect
 
-    _check_folder(Path(args.dir))
+    check_folder(args.dir, what="dataset folder")
     if args.png is not None:
-        png = Path(args.png)
-        if png.is_dir():
-            raise InputError("--png", f"{png} is a folder, not a file name")
-        _check_parent_writable(png, "--png")
+        check_writable(args.png, "--png", kind="file")
     print(inspect(args.dir, key=args.key, png=args.png))
     return 0
 
@@ -215,8 +185,10 @@ def cmd_inspect(args) -> int:
 def cmd_export(args) -> int:
     from .export import export
 
-    _check_folder(Path(args.dir))
-    _check_new_folder(Path(args.out))
+    check_folder(args.dir, what="dataset folder")
+    out = check_writable(args.out, "--out")
+    if out.is_dir() and any(out.iterdir()):
+        raise InputError("--out", f"{out}: folder exists and is not empty")
     files = export(args.dir, args.key, args.out)
     print(f"wrote {len(files)} files to {args.out}")
     return 0

@@ -99,3 +99,51 @@ def int_in(lo: int | None = None, hi: int | None = None):
 
     parse.__name__ = "integer"
     return parse
+
+
+def float_in(lo: float | None = None, hi: float | None = None, *, above: bool = False):
+    """An argparse ``type``: a finite number in ``lo..hi`` (``above``: strictly greater than ``lo``)."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        low = lo is not None and (v <= lo if above else v < lo)
+        if v != v or v in (float("inf"), float("-inf")) or low or (hi is not None and v > hi):
+            span = f"{'' if lo is None else ('> ' if above else '') + str(lo)}..{'' if hi is None else hi}"
+            raise argparse.ArgumentTypeError(f"must be a finite number in {span}, got {text}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def dispatch(package: str, commands: dict[str, tuple[str, str]], argv: Sequence[str] | None = None) -> int:
+    """``python -m <package> <command> ...``: run ``commands[command][0]``'s ``main(rest)``.
+
+    ``commands`` maps a command name to (module, one-line help). Each command's ``main``
+    goes through :func:`run_command` itself; an unknown or missing command is one line and
+    exit status 2, ``-h`` prints the list.
+    """
+    import importlib
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    words = [a for a in argv if a != "--debug"]
+    name = words[0] if words else None
+    usage = "\n".join([f"usage: python -m {package} {{" + ",".join(commands) + "} ... [--debug]", ""]
+                      + [f"  {n:10s} {h}" for n, (_, h) in commands.items()])
+    if name in commands:
+        rest = list(argv)
+        rest.remove(name)
+        return int(importlib.import_module(commands[name][0]).main(rest) or 0)
+    if name in ("-h", "--help"):
+        print(usage)
+        return 0
+
+    def refuse(_):
+        print(usage, file=sys.stderr)
+        what = "no command given" if name is None else f"unknown command {name!r}"
+        raise InputError("command", f"{what} (one of {', '.join(commands)})")
+
+    return run_command(refuse, [])

@@ -7,6 +7,12 @@ the new one, never a torn one. ``folder_lock(folder, what)`` holds an exclusive
 folder is refused with one line naming the holder's pid and host. The kernel drops
 the lock when its holder dies, so a lock left by a killed run is stale by
 construction and the next run takes it.
+
+``atomic_path(path)`` is the same for writers that want a file name (PIL, numpy, the
+PLY writer): they write the temporary it yields, which is renamed over ``path`` when the
+block ends without an error. ``remove_temporaries(folder)`` deletes the temporaries a
+killed run left (under the folder's lock). ``check_folder`` and ``check_writable`` are
+the up-front checks of input folders and output paths of the commands.
 """
 
 from __future__ import annotations
@@ -21,27 +27,53 @@ from pathlib import Path
 from .errors import InputError
 
 LOCK_NAME = ".lock"
-#: Prefix of every temporary file of atomic_write (``<prefix><name>.<random>``), for clean-up.
+#: Prefix of every temporary file of atomic_path / atomic_write (``<prefix><name>.<random><suffix>``),
+#: for clean-up (:func:`remove_temporaries`).
 TMP_PREFIX = ".tmp-"
 
 
-def atomic_write(path, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` complete-or-not-at-all (temp in the same folder, fsync, rename)."""
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a unique temporary path beside ``path`` (same suffix) for a writer that wants a
+    file name (PIL, numpy, PLY writers); when the block ends normally the file is fsynced and
+    renamed over ``path``, when it raises the temporary is removed and ``path`` is untouched."""
     path = Path(path)
-    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
+        yield Path(tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def atomic_write(path, data: bytes | str) -> Path:
+    """Write ``data`` to ``path`` complete-or-not-at-all (temp in the same folder, fsync, rename)."""
+    path = Path(path)
+    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(raw)
     return path
+
+
+def remove_temporaries(folder) -> list[Path]:
+    """Delete the temporaries (``TMP_PREFIX*`` files) that killed runs left in ``folder``; call it
+    while holding the folder's :func:`folder_lock`, so that no live writer's temporary goes."""
+    gone = []
+    for p in Path(folder).glob(TMP_PREFIX + "*"):
+        if p.is_file() and not p.is_symlink():
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+                gone.append(p)
+    return gone
 
 
 def atomic_json(path, obj, **kw) -> Path:
@@ -98,15 +130,70 @@ def check_owned_folder(folder, marker: str, allowed=()) -> None:
         raise InputError(folder, f"holds files the package did not write ({shown}); not deleted")
 
 
-def remove_owned_folder(folder, marker: str, allowed=()) -> None:
-    """Delete ``folder`` after :func:`check_owned_folder`; a folder that does not exist is fine."""
+def remove_owned_folder(folder, marker: str, allowed=(), *, contents_only: bool = False) -> None:
+    """Delete ``folder`` after :func:`check_owned_folder`; a folder that does not exist is fine.
+
+    ``contents_only``: keep the folder and its lock file (the caller holds :func:`folder_lock`
+    on it) and delete everything else; a folder holding nothing but its lock is left as it is.
+    """
     import shutil
 
     folder = Path(folder)
     if not folder.exists() and not folder.is_symlink():
         return
+    if contents_only and folder.is_dir() and not folder.is_symlink() \
+            and all(p.name == LOCK_NAME for p in folder.iterdir()):
+        return
     check_owned_folder(folder, marker, allowed)
-    shutil.rmtree(folder)
+    if not contents_only:
+        shutil.rmtree(folder)
+        return
+    for p in folder.iterdir():
+        if p.name == LOCK_NAME:
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+def _naming(path: Path, culprit) -> tuple[str, str]:
+    """(culprit, prefix of the problem): the path itself, or an option and then the path."""
+    return (str(path), "") if culprit is None else (str(culprit), f"{path}: ")
+
+
+def check_folder(path, culprit=None, what: str = "folder") -> Path:
+    """``path`` must exist and be a folder; InputError naming ``culprit`` (default: the path)."""
+    path = Path(path)
+    culprit, at = _naming(path, culprit)
+    if not path.exists():
+        raise InputError(culprit, f"{at}no such {what}")
+    if not path.is_dir():
+        raise InputError(culprit, f"{at}is a file, not a {what}")
+    return path
+
+
+def check_writable(path, culprit=None, kind: str = "folder") -> Path:
+    """``path`` is absent or a ``kind`` (``"folder"`` or ``"file"``), and the nearest existing
+    folder at or above where it goes is writable: what an output option must satisfy before
+    any work starts. InputError naming ``culprit`` (default: the path)."""
+    path = Path(path)
+    culprit, at = _naming(path, culprit)
+    if path.exists():
+        if kind == "folder" and not path.is_dir():
+            raise InputError(culprit, f"{at}is a file, not a folder")
+        if kind == "file" and path.is_dir():
+            raise InputError(culprit, f"{at}is a folder, not a file name")
+    here = Path(os.path.abspath(path))
+    if not (kind == "folder" and here.is_dir()):
+        here = here.parent
+    while not here.exists():
+        here = here.parent
+    if not here.is_dir():
+        raise InputError(culprit, f"{at}cannot be written: {here} is a file, not a folder")
+    if not os.access(here, os.W_OK | os.X_OK):
+        raise InputError(culprit, f"{at}cannot be written: {here} is not writable")
+    return path
 
 
 def publish_folder(tmp, out) -> Path:

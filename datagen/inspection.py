@@ -50,6 +50,9 @@ def inspect(folder, key: str | None = None, png: str | None = None) -> str:
         lines.append(f"{'category':14s} {'train':>6s} {'val':>6s} {'test':>6s}")
         for c, d in sorted(counts.items()):
             lines.append(f"{c:14s} {d.get('train', 0):6d} {d.get('val', 0):6d} {d.get('test', 0):6d}")
+    for s in m["shards"]:  # an unreadable shard is refused here (ShardError naming it), not in a later read
+        with shards.open_shard(folder / Path(str(s["file"])).name):
+            pass
     total = sum(s["rows"] for s in m["shards"])
     size = sum(s.get("bytes", 0) for s in m["shards"])
     lines.append(f"{total} models in {len(m['shards'])} shards, {size / 1e6:.1f} MB "

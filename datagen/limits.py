@@ -131,9 +131,12 @@ def open_image(path, what: str = "image", *, data: bytes | None = None, culprit=
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
-            Image.MAX_IMAGE_PIXELS = IMAGE_PIXELS.value()  # PIL's own check follows ours
             src = io.BytesIO(data) if data is not None else path
-            im = Image.open(src)  # reads the header only
+            cap, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # our cap, checked next, replaces PIL's
+            try:
+                im = Image.open(src)  # reads the header only
+            finally:
+                Image.MAX_IMAGE_PIXELS = cap
             try:
                 check_pixels(im.width, im.height, culprit, what)
                 im.load()  # decodes; a single-frame file is closed afterwards

@@ -624,12 +624,14 @@ def _resolve_confined(mesh_path: Path, base: Path, name: str, root: Path, what: 
     ``missing`` is a list, appends the reason to it and returns None.
     """
     name = name.replace("\\", "/")
+    if "\x00" in name:
+        raise MeshError(mesh_path, f"{what} name {name!r} holds a NUL byte; refused")
     cand = Path(name)
     if not cand.is_absolute():
         cand = base / cand
     try:
         resolved = cand.resolve()
-    except (OSError, RuntimeError) as e:  # a symlink loop
+    except (OSError, RuntimeError, ValueError) as e:  # a symlink loop
         raise MeshError(mesh_path, f"{what} {name!r} cannot be resolved ({_one_line(e)}); refused") from None
     if not _inside(resolved, root):
         raise MeshError(
@@ -1216,6 +1218,9 @@ def _precheck(path: Path, suffix: str, root: Path, max_faces: int | None, size: 
             if head[:4] != b"glTF" or len(head) < 20:
                 raise MeshError(path, "not a GLB file (bad magic)")
             (jlen,) = struct.unpack("<I", head[12:16])
+            if 20 + jlen > size:  # (checked before reading: a huge length would allocate it)
+                raise MeshError(path, f"truncated or malformed GLB file: JSON chunk of {jlen} bytes in a "
+                                      f"{size}-byte file")
             with open(path, "rb") as fh:
                 fh.seek(20)
                 jtext = fh.read(jlen)
@@ -1377,6 +1382,10 @@ def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | Non
 
 def _part_from_trimesh(path: Path, tm, name: str, transform, own_texture: bool = True) -> MeshPart:
     v = np.asarray(tm.vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(path, f"part {name!r}: vertices have shape {v.shape}, expected (n, 3)")
+    if transform is not None and (transform.shape != (4, 4) or not np.isfinite(transform).all()):
+        raise MeshError(path, f"part {name!r}: node transform is not a finite 4 x 4 matrix")
     f = np.asarray(tm.faces, dtype=np.int64).reshape(-1, 3)
     if len(f) and (f.min() < 0 or f.max() >= len(v)):
         raise MeshError(path, f"face index out of range (indices {f.min()}..{f.max()}, {len(v)} vertices)")

@@ -103,7 +103,6 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
         ``view_depth`` (8,H,W) f32, ``view_texture`` (8,H,W,3) u8, ``points`` (P,6) f32.
         stats: agreement figures and timings (plain data).
     """
-    from . import mesh as meshlib
     from .mitsuba_render import MitsubaScene
 
     res = int(config.resolution)
@@ -125,6 +124,14 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
     finally:
         if own_scene:
             scene.close()
+
+
+def _pixel_cast(scene, extrinsics):
+    """``cast(views, rows, cols) -> (z, hit)``: the scene's rays through those pixel centres."""
+    def cast(v, y, x):
+        z, hit, _, _ = scene.cast_pixels(extrinsics, v, y, x)
+        return z, hit
+    return cast
 
 
 def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0):
@@ -154,10 +161,7 @@ def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s
     all_E = np.concatenate([fixed_E, in_E])
     cast, hint, hint_views, edge_stats = None, None, None, {}
     if gt.method == "dense" and gt.edge_rays:
-        def cast(v, y, x):
-            z, hit, _, _ = scene.cast_pixels(all_E, v, y, x)
-            return z, hit
-
+        cast = _pixel_cast(scene, all_E)
         hint = np.concatenate([np.zeros((len(fixed_E),) + mask.shape[1:], bool), mask])
         hint_views = np.arange(len(all_E)) >= len(fixed_E)
     depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,

@@ -31,7 +31,7 @@ import numpy as np
 import yaml
 
 from .errors import expected
-from .files import TMP_PREFIX, atomic_write
+from .files import TMP_PREFIX, atomic_write, remove_temporaries
 
 log = logging.getLogger(__name__)
 
@@ -423,16 +423,20 @@ def leftovers(folder: str | os.PathLike) -> list[Path]:
 
 
 def remove_leftovers(folder: str | os.PathLike) -> list[Path]:
-    """Delete :func:`leftovers` (only call this while holding the folder's lock)."""
+    """Delete :func:`leftovers`: the ``*.partial*`` shards and folders here, the temporaries of
+    :func:`datagen.files.remove_temporaries` (only call this while holding the folder's lock)."""
     import shutil
 
     gone = []
-    for p in leftovers(folder):
+    for p in sorted(Path(folder).glob("*" + PARTIAL_SUFFIX + "*")):
         log.info("removing leftover %s", p)
         if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p)
         else:
             p.unlink()
+        gone.append(p)
+    for p in remove_temporaries(folder):
+        log.info("removed leftover %s", p)
         gone.append(p)
     return gone
 

@@ -16,17 +16,17 @@ Steps (each skipped when already done; ``--fresh`` starts over):
 
 from __future__ import annotations
 
-import argparse
-import json
 import logging
-import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .steps import Step, StepFailed, run_steps
+from datagen.errors import ArgumentParser, int_in, run_command
+from datagen.files import atomic_json, atomic_path
+
+from .steps import Step, run_steps
 
 log = logging.getLogger(__name__)
 
@@ -105,19 +105,26 @@ def predict_examples(data: Path, runs: list[Path], out: Path, n: int) -> list[Pa
         res = rec.reconstruct(r["rgb"][0], r["mask"][0])
         cloud = res.get("S_d+t", res.get("S_dt", res["P_d"]))
         base = out / f"example_{j}"
-        write_ply(base.with_suffix(".ply"), cloud)
-        figure(res, r["rgb"][0], cloud, "S_d+t" if "S_d+t" in res else "P_d").save(base.with_suffix(".png"))
-        np.savez_compressed(base.with_suffix(".npz"), rgb=r["rgb"][0], mask=r["mask"][0], coord_pred=res["coord"],
-                            coord_gt=r["coord"][0].astype(np.float32), part_depth=res["part_depth"],
-                            mdcn_depth=res.get("mdcn_depth", np.zeros(0)),
-                            mtdcn_texture=res.get("mtdcn_texture", np.zeros(0)),
-                            view_depth=r["view_depth"], cloud=cloud, partial=res["P_d"],
-                            gt_points=r["points"], key=str(r["key"]), category=str(r["category"]))
+        with atomic_path(base.with_suffix(".ply")) as tmp:
+            write_ply(tmp, cloud)
+        with atomic_path(base.with_suffix(".png")) as tmp:
+            figure(res, r["rgb"][0], cloud, "S_d+t" if "S_d+t" in res else "P_d").save(tmp, format="PNG")
+        with atomic_path(base.with_suffix(".npz")) as tmp:
+            np.savez_compressed(tmp, rgb=r["rgb"][0], mask=r["mask"][0], coord_pred=res["coord"],
+                                coord_gt=r["coord"][0].astype(np.float32), part_depth=res["part_depth"],
+                                mdcn_depth=res.get("mdcn_depth", np.zeros(0)),
+                                mtdcn_texture=res.get("mtdcn_texture", np.zeros(0)),
+                                view_depth=r["view_depth"], cloud=cloud, partial=res["P_d"],
+                                gt_points=r["points"], key=str(r["key"]), category=str(r["category"]))
         files.append(base)
-    (out / "examples.json").write_text(json.dumps([{"file": f.name, "key": str(rows[i]["key"]),
-                                                    "category": str(rows[i]["category"])}
-                                                   for f, i in zip(files, order)], indent=1))
+    atomic_json(out / "examples.json", [{"file": f.name, "key": str(rows[i]["key"]),
+                                         "category": str(rows[i]["category"])} for f, i in zip(files, order)],
+                indent=1, sort_keys=False)
     return files
+
+
+#: What a demo folder holds besides ``state.json`` (``--fresh`` deletes a folder holding only these).
+DEMO_LAYOUT = ("data", "runs", "stage2", "eval", "oracle", "predict", "report.md", "report_*.png")
 
 
 def make_steps(out: Path, size: DemoSize, jobs: int, backend: str, threads: int = 0) -> list[Step]:
@@ -179,31 +186,30 @@ def make_steps(out: Path, size: DemoSize, jobs: int, backend: str, threads: int 
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pipelines demo", description=__doc__.split("\n\n")[0])
+    """Entry point of ``python -m pipelines demo``: expected failures are one line, exit status 2."""
+    return run_command(_main, argv)
+
+
+def _main(argv) -> int:
+    p = ArgumentParser(prog="python -m pipelines demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="runs/demo", help="output folder")
-    p.add_argument("--fresh", action="store_true", help="delete the output folder and start over")
+    p.add_argument("--fresh", action="store_true",
+                   help="delete what an earlier run wrote into the output folder and start over "
+                        "(refused when the folder holds anything else)")
     p.add_argument("--size", choices=sorted(SIZES), default="demo", help="demo (the main job) or tiny (smoke test)")
-    p.add_argument("--jobs", type=int, default=2, help="build workers")
+    p.add_argument("--jobs", type=int_in(1, 1024), default=2, help="build workers")
     p.add_argument("--backend", choices=("loky", "dask"), default="loky")
-    p.add_argument("--threads", type=int, default=0,
+    p.add_argument("--threads", type=int_in(0, 1024), default=0,
                    help="torch CPU threads while training (0: torch's default; 1 helps on a busy machine)")
     p.add_argument("--only", default=None, help="run only this step")
     p.add_argument("--from", dest="start", default=None, help="run from this step on")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = Path(args.out)
-    if args.fresh and out.exists():
-        shutil.rmtree(out)
     size = SIZES[args.size]
     cmd = f"python -m pipelines demo --out {args.out} --size {args.size}"
-    try:
-        state = run_steps(make_steps(out, size, args.jobs, args.backend, args.threads), out, cmd, args.only, args.start)
-    except StepFailed as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    state = run_steps(make_steps(out, size, args.jobs, args.backend, args.threads), out, cmd, args.only, args.start,
+                      fresh=args.fresh, owned=DEMO_LAYOUT)
     total = sum(s.get("seconds", 0) for s in state["steps"].values())
     print(f"demo done: {out / 'report.md'} ({total:.0f} s of steps, peak memory {state['peak_rss_mb']:.0f} MB)")
     return 0

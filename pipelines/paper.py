@@ -27,7 +27,6 @@ renders and training steps (:func:`make_plan`).
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -39,6 +38,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from datagen.errors import ArgumentParser, int_in, run_command
+from datagen.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
 
 log = logging.getLogger(__name__)
 
@@ -331,10 +333,10 @@ def _run_spec(spec: StepSpec, cfg: PaperConfig) -> None:
         print(f"    wrote {path}", flush=True)
     elif spec.kind == "tables":
         path = out / "paper.md"
-        path.write_text("\n".join(["# The paper's protocol", "", f"Output folder `{out.resolve()}`; per task: "
-                                   + ", ".join(f"`{t}/report.md` ({TASK_TITLES[t]})" for t in "ABC"
-                                               if (out / t / "report.md").is_file()) + ".", ""]
-                                  + comparison_markdown(out)) + "\n")
+        atomic_write(path, "\n".join(["# The paper's protocol", "", f"Output folder `{out.resolve()}`; per task: "
+                                      + ", ".join(f"`{t}/report.md` ({TASK_TITLES[t]})" for t in "ABC"
+                                                  if (out / t / "report.md").is_file()) + ".", ""]
+                                     + comparison_markdown(out)) + "\n")
         print(f"    wrote {path}", flush=True)
     else:
         raise ValueError(f"unknown step kind {spec.kind!r}")
@@ -410,11 +412,14 @@ def write_examples(data, runs, out, n: int = EXAMPLES, view: int = 0, device="cp
         r = rec.reconstruct(it["rgb"][view], it["mask"][view].astype(bool))
         cloud = r.get("S_d+t", r.get("S_dt", np.zeros((0, 6), np.float32)))
         p = out / f"example_{j}.npz"
-        np.savez_compressed(p, rgb=it["rgb"][view], mask=it["mask"][view].astype(bool), coord_pred=r["coord"],
-                            part_depth=r["part_depth"], mdcn_depth=r.get("mdcn_depth", r["part_depth"] * 0),
-                            mtdcn_texture=r.get("mtdcn_texture", r["part_texture"] * 0), cloud=cloud,
-                            gt_points=it["points"], key=np.str_(it["key"]), category=np.str_(it["category"]))
-        write_ply(out / f"example_{j}.ply", cloud)
+        with atomic_path(out / f"example_{j}.ply") as tmp:
+            write_ply(tmp, cloud)
+        with atomic_path(p) as tmp:  # the npz last: the step takes example_0.npz as "done"
+            np.savez_compressed(tmp, rgb=it["rgb"][view], mask=it["mask"][view].astype(bool),
+                                coord_pred=r["coord"], part_depth=r["part_depth"],
+                                mdcn_depth=r.get("mdcn_depth", r["part_depth"] * 0),
+                                mtdcn_texture=r.get("mtdcn_texture", r["part_texture"] * 0), cloud=cloud,
+                                gt_points=it["points"], key=np.str_(it["key"]), category=np.str_(it["category"]))
         paths.append(p)
     return paths
 
@@ -893,19 +898,26 @@ def format_plan(plan: dict) -> str:
 # command line
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m pipelines paper", description=__doc__.split("\n\n")[0])
+#: What a paper folder holds besides ``state.json`` (``--fresh`` deletes a folder holding only these).
+PAPER_LAYOUT = ("A", "B", "C", "paper.md", "plan.json")
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m pipelines paper", description=__doc__.split("\n\n")[0])
     p.add_argument("--shapenet", required=True, help="ShapeNetCore root (v1 or v2)")
     p.add_argument("--pix3d", help="Pix3D root (holding pix3d.json): adds task C")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--fresh", action="store_true",
+                   help="delete what an earlier run wrote into --out and start over "
+                        "(refused when the folder holds anything else)")
     p.add_argument("--dry-run", action="store_true", help="print the plan with measured estimates; build nothing")
     p.add_argument("--tiny", action="store_true",
                    help="smoke settings: 32 x 32 renders, tiny nets, 1 epoch (checks the chain; figures mean nothing)")
-    p.add_argument("--jobs", type=int, default=1, help="parallel render workers of the builds")
+    p.add_argument("--jobs", type=int_in(1, 1024), default=1, help="parallel render workers of the builds")
     p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="build backend")
     p.add_argument("--scheduler", help="Dask scheduler address (with --backend dask)")
-    p.add_argument("--limit", type=int, help="at most N models per category in every build (trial runs)")
-    p.add_argument("--epochs", type=int, help="override the preset's epochs (trial runs)")
+    p.add_argument("--limit", type=int_in(1), help="at most N models per category in every build (trial runs)")
+    p.add_argument("--epochs", type=int_in(1, 10**6), help="override the preset's epochs (trial runs)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto", help="training/evaluation device")
     p.add_argument("--only", metavar="STEP", help="run only this step")
     p.add_argument("--from", dest="start", metavar="STEP", help="start at this step")
@@ -914,43 +926,42 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``python -m pipelines paper``; 0 on success, 1 when a step failed, 2 on bad input."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    """Entry point of ``python -m pipelines paper``: 0 on success, 2 on bad input (one line, also when a
+    step fails on bad input); a step that fails on a bug keeps its traceback."""
+    return run_command(_main, argv)
+
+
+def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     cfg = PaperConfig(shapenet=args.shapenet, out=args.out, pix3d=args.pix3d, jobs=args.jobs, backend=args.backend,
                       scheduler=args.scheduler, limit=args.limit, epochs=args.epochs, device=args.device,
                       tiny=args.tiny)
     for name, path in (("--shapenet", cfg.shapenet), ("--pix3d", cfg.pix3d)):
-        if path is not None and not Path(path).is_dir():
-            print(f"paper: error: {name} {path} is not a folder", file=sys.stderr)
-            return 2
-    names = [s.name for s in step_specs(cfg.pix3d is not None)]
-    for opt, n in (("--only", args.only), ("--from", args.start)):
-        if n is not None and n not in names:
-            print(f"paper: error: {opt} {n!r} is not a step; steps: {', '.join(names)}", file=sys.stderr)
-            return 2
+        if path is not None:
+            check_folder(path, name)
+    if args.device == "cuda":
+        from recon.infer import resolve_device
+
+        resolve_device(args.device, "--device")
+    from .steps import check_steps, run_steps
+
+    steps = make_steps(cfg)
+    check_steps(steps, args.only, args.start)
     if args.list:
         for s in step_specs(cfg.pix3d is not None):
             print(f"{s.name:22s} {s.help}")
         return 0
     if args.dry_run:
+        out = check_writable(Path(cfg.out))
         plan = make_plan(cfg)
         print(format_plan(plan))
-        out = Path(cfg.out)
         out.mkdir(parents=True, exist_ok=True)
-        body = {k: v for k, v in plan.items()}
-        (out / "plan.json").write_text(json.dumps(body, indent=1, allow_nan=False) + "\n")
+        atomic_json(out / "plan.json", dict(plan), indent=1, sort_keys=False, allow_nan=False)
         print(f"plan written to {out / 'plan.json'}")
         return 0
-    from .steps import StepFailed, run_steps
-
-    resume = "python -m pipelines paper " + " ".join(shlex.quote(a) for a in argv)
-    try:
-        run_steps(make_steps(cfg), Path(cfg.out), resume, only=args.only, start=args.start)
-    except StepFailed as e:
-        print(f"paper: {e}", file=sys.stderr)
-        return 1
+    resume = "python -m pipelines paper " + " ".join(shlex.quote(a) for a in argv if a != "--fresh")
+    run_steps(steps, Path(cfg.out), resume, only=args.only, start=args.start, fresh=args.fresh, owned=PAPER_LAYOUT)
     return 0
 
 

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from datagen.files import atomic_path, atomic_write
+
 log = logging.getLogger(__name__)
 
 #: run folders, in the order they are shown (others found under runs/ follow)
@@ -137,7 +139,8 @@ def _save_png(img, path: Path) -> Path:
 
     if not isinstance(img, Image.Image):
         img = Image.fromarray(np.ascontiguousarray(img))
-    img.save(path)
+    with atomic_path(path) as tmp:
+        img.save(tmp, format="PNG")
     return path
 
 
@@ -458,7 +461,8 @@ def _plot_losses(runs, path: Path) -> Path:
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
     return path
 
@@ -786,9 +790,9 @@ def write_report(out, *, title: str | None = None, state: dict | None = None, ex
         extra: markdown lines appended as a last section (e.g. the paper's figures beside ours).
         n_examples: prediction examples to draw. n_data_examples: dataset samples to draw.
     """
-    out = Path(out)
-    if not out.is_dir():
-        raise FileNotFoundError(f"write_report: {out} is not a folder")
+    from datagen.files import check_folder
+
+    out = check_folder(out, what="pipeline folder")
     for old in out.glob("report_*.png"):
         old.unlink()
     groups, methods, files = load_evaluations(out)
@@ -818,7 +822,7 @@ def write_report(out, *, title: str | None = None, state: dict | None = None, ex
     if NON_FINITE in text:
         text += "\n" + NON_FINITE_NOTE + "\n"
     path = out / "report.md"
-    path.write_text(text)
+    atomic_write(path, text)
     return path
 
 
@@ -883,9 +887,15 @@ def check_report(out) -> list[str]:
 
 def main(argv=None) -> int:
     """``python -m pipelines.report OUT``: (re)write OUT/report.md and list its problems."""
-    import argparse
+    from datagen.errors import run_command
 
-    p = argparse.ArgumentParser(prog="python -m pipelines.report", description=write_report.__doc__.split("\n")[0])
+    return run_command(_main, argv)
+
+
+def _main(argv) -> int:
+    from datagen.errors import ArgumentParser
+
+    p = ArgumentParser(prog="python -m pipelines.report", description=write_report.__doc__.split("\n")[0])
     p.add_argument("out", help="pipeline output folder")
     args = p.parse_args(argv)
     path = write_report(args.out)

@@ -1,9 +1,14 @@
 """Named pipeline steps with skip-when-done, timing, peak memory and resume hints.
 
-A pipeline is a list of :class:`Step`. ``run_steps`` runs them in order,
-records each one's status, wall time and peak memory in ``OUT/state.json``,
-skips steps already recorded as done (unless ``fresh``), and on a failure
-says which step failed and the command that resumes.
+A pipeline is a list of :class:`Step`. ``run_steps`` runs them in order under an
+exclusive lock on ``OUT`` (:func:`datagen.files.folder_lock`), records each one's
+status, wall time and peak memory in ``OUT/state.json`` (written atomically),
+skips steps already recorded as done, and on a failure says which step failed
+and the command that resumes: a step that fails on bad input (an expected failure,
+:data:`datagen.errors.EXPECTED`) raises :class:`StepFailed`, one line and exit
+status 2 through :func:`datagen.errors.run_command`; any other exception is a bug
+and keeps its traceback. ``fresh`` first deletes what the pipeline wrote into
+``OUT``, and only that (:func:`datagen.files.remove_owned_folder`).
 """
 
 from __future__ import annotations
@@ -13,10 +18,16 @@ import logging
 import resource
 import sys
 import time
-import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
+
+from datagen.errors import EXPECTED, InputError, one_line
+from datagen.files import (LOCK_NAME, atomic_json, check_owned_folder, check_writable, folder_lock, remove_owned_folder,
+                           remove_temporaries)
+
+#: The state file of a pipeline folder: its presence marks a folder the pipeline wrote.
+STATE = "state.json"
 
 log = logging.getLogger(__name__)
 
@@ -37,35 +48,57 @@ def peak_rss_mb() -> float:
 
 
 def load_state(out: Path) -> dict:
-    p = out / "state.json"
+    p = out / STATE
     if p.exists():
         try:
-            return json.loads(p.read_text())
-        except json.JSONDecodeError:
+            state = json.loads(p.read_text())
+            if isinstance(state, dict) and isinstance(state.get("steps"), dict):
+                return state
+            log.warning("%s is not a step record; starting its record anew", p)
+        except (json.JSONDecodeError, UnicodeDecodeError):
             log.warning("%s is unreadable; starting its record anew", p)
     return {"steps": {}}
 
 
 def save_state(out: Path, state: dict) -> None:
-    p = out / "state.json"
-    tmp = p.with_suffix(".json.partial")
-    tmp.write_text(json.dumps(state, indent=1))
-    tmp.replace(p)
+    atomic_json(out / STATE, state, indent=1, sort_keys=False)
 
 
-class StepFailed(RuntimeError):
-    pass
+class StepFailed(InputError):
+    """A step that failed on bad input: ``error: <the step's error>: step <name> failed; ...`` (exit 2)."""
+
+
+def check_steps(steps: list[Step], only: str | None = None, start: str | None = None) -> None:
+    """``--only`` / ``--from`` must name steps; InputError naming the option."""
+    names = [s.name for s in steps]
+    for opt, n in (("--only", only), ("--from", start)):
+        if n is not None and n not in names:
+            raise InputError(opt, f"{n!r} is not a step; steps: {', '.join(names)}")
 
 
 def run_steps(steps: list[Step], out: Path, resume_command: str, only: str | None = None,
-              start: str | None = None) -> dict:
-    """Run ``steps`` in order into ``out``; returns the state record."""
-    out.mkdir(parents=True, exist_ok=True)
-    state = load_state(out)
+              start: str | None = None, fresh: bool = False, owned=()) -> dict:
+    """Run ``steps`` in order into ``out``; returns the state record.
+
+    ``fresh``: first delete what an earlier run wrote into ``out``: a folder holding
+    ``state.json`` and nothing but the names (glob patterns) ``owned``; anything else
+    is refused with an InputError naming the folder and nothing is deleted.
+    """
+    out = Path(out)
+    check_steps(steps, only, start)
+    check_writable(out)
+    if fresh and out.is_dir() and any(p.name != LOCK_NAME for p in out.iterdir()):
+        check_owned_folder(out, STATE, owned)  # refused before a lock file is made in a foreign folder
     names = [s.name for s in steps]
-    for n in (only, start):
-        if n is not None and n not in names:
-            raise ValueError(f"unknown step {n!r}; steps: {', '.join(names)}")
+    with folder_lock(out, "pipeline " + resume_command):
+        if fresh:
+            remove_owned_folder(out, STATE, owned, contents_only=True)
+        remove_temporaries(out)
+        return _run_locked(steps, out, resume_command, names, only, start)
+
+
+def _run_locked(steps, out, resume_command, names, only, start) -> dict:
+    state = load_state(out)
     t_all = time.perf_counter()
     selected = [s for s in steps if (only is None or s.name == only)]
     if start is not None:
@@ -91,9 +124,12 @@ def run_steps(steps: list[Step], out: Path, resume_command: str, only: str | Non
             state["steps"][step.name] = {"status": "failed", "seconds": time.perf_counter() - t,
                                          "error": f"{type(e).__name__}: {e}"}
             save_state(out, state)
-            traceback.print_exc()
-            raise StepFailed(f"step {step.name!r} failed: {type(e).__name__}: {e}\n"
-                             f"fix the cause and resume with:\n  {resume_command}") from e
+            if isinstance(e, (OSError, *EXPECTED)):  # bad input: one line naming it
+                raise StepFailed(one_line(e), f"step {step.name!r} failed; fix the cause and resume with: "
+                                              f"{resume_command}") from e
+            print(f"step {step.name!r} failed (a bug: traceback below); resume with:\n  {resume_command}",
+                  file=sys.stderr)
+            raise
         dt = time.perf_counter() - t
         state["steps"][step.name] = {"status": "done", "seconds": round(dt, 2), "peak_rss_mb": round(peak_rss_mb(), 1)}
         save_state(out, state)

@@ -5,8 +5,9 @@ Each command lives in its own module with a ``main(argv) -> int``.
 
 from __future__ import annotations
 
-import importlib
 import sys
+
+from datagen.errors import dispatch
 
 COMMANDS = {
     "train": ("recon.train", "train the 2D-3D net (coord), MDCN or MTDCN"),
@@ -17,14 +18,8 @@ COMMANDS = {
 
 
 def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
-        print("usage: python -m recon {" + ",".join(COMMANDS) + "} ...\n")
-        for name, (_, help_) in COMMANDS.items():
-            print(f"  {name:10s} {help_}")
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
-    module = importlib.import_module(COMMANDS[argv[0]][0])
-    return int(module.main(argv[1:]) or 0)
+    """Run ``<command> ...`` (see :func:`datagen.errors.dispatch`)."""
+    return dispatch(__package__, COMMANDS, argv)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from datagen.errors import expected
+from datagen.files import atomic_path
+
 log = logging.getLogger(__name__)
 
 MAGIC = b"DPCCKPT1"
@@ -49,6 +52,7 @@ _DTYPES: dict[str, torch.dtype] = {
 _NAMES = {v: k for k, v in _DTYPES.items()}
 
 
+@expected
 class CheckpointError(RuntimeError):
     """A checkpoint file that cannot be used; the message names the file and the problem."""
 
@@ -95,7 +99,7 @@ def _from_json(obj):
 def save_checkpoint(path: str | os.PathLike, tensors: dict[str, torch.Tensor], meta: dict) -> Path:
     """Write ``tensors`` (name -> tensor of any supported dtype, any device) and
     ``meta`` (plain JSON data; tuples are kept as tuples) to ``path`` atomically
-    (a temporary file in the same folder, fsync, then ``os.replace``).
+    (:func:`datagen.files.atomic_path`: a unique temporary in the same folder, fsync, rename).
     Returns the path."""
     _require_little_endian()
     path = Path(path)
@@ -115,20 +119,12 @@ def save_checkpoint(path: str | os.PathLike, tensors: dict[str, torch.Tensor], m
     header = {"format": FORMAT_VERSION, "data_nbytes": offset, "tensors": entries, "meta": _to_json(meta)}
     hbytes = json.dumps(header, separators=(",", ":")).encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     digest = hashlib.sha256()
-    try:
-        with open(tmp, "wb") as f:
-            for chunk in (MAGIC, struct.pack("<Q", len(hbytes)), hbytes, *blobs):
-                f.write(chunk)
-                digest.update(chunk)
-            f.write(digest.digest())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        for chunk in (MAGIC, struct.pack("<Q", len(hbytes)), hbytes, *blobs):
+            f.write(chunk)
+            digest.update(chunk)
+        f.write(digest.digest())
     return path
 
 

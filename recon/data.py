@@ -51,7 +51,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from datagen.shards import (STAGE2_COLUMNS, ShardError, check_once, decode_strings, open_shard, read_manifest,
+from datagen.shards import (ShardError, check_once, decode_strings, open_shard, read_manifest,
                             shard_index)
 
 from . import encoding

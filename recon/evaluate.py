@@ -32,22 +32,21 @@ out of the CD means, counted in ``n_empty``, and scores 0 in the F-score means.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
-import json
 import logging
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from datagen.shards import ShardError
+from datagen.errors import ArgumentParser, int_in, run_command
+from datagen.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
 
 from . import metrics
+from .geometry import MAX_U
 from .fusion import FusionConfig
-from .infer import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle
+from .infer import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle, resolve_device
 
 log = logging.getLogger(__name__)
 
@@ -259,27 +258,34 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
 
     from .data import ModelRows
 
-    data = Path(data)
+    data = check_folder(data, what="data folder")
     if not (data / "manifest.yaml").is_file():
-        raise InputError(f"data folder {data} has no manifest.yaml (not a built dataset)")
+        raise InputError(data, "has no manifest.yaml (not a built dataset)")
+    if out is not None:
+        check_writable(out)
+    for name, v, lo in (("--limit", limit, 1), ("--batch-size", batch_size, 1), ("--U", U, 1),
+                        ("--icp-iterations", icp_iterations, 1), ("--icp-sample", icp_sample, 1),
+                        ("--view", view, 0)):
+        if v is not None and (int(v) != v or v < lo):
+            raise InputError(name, f"must be an integer >= {lo}, got {v}")
     runs = [str(r) for r in (runs or [])]
     if not runs and not oracle and not filter_ablation:
-        raise InputError("evaluate: give --runs (at least a coord run) or --oracle")
+        raise InputError("--runs", "give --runs (at least a coord run) or --oracle")
     fusion = FusionConfig() if fusion is None else fusion
     thresholds = tuple(float(t) for t in thresholds)
     rows = ModelRows(data, None if split == "all" else split)
     if len(rows) == 0:
-        raise InputError(f"{data}: no models in split {split!r}")
+        raise InputError("--split", f"{data} has no models in split {split!r}")
     n = len(rows) if limit is None else max(0, min(int(limit), len(rows)))
     n_views = rows.n_views
     if not 0 <= view < n_views:
-        raise InputError(f"view {view} out of range: the models of {data} have {n_views} input views")
+        raise InputError("--view", f"{view} is out of range: the models of {data} have {n_views} input views")
     K, E = rows.K, rows.view_extrinsic
     rec = Reconstructor.from_runs(runs, device=device, fusion=fusion, U=U, K=K, extrinsics=E,
                                   scale_fusion=scale_fusion) if runs \
         else Reconstructor(device=device, fusion=fusion, U=U, K=K, extrinsics=E, scale_fusion=scale_fusion)
     if runs and "coord" not in rec.nets:
-        raise InputError("evaluate: the runs must include a coord (2D-3D) run")
+        raise InputError("--runs", "the runs must include a coord (2D-3D) run")
     methods = list(rec.methods) + (["oracle", "P_d_gt"] if oracle else [])
     methods = [m for m in TABLE_ORDER if m in methods]
     cats = rows.index.manifest.get("categories") or {}
@@ -372,15 +378,16 @@ def write_report(report: dict, records: list[dict], out, names: list[str] | None
     out.mkdir(parents=True, exist_ok=True)
     names = names or _metric_names(report["settings"]["thresholds"])
     paths = [out / "metrics.md", out / "metrics.csv", out / "metrics.json"]
-    paths[0].write_text(markdown(report))
+    atomic_write(paths[0], markdown(report))
     fields = ["key", "category", "group", "split", "view", "method", "n_gt", "empty_pred"] + names
-    with open(paths[1], "w", newline="") as f:
+    with atomic_path(paths[1]) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         w.writeheader()
         for r in records:
             w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
     body = {k: v for k, v in report.items() if k != "records"}
-    paths[2].write_text(json.dumps(_json_safe(body), indent=1, allow_nan=False) + "\n")
+    # metrics.json last: a pipeline takes its presence as "this evaluation is done"
+    atomic_json(paths[2], _json_safe(body), indent=1, sort_keys=False, allow_nan=False)
     return paths
 
 
@@ -388,8 +395,8 @@ def write_report(report: dict, records: list[dict], out, names: list[str] | None
 # command line
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m recon evaluate", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m recon evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, help="model build folder (manifest.yaml + shards)")
     p.add_argument("--runs", nargs="*", default=[], help="run folders (coord, mdcn, mtdcn; kinds read from them)")
     p.add_argument("--out", required=True, help="report folder (metrics.md, metrics.csv, metrics.json)")
@@ -397,15 +404,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--filter-ablation", action="store_true",
                    help="table of what each fusion filter does on the ground-truth views")
     p.add_argument("--split", default="test", help="split to evaluate, or 'all' (default test)")
-    p.add_argument("--limit", type=int, help="evaluate only the first N models")
+    p.add_argument("--limit", type=int_in(1), help="evaluate only the first N models")
     p.add_argument("--no-icp", action="store_true", help="skip the ICP-aligned figures")
-    p.add_argument("--icp-iterations", type=int, default=1000,
+    p.add_argument("--icp-iterations", type=int_in(1, 100_000), default=1000,
                    help="ICP iteration cap (default 1000, the authors' evaluation)")
-    p.add_argument("--icp-sample", type=int, default=6000, help="points per cloud used by ICP (default 6000)")
-    p.add_argument("--view", type=int, default=0, help="input view of each model (default 0)")
+    p.add_argument("--icp-sample", type=int_in(1, 10**7), default=6000,
+                   help="points per cloud used by ICP (default 6000)")
+    p.add_argument("--view", type=int_in(0, 1023), default=0, help="input view of each model (default 0)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
-    p.add_argument("--batch-size", type=int, default=8, help="models per network call (default 8)")
-    p.add_argument("--U", type=int, default=5, help="sub-pixel buffer of the joint projection (default 5)")
+    p.add_argument("--batch-size", type=int_in(1, 4096), default=8, help="models per network call (default 8)")
+    p.add_argument("--U", type=int_in(1, MAX_U), default=5, help="sub-pixel buffer of the joint projection (default 5)")
     p.add_argument("--no-fusion-scaling", action="store_true",
                    help="use the paper's 256 x 256 filter sizes at any resolution")
     p.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
@@ -413,21 +421,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``python -m recon evaluate``; 2 on bad input (message on stderr)."""
+    """Entry point of ``python -m recon evaluate``: expected failures are one line, exit status 2."""
+    return run_command(_main, argv)
+
+
+def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
-    from .checkpoint import CheckpointError
-
-    try:
-        report = evaluate(args.data, args.runs, args.out, oracle=args.oracle, split=args.split,
-                          limit=args.limit, icp=not args.no_icp, view=args.view, device=args.device,
-                          batch_size=args.batch_size, scale_fusion=not args.no_fusion_scaling,
-                          filter_ablation=args.filter_ablation, U=args.U, progress=not args.quiet,
-                          icp_iterations=args.icp_iterations, icp_sample=args.icp_sample)
-    except (InputError, CheckpointError, ShardError, FileNotFoundError) as e:
-        print(f"evaluate: error: {e}", file=sys.stderr)
-        return 2
+    resolve_device(args.device, "--device")
+    report = evaluate(args.data, args.runs, args.out, oracle=args.oracle, split=args.split,
+                      limit=args.limit, icp=not args.no_icp, view=args.view, device=args.device,
+                      batch_size=args.batch_size, scale_fusion=not args.no_fusion_scaling,
+                      filter_ablation=args.filter_ablation, U=args.U, progress=not args.quiet,
+                      icp_iterations=args.icp_iterations, icp_sample=args.icp_sample)
     print(f"evaluate: {report['n_models']} models, methods {', '.join(report['methods']) or 'none'}"
           + (" + filter ablation" if args.filter_ablation else "") + f" -> {args.out}")
     for g, grp in report["groups"].items():

@@ -28,6 +28,8 @@ log = logging.getLogger(__name__)
 
 #: Key of an empty pixel in the packed (depth bits << 32 | point index) buffer.
 EMPTY_KEY = torch.iinfo(torch.int64).max
+#: Largest sub-pixel buffer size U the commands accept (the buffer's memory grows with U**2; the paper uses 5).
+MAX_U = 16
 
 
 def _as_tensor(x, dtype=None, device=None) -> torch.Tensor:

@@ -42,6 +42,7 @@ import numpy as np
 import torch
 
 from datagen import camera, projection
+from datagen.errors import InputError
 
 from . import encoding, fusion, geometry
 from .fusion import FusionConfig
@@ -58,10 +59,6 @@ RUN_KINDS = ("coord", "mdcn", "mtdcn")
 METHODS = ("S_dt", "S_d+t", "S_d", "P_d")
 
 
-class InputError(ValueError):
-    """A bad input the user can fix (missing run, wrong image size, empty mask, ...)."""
-
-
 # ----------------------------------------------------------------------------
 # runs
 
@@ -75,12 +72,12 @@ def check_run(run) -> Path:
     if path.is_file():
         return path
     if not path.exists():
-        raise InputError(f"run folder {path} does not exist")
+        raise InputError(path, "no such run folder")
     if not path.is_dir():
-        raise InputError(f"run {path} is neither a run folder nor a checkpoint file")
+        raise InputError(path, "is neither a run folder nor a checkpoint file")
     ckpt = path / "model.ckpt"
     if not ckpt.is_file():
-        raise InputError(f"run folder {path} has no model.ckpt (is the training finished?)")
+        raise InputError(path, "run folder has no model.ckpt (is the training finished?)")
     return ckpt
 
 
@@ -123,13 +120,26 @@ def run_resolution(meta: dict) -> tuple[int, int] | None:
     return (res[0], res[1]) if len(res) >= 2 else (res[0], res[0])
 
 
-def resolve_device(device) -> torch.device:
-    """``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"`` or a torch device."""
+def resolve_device(device, culprit: str = "device") -> torch.device:
+    """``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or a torch device.
+
+    Raises :class:`InputError` naming ``culprit`` (``--device`` for a command) for a name torch
+    does not know or a CUDA device that is not there.
+    """
     if isinstance(device, torch.device):
         return device
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise InputError(culprit, f"unknown device {device!r} (auto, cpu, cuda or cuda:N)") from None
+    if dev.type == "cuda" and (not torch.cuda.is_available()
+                               or (dev.index is not None and dev.index >= torch.cuda.device_count())):
+        raise InputError(culprit, f"{device}: no such CUDA device here")
+    if dev.type not in ("cpu", "cuda"):
+        raise InputError(culprit, f"unsupported device {device!r} (auto, cpu, cuda or cuda:N)")
+    return dev
 
 
 def fusion_for_resolution(config: FusionConfig, width: int, reference: int = REFERENCE_RESOLUTION) -> FusionConfig:
@@ -238,7 +248,7 @@ class Reconstructor:
                 continue
             model, meta = load_run(run, self.device)
             if meta.get("kind") != kind:
-                raise InputError(f"run {run} holds a {meta.get('kind')!r} net, expected {kind!r}")
+                raise InputError(run, f"holds a {meta.get('kind')!r} net, expected {kind!r}")
             self.nets[kind], self.metas[kind], self.runs[kind] = model, meta, str(run)
         self.resolution = None
         for kind, meta in self.metas.items():
@@ -246,13 +256,13 @@ class Reconstructor:
             if res is None:
                 continue
             if self.resolution is not None and res != self.resolution:
-                raise InputError(f"runs disagree on the resolution: {self.runs[kind]} is {res[0]}x{res[1]}, "
-                                 f"others {self.resolution[0]}x{self.resolution[1]}")
+                raise InputError(self.runs[kind], f"runs disagree on the resolution: this one is {res[0]}x{res[1]}, "
+                                                  f"others {self.resolution[0]}x{self.resolution[1]}")
             self.resolution = res
         for kind in ("mdcn", "mtdcn"):
             if kind in self.nets and self.nets[kind].views != self.extrinsics.shape[0]:
-                raise InputError(f"run {self.runs[kind]}: the {kind} net takes {self.nets[kind].views} views, "
-                                 f"but {self.extrinsics.shape[0]} fixed views are given")
+                raise InputError(self.runs[kind], f"the {kind} net takes {self.nets[kind].views} views, "
+                                                  f"but {self.extrinsics.shape[0]} fixed views are given")
 
     @classmethod
     def from_runs(cls, runs, **kwargs) -> Reconstructor:
@@ -268,9 +278,9 @@ class Reconstructor:
             _, meta = ck.load_checkpoint(path)
             kind = meta.get("kind")
             if kind not in RUN_KINDS:
-                raise InputError(f"run {run}: unknown net kind {kind!r} in its model.ckpt")
+                raise InputError(run, f"unknown net kind {kind!r} in its model.ckpt")
             if kind in by_kind:
-                raise InputError(f"two {kind} runs given: {by_kind[kind]} and {run}")
+                raise InputError(run, f"a second {kind} run (the first: {by_kind[kind]})")
             by_kind[kind] = str(run)
         return cls(coord_run=by_kind.get("coord"), mdcn_run=by_kind.get("mdcn"),
                    mtdcn_run=by_kind.get("mtdcn"), **kwargs)
@@ -301,27 +311,28 @@ class Reconstructor:
         rgb = np.asarray(rgb)
         mask = np.asarray(mask)
         if rgb.ndim != 4 or rgb.shape[-1] != 3 or rgb.dtype != np.uint8:
-            raise InputError(f"rgb must be (B, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+            raise InputError("rgb", f"must be (B, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
         if mask.shape != rgb.shape[:3]:
-            raise InputError(f"mask must be {rgb.shape[:3]} bool, got {mask.shape}")
+            raise InputError("mask", f"must be {rgb.shape[:3]} bool, got {mask.shape}")
         if mask.dtype != bool:
-            raise InputError(f"mask must be bool, got {mask.dtype}")
+            raise InputError("mask", f"must be bool, got {mask.dtype}")
         H, W = rgb.shape[1:3]
         if self.resolution is not None and (H, W) != self.resolution:
-            raise InputError(f"images are {W}x{H} pixels, the nets expect {self.resolution[1]}x{self.resolution[0]}")
+            raise InputError("rgb", f"images are {W}x{H} pixels, the nets expect "
+                                    f"{self.resolution[1]}x{self.resolution[0]}")
         for kind, meta in self.metas.items():
             n_down = int(meta.get("net", {}).get("n_down", 0))
             f = 2 ** n_down
             if H % f or W % f:
-                raise InputError(f"images are {W}x{H} pixels; the {kind} net ({self.runs[kind]}) needs sizes "
-                                 f"divisible by {f}")
+                raise InputError("rgb", f"images are {W}x{H} pixels; the {kind} net ({self.runs[kind]}) needs "
+                                        f"sizes divisible by {f}")
         return rgb, mask
 
     @torch.no_grad()
     def predict_coords(self, rgb) -> np.ndarray:
         """(B, H, W, 3) uint8 images -> (B, H, W, 3) float32 predicted object coordinates (every pixel)."""
         if "coord" not in self.nets:
-            raise InputError("no coord run given: cannot predict object coordinates")
+            raise InputError("runs", "no coord run given: cannot predict object coordinates")
         x = torch.from_numpy(np.ascontiguousarray(rgb)).to(self.device).permute(0, 3, 1, 2)
         y = self.nets["coord"](encoding.encode_rgb(x)).float()
         return y.permute(0, 2, 3, 1).cpu().numpy()
@@ -421,7 +432,7 @@ class Reconstructor:
         else:
             coord = np.asarray(coord, dtype=np.float32)
             if coord.shape != rgb.shape:
-                raise InputError(f"coord must be {rgb.shape}, got {coord.shape}")
+                raise InputError("coord", f"must be {rgb.shape}, got {coord.shape}")
         coord = np.where(mask[..., None], coord, 0).astype(np.float32)
         part_depth, part_texture = self.partial_views(coord, rgb, mask)
         completed = self.complete(part_depth, part_texture)
@@ -441,7 +452,7 @@ class Reconstructor:
         rgb = np.asarray(rgb)
         mask = np.asarray(mask)
         if rgb.ndim != 3 or mask.ndim != 2:
-            raise InputError(f"rgb must be (H, W, 3) and mask (H, W), got {rgb.shape} and {mask.shape}")
+            raise InputError("rgb", f"rgb must be (H, W, 3) and mask (H, W), got {rgb.shape} and {mask.shape}")
         return self.reconstruct_batch(rgb[None], mask[None], None if coord is None else np.asarray(coord)[None])[0]
 
     def oracle(self, view_depth, view_texture) -> np.ndarray:

@@ -20,17 +20,18 @@ completed depth and texture views) in one figure.
 
 from __future__ import annotations
 
-import argparse
 import logging
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from datagen.errors import ArgumentParser, int_in, run_command
 from datagen.export import write_ply
+from datagen.files import atomic_path, check_writable
+from datagen.limits import open_image
 from datagen.preview import colorize_coord, colorize_depth, grid, white_background
 
-from .infer import InputError, Reconstructor, render_cloud, render_views
+from .infer import InputError, Reconstructor, render_cloud, render_views, resolve_device
 
 log = logging.getLogger(__name__)
 
@@ -44,39 +45,23 @@ def load_image(path) -> tuple[np.ndarray, np.ndarray | None]:
     """Read an image file: ``(rgb (H, W, 3) uint8, alpha (H, W) uint8 or None)``.
 
     ``alpha`` is None when the image has no alpha channel. Raises
-    :class:`recon.infer.InputError` naming the file when it is missing or not an image.
+    :class:`recon.infer.InputError` naming the file when it is missing, not an image, or over
+    the pixel cap (:func:`datagen.limits.open_image`, checked before it is decoded).
     """
-    from PIL import Image, UnidentifiedImageError
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"image {path} does not exist")
-    try:
-        with Image.open(path) as im:
-            im.load()
-            has_alpha = im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info)
-            if has_alpha:
-                a = np.asarray(im.convert("RGBA"))
-                return np.ascontiguousarray(a[..., :3]), np.ascontiguousarray(a[..., 3])
-            return np.asarray(im.convert("RGB")).copy(), None
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
-        raise InputError(f"{path} is not an image file that can be read (PNG or JPEG expected): {e}") from e
+    with open_image(path, "image") as im:
+        has_alpha = im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info)
+        if has_alpha:
+            a = np.asarray(im.convert("RGBA"))
+            return np.ascontiguousarray(a[..., :3]), np.ascontiguousarray(a[..., 3])
+        return np.asarray(im.convert("RGB")).copy(), None
 
 
 def load_mask(path, shape: tuple[int, int]) -> np.ndarray:
     """A mask image as an (H, W) bool array (non-zero grey level = object); must be ``shape``."""
-    from PIL import Image, UnidentifiedImageError
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"mask {path} does not exist")
-    try:
-        with Image.open(path) as im:
-            m = np.asarray(im.convert("L")) > 0
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
-        raise InputError(f"mask {path} is not an image file that can be read: {e}") from e
+    with open_image(path, "mask image") as im:
+        m = np.asarray(im.convert("L")) > 0
     if m.shape != tuple(shape):
-        raise InputError(f"mask {path} is {m.shape[1]}x{m.shape[0]} pixels, the image is {shape[1]}x{shape[0]}")
+        raise InputError(path, f"the mask is {m.shape[1]}x{m.shape[0]} pixels, the image is {shape[1]}x{shape[0]}")
     return m
 
 
@@ -149,12 +134,12 @@ def prepare(image, reconstructor: Reconstructor, mask=None, background: str = "a
     res = reconstructor.resolution
     if res is not None and (h, w) != tuple(res):
         if not resize:
-            raise InputError(f"{image} is {w}x{h} pixels, the nets expect {res[1]}x{res[0]} "
-                             "(pass --resize to resize it)")
+            raise InputError(image, f"is {w}x{h} pixels, the nets expect {res[1]}x{res[0]} "
+                                    "(pass --resize to resize it)")
         rgb, m = _resize(rgb, m, res)
     if not m.any():
-        raise InputError(f"{image}: the object mask is empty (from {how}); "
-                         "give --mask, an alpha channel or an image on a plain background")
+        raise InputError(image, f"the object mask is empty (from {how}); "
+                                "give --mask, an alpha channel or an image on a plain background")
     rgb = np.where(m[..., None], rgb, 0).astype(np.uint8)
     log.info("mask from %s: %d object pixels", how, int(m.sum()))
     return rgb, m
@@ -203,36 +188,44 @@ def predict(image, runs, out, mask=None, background: str = "auto", resize: bool 
         dict with ``ply`` and ``png`` (paths), ``method``, ``n_points``, ``cloud``
         ((N, 6) float32) and ``result`` (the :meth:`Reconstructor.reconstruct` dict).
     """
+    out = Path(out)
+    for path in (out, out.with_suffix(".png")):
+        check_writable(path, kind="file")
+    if not 0 <= tolerance <= 255:
+        raise InputError("--tolerance", f"must be in 0..255, got {tolerance}")
     rec = reconstructor if reconstructor is not None else Reconstructor.from_runs(list(runs), device=device)
     if "coord" not in rec.nets:
-        raise InputError("predict: the runs must include a coord (2D-3D) run")
+        raise InputError("--runs", "the runs must include a coord (2D-3D) run")
     if method == "auto":
         method = next(m for m in AUTO_ORDER if m in rec.methods)
     elif method not in rec.methods:
-        raise InputError(f"method {method!r} needs runs that were not given (available: {', '.join(rec.methods)})")
+        raise InputError("--method", f"{method!r} needs runs that were not given "
+                                     f"(available: {', '.join(rec.methods)})")
     rgb, m = prepare(image, rec, mask, background, resize, tolerance)
     result = rec.reconstruct(rgb, m)
     cloud = result[method]
     if cloud.shape[0] == 0:
         log.warning("the %s cloud is empty", method)
-    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     png = out.with_suffix(".png")
-    write_ply(out, cloud)
-    figure(result, rgb, cloud, method).save(png)
+    with atomic_path(out) as tmp:
+        write_ply(tmp, cloud)
+    with atomic_path(png) as tmp:
+        figure(result, rgb, cloud, method).save(tmp, format="PNG")
     return {"ply": out, "png": png, "method": method, "n_points": int(cloud.shape[0]), "cloud": cloud,
             "result": result}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m recon predict", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m recon predict", description=__doc__.split("\n\n")[0])
     p.add_argument("image", help="input image (PNG or JPEG, RGB or RGBA)")
     p.add_argument("--runs", nargs="+", required=True, help="run folders: coord, and optionally mdcn and mtdcn")
     p.add_argument("--out", required=True, help="output point cloud (.ply); a .png figure is written beside it")
     p.add_argument("--mask", help="object mask image (non-zero = object)")
     p.add_argument("--background", choices=("auto", "white", "black"), default="auto",
                    help="plain-background colour for the mask when there is no --mask or alpha (default auto)")
-    p.add_argument("--tolerance", type=int, default=16, help="background colour tolerance 0..255 (default 16)")
+    p.add_argument("--tolerance", type=int_in(0, 255), default=16,
+                   help="background colour tolerance 0..255 (default 16)")
     p.add_argument("--resize", action="store_true", help="resize the image to the nets' resolution")
     p.add_argument("--method", choices=("auto",) + AUTO_ORDER, default="auto", help="which cloud to write")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
@@ -240,16 +233,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``python -m recon predict``; 2 on bad input (message on stderr)."""
+    """Entry point of ``python -m recon predict``: expected failures are one line, exit status 2."""
+    return run_command(_main, argv)
+
+
+def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    from .checkpoint import CheckpointError
-
-    try:
-        res = predict(args.image, args.runs, args.out, mask=args.mask, background=args.background,
-                      resize=args.resize, method=args.method, device=args.device, tolerance=args.tolerance)
-    except (InputError, CheckpointError, FileNotFoundError) as e:
-        print(f"predict: error: {e}", file=sys.stderr)
-        return 2
+    resolve_device(args.device, "--device")
+    res = predict(args.image, args.runs, args.out, mask=args.mask, background=args.background,
+                  resize=args.resize, method=args.method, device=args.device, tolerance=args.tolerance)
     print(f"predict: {res['n_points']} points ({res['method']}) -> {res['ply']}, figure {res['png']}")
     return 0

@@ -35,18 +35,19 @@ manifest last, so a folder with a manifest is complete.
 
 from __future__ import annotations
 
-import argparse
 import logging
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from datagen import shards
+from datagen.errors import ArgumentParser, InputError, int_in, run_command
 from datagen.shards import ShardError
+from datagen.files import check_folder, check_writable, folder_lock, remove_temporaries
 
 from . import encoding, geometry
+from .geometry import MAX_U
 from .data import MODEL_COLUMNS, STAGE2_COLUMNS, ModelRows
 
 log = logging.getLogger(__name__)
@@ -57,14 +58,18 @@ assert set(_READ) <= set(MODEL_COLUMNS)
 
 
 def load_net(run_dir, device):
-    """A trained 2D-3D net in eval mode and its metadata: ``recon.train.load_run``.
+    """A trained 2D-3D net in eval mode and its metadata: :func:`recon.infer.load_run` (an
+    InputError naming a missing run folder, a CheckpointError naming a bad checkpoint).
 
     The model maps encoded RGB (B, 3, H, W) float32 to raw object coordinates
     (B, 3, H, W).
     """
-    from .train import load_run  # imported on use: training code is not needed to read data
+    from .infer import load_run  # imported on use: training code is not needed to read data
 
-    return load_run(run_dir, device)
+    model, meta = load_run(run_dir, device)
+    if meta.get("kind") != "coord":
+        raise InputError(run_dir, f"holds a {meta.get('kind')!r} net, not a 2D-3D (coord) net")
+    return model, meta
 
 
 class GapMeter:
@@ -215,25 +220,27 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
         the figures described in the module docstring.
     """
     data, out = Path(data), Path(out)
+    check_folder(data, what="data folder")
+    if not (data / shards.MANIFEST).is_file():
+        raise InputError(data, f"holds no {shards.MANIFEST} (not a dataset folder)")
+    check_writable(out)
     if out.resolve() == data.resolve():
-        raise ValueError(f"out {out} must differ from the source folder")
-    if int(U) != U or U < 1:
-        raise ValueError(f"U must be a positive integer, got {U}")
-    if batch_size < 1 or rows_per_shard < 1:
-        raise ValueError("batch_size and rows_per_shard must be positive")
-    existing = list(out.glob("shard-*.h5*")) + ([out / shards.MANIFEST] if (out / shards.MANIFEST).exists() else [])
-    if existing and not overwrite:
-        raise FileExistsError(f"{out}: already holds a dataset (pass overwrite=True / --overwrite)")
-    out.mkdir(parents=True, exist_ok=True)
-    for p in existing:
-        p.unlink()
-    device = torch.device(device)
+        raise InputError(out, "the output folder must differ from the source folder")
+    if int(U) != U or not 1 <= U <= MAX_U:
+        raise InputError("--U", f"must be an integer in 1..{MAX_U}, got {U}")
+    for name, v in (("--batch-size", batch_size), ("--rows-per-shard", rows_per_shard)):
+        if int(v) != v or v < 1:
+            raise InputError(name, f"must be a positive integer, got {v}")
+    if not overwrite and (list(out.glob("shard-*.h5*")) or (out / shards.MANIFEST).exists()):
+        raise InputError(out, "already holds a dataset (pass overwrite=True / --overwrite)")
+    from .infer import resolve_device
+
+    device = resolve_device(device)
+    for name, mode in (("--train-views", train_views), ("--eval-views", eval_views)):
+        if mode not in ("all", "one"):
+            raise InputError(name, f"must be 'all' or 'one', got {mode!r}")
 
     src = ModelRows(data, split=None)
-    K = src.K
-    E = src.view_extrinsic
-    n_views = src.n_views
-    res = src.index.attrs.get("resolution")
     nets, metas = {}, {}
     nets["good"], metas["good"] = load_net(good_run, device)
     if Path(bad_run).resolve() == Path(good_run).resolve():
@@ -242,6 +249,23 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
         nets["bad"], metas["bad"] = load_net(bad_run, device)
     for m in nets.values():
         m.eval()
+
+    # every input is checked: from here on the output folder is written, under its lock
+    with folder_lock(out, "recon stage2"):
+        remove_temporaries(out)
+        for p in list(out.glob("shard-*.h5*")) + [out / shards.MANIFEST]:
+            p.unlink(missing_ok=True)
+        return _write_stage2(src, nets, metas, data, good_run, bad_run, out, U, device, batch_size,
+                             rows_per_shard, train_views, eval_views, measure_good_on_train, progress)
+
+
+def _write_stage2(src, nets, metas, data, good_run, bad_run, out, U, device, batch_size, rows_per_shard,
+                  train_views, eval_views, measure_good_on_train, progress) -> dict:
+    """The work of :func:`make_stage2` once every input is checked and ``out`` is locked."""
+    K = src.K
+    E = src.view_extrinsic
+    n_views = src.n_views
+    res = src.index.attrs.get("resolution")
 
     # work: (position in src, view, split, role); unreadable-shard rows (split None) are tried
     # as train rows and end up as failures when their shard cannot be read.
@@ -380,15 +404,16 @@ def _package_version() -> str:
         return "unknown"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m recon stage2", description=__doc__.split("\n\n")[0])
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m recon stage2", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, help="model build folder (manifest.yaml + shards)")
     p.add_argument("--good", required=True, help="run folder of the good 2D-3D net (val/test rows)")
     p.add_argument("--bad", required=True, help="run folder of the bad 2D-3D net (train rows)")
     p.add_argument("--out", required=True, help="stage-2 output folder")
-    p.add_argument("--U", type=int, default=5, help="sub-pixel buffer size of the joint projection (default 5)")
-    p.add_argument("--batch-size", type=int, default=16, help="input views per network call (default 16)")
-    p.add_argument("--rows-per-shard", type=int, default=32, help="stage-2 rows per shard (default 32)")
+    p.add_argument("--U", type=int_in(1, MAX_U), default=5,
+                   help="sub-pixel buffer size of the joint projection (default 5)")
+    p.add_argument("--batch-size", type=int_in(1, 4096), default=16, help="input views per network call (default 16)")
+    p.add_argument("--rows-per-shard", type=int_in(1, 100_000), default=32, help="stage-2 rows per shard (default 32)")
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
                    help="torch device (default cuda when available, else cpu)")
     p.add_argument("--train-views", choices=("all", "one"), default="all",
@@ -402,20 +427,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Entry point of ``python -m recon stage2``: expected failures are one line, exit status 2."""
+    return run_command(_main, argv)
+
+
+def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        m = make_stage2(args.data, args.good, args.bad, args.out, U=args.U, device=args.device,
-                        batch_size=args.batch_size, rows_per_shard=args.rows_per_shard,
-                        train_views=args.train_views, eval_views=args.eval_views,
-                        measure_good_on_train=not args.no_good_on_train, overwrite=args.overwrite,
-                        progress=True)
-    except (ShardError, FileExistsError, ValueError) as e:
-        print(f"stage2: error: {e}", file=sys.stderr)
-        return 1
-    except ImportError as e:
-        print(f"stage2: error: cannot load the 2D-3D nets (recon.train.load_run): {e}", file=sys.stderr)
-        return 1
+    from .infer import resolve_device
+
+    resolve_device(args.device, "--device")
+    m = make_stage2(args.data, args.good, args.bad, args.out, U=args.U, device=args.device,
+                    batch_size=args.batch_size, rows_per_shard=args.rows_per_shard,
+                    train_views=args.train_views, eval_views=args.eval_views,
+                    measure_good_on_train=not args.no_good_on_train, overwrite=args.overwrite,
+                    progress=True)
     print(f"stage2: {sum(m['rows'].values())} rows, {len(m['shards'])} shards -> {args.out}")
     for k, v in m["gap"]["figures"].items():
         print(f"  {k:12s} " + "  ".join(f"{n}={v[n]:.4f}" if v[n] is not None else f"{n}=-" for n in

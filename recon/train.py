@@ -29,6 +29,7 @@ writes all files. Mid-epoch resume under DDP restores rank 0's RNG stream only.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -47,6 +48,8 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from datagen.errors import ArgumentParser, InputError, float_in, int_in, run_command
+from datagen.files import atomic_json, atomic_path, check_folder, check_writable, folder_lock, remove_temporaries
 from recon import checkpoint as ck
 from recon.encoding import VALID_THRESHOLD
 from recon.nets import NET_KINDS, NET_SIZES, build_net, check_size
@@ -70,6 +73,10 @@ PRESETS: dict[str, dict] = {
 #: config fields that must agree between a run and its resumption
 _RESUME_KEYS = ("preset", "net_size", "epochs", "decay_epochs", "lr", "batch_size", "betas",
                 "views", "seed", "coord_loss", "background_weight", "amp", "amp_dtype", "mask_head")
+
+#: meta of a ``last.ckpt`` that a resumed run reads
+_STATE_KEYS = ("kind", "config", "epoch", "batch", "step", "elapsed", "accum", "loss_rows", "optimizer",
+               "scheduler", "rng")
 
 _CSV_FIELDS = ["scope", "epoch", "step", "lr", "train_loss", "test_loss", "test_masked_l1", "seconds"]
 
@@ -141,9 +148,9 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
     against the net size.
     """
     if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        raise InputError("kind", f"must be one of {KINDS}, got {kind!r}")
     if config.preset not in PRESETS:
-        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {config.preset!r}")
+        raise InputError("--preset", f"must be one of {sorted(PRESETS)}, got {config.preset!r}")
     p = PRESETS[config.preset]
     c = dataclasses.replace(config)
     if c.net_size is None:
@@ -165,25 +172,39 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
     c.betas = tuple(float(b) for b in c.betas)
     for name in ("epochs", "batch_size"):
         if getattr(c, name) < 1:
-            raise ValueError(f"{name} must be >= 1, got {getattr(c, name)}")
+            raise InputError(_option(name), f"must be >= 1, got {getattr(c, name)}")
     if not 0 <= c.decay_epochs <= c.epochs:
-        raise ValueError(f"decay_epochs must be in [0, epochs={c.epochs}], got {c.decay_epochs}")
-    if c.lr <= 0:
-        raise ValueError(f"lr must be > 0, got {c.lr}")
+        raise InputError("--decay-epochs", f"must be in [0, epochs={c.epochs}], got {c.decay_epochs}")
+    if not c.lr > 0:
+        raise InputError("--lr", f"lr must be > 0, got {c.lr}")
     if c.views not in ("all", "one"):
-        raise ValueError(f"views must be 'all' or 'one', got {c.views!r}")
+        raise InputError("--views", f"must be 'all' or 'one', got {c.views!r}")
     if c.mask_head and kind == "coord":
-        raise ValueError("mask_head applies to the completion nets (mdcn, mtdcn) only")
+        raise InputError("--mask-head", "mask_head applies to the completion nets (mdcn, mtdcn) only")
     if c.coord_loss not in ("masked", "plain"):
-        raise ValueError(f"coord_loss must be 'masked' or 'plain', got {c.coord_loss!r}")
+        raise InputError("--coord-loss", f"coord_loss must be 'masked' or 'plain', got {c.coord_loss!r}")
     if c.amp_dtype not in ("bfloat16", "float16"):
-        raise ValueError(f"amp_dtype must be 'bfloat16' or 'float16', got {c.amp_dtype!r}")
+        raise InputError("--amp-dtype", f"must be 'bfloat16' or 'float16', got {c.amp_dtype!r}")
     if c.device not in ("auto", "cpu", "cuda"):
-        raise ValueError(f"device must be auto, cpu or cuda, got {c.device!r}")
+        raise InputError("--device", f"must be auto, cpu or cuda, got {c.device!r}")
+    for name in ("workers", "threads", "log_every", "save_every"):
+        if getattr(c, name) < 0:
+            raise InputError(_option(name), f"must be >= 0, got {getattr(c, name)}")
+    for name in ("max_steps", "max_epochs"):
+        if getattr(c, name) is not None and getattr(c, name) < 1:
+            raise InputError(_option(name), f"must be >= 1, got {getattr(c, name)}")
     if resolution is not None:
-        check_size(resolution[0], resolution[1], c.net_size["n_down"],
-                   what=f"training data for preset {c.preset!r}")
+        try:
+            check_size(resolution[0], resolution[1], c.net_size["n_down"],
+                       what=f"training data for preset {c.preset!r}")
+        except ValueError as e:
+            raise InputError("--n-down", str(e)) from None
     return c
+
+
+def _option(field: str) -> str:
+    """The command-line option of a :class:`TrainConfig` field (``batch_size`` -> ``--batch-size``)."""
+    return "--" + field.replace("_", "-")
 
 
 def lr_factor(epoch: int, epochs: int, decay_epochs: int) -> float:
@@ -296,9 +317,9 @@ def _open_datasets(kind: str, data, config: TrainConfig) -> tuple[Dataset, Datas
         if "train" not in data:
             raise ValueError("train: a dict of datasets must have a 'train' entry")
         return data["train"], data.get("test"), "<in-memory datasets>", None
-    folder = Path(data)
-    if not folder.is_dir():
-        raise FileNotFoundError(f"train: data folder {folder} does not exist")
+    folder = check_folder(data, what="data folder")
+    if not (folder / "manifest.yaml").is_file():
+        raise InputError(folder, "holds no manifest.yaml (not a dataset folder)")
     from recon.data import make_dataset  # the shard reader; imported only when reading folders
 
     train_set = make_dataset(kind, folder, "train", config.views, config.seed)
@@ -344,7 +365,7 @@ class _Dist:
         self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
         want_cuda = device_opt == "cuda" or (device_opt == "auto" and torch.cuda.is_available())
         if want_cuda and not torch.cuda.is_available():
-            raise RuntimeError("train: --device cuda but no CUDA device is available")
+            raise InputError("--device", "cuda: no CUDA device is available here")
         if want_cuda:
             self.device = torch.device("cuda", self.local_rank if self.world > 1 else torch.cuda.current_device())
             torch.cuda.set_device(self.device)
@@ -395,12 +416,10 @@ def _read_rows(path: Path) -> list[dict]:
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=_CSV_FIELDS)
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, path)
 
 
 @torch.no_grad()
@@ -438,6 +457,19 @@ def _config_dict(kind: str, cfg: TrainConfig, data_desc: str, manifest_sha: str 
             "data_manifest_sha256": manifest_sha, "torch_version": torch.__version__}
 
 
+def _stored_config(path: Path) -> dict:
+    """The ``config.json`` of a run being resumed; InputError naming it when it is unreadable."""
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(path, f"is unreadable ({e}), which blocks resuming: delete it (the settings are "
+                               "also in checkpoints/last.ckpt) or pass --no-resume to start over") from None
+    if not isinstance(stored, dict) or not isinstance(stored.get("config", {}), dict):
+        raise InputError(path, "is not the config.json of a run (no 'config' object): delete it "
+                               "or pass --no-resume to start over")
+    return stored
+
+
 def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None:
     now = dataclasses.asdict(cfg)
     now["betas"] = list(cfg.betas)
@@ -447,8 +479,8 @@ def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None
         bad.insert(0, "kind")
     if bad:
         detail = ", ".join(f"{k}: {old.get(k, stored.get(k))!r} -> {now.get(k, kind)!r}" for k in bad)
-        raise ValueError(f"train: {path} was made with other settings ({detail}); "
-                         "use the same settings to resume or --no-resume to start over")
+        raise InputError(path, f"was made with other settings ({detail}); "
+                               "use the same settings to resume or --no-resume to start over")
 
 
 def train(kind: str, data, out: str | os.PathLike, config: TrainConfig | None = None) -> dict:
@@ -476,14 +508,17 @@ def train(kind: str, data, out: str | os.PathLike, config: TrainConfig | None = 
         torch.set_num_threads(config.threads)
     dist = _Dist(config.device)
     try:
-        return _train(kind, data, out, config, dist)
+        with contextlib.ExitStack() as hold:
+            return _train(kind, data, out, config, dist, hold)
     finally:
         dist.close()
         torch.set_num_threads(threads)
 
 
-def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict:
+def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist, hold: contextlib.ExitStack) -> dict:
     device = dist.device
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "is a file, not a run folder")
     train_set, test_set, data_desc, manifest_sha = _open_datasets(kind, data, config)
     if len(train_set) == 0:
         raise ValueError(f"train: the train split of {data_desc} is empty")
@@ -503,19 +538,14 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict
     csv_path = out / "loss.csv"
     resuming = cfg.resume and last_path.is_file()
     state_t, state_m = ck.load_checkpoint(last_path) if resuming else ({}, {})
+    missing = [k for k in _STATE_KEYS if k not in state_m] if resuming else []
+    if missing:
+        raise ck.CheckpointError(f"{last_path}: not a training state (its meta lacks {', '.join(missing)}); "
+                                 "pass --no-resume to start over")
     if resuming:
-        stored = json.loads((out / "config.json").read_text()) if (out / "config.json").is_file() \
+        stored = _stored_config(out / "config.json") if (out / "config.json").is_file() \
             else {"kind": state_m.get("kind"), "config": state_m.get("config", {})}
         _check_resume(stored, kind, cfg, out)
-    if dist.main:
-        out.mkdir(parents=True, exist_ok=True)
-        ckpt_dir.mkdir(exist_ok=True)
-        if not resuming:  # a fresh run: no files of an earlier run may stay behind
-            for stale in (last_path, out / "model.ckpt"):
-                stale.unlink(missing_ok=True)
-        info = _config_dict(kind, cfg, data_desc, manifest_sha, spec, resolution)
-        (out / "config.json").write_text(json.dumps(info, indent=2) + "\n")
-    dist.barrier()
 
     seed_everything(cfg.seed)
     model = build_net(kind, **spec).to(device)
@@ -528,17 +558,37 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> dict
     acc = {"epoch_sum": 0.0, "epoch_n": 0, "log_sum": 0.0, "log_n": 0}
     rows: list[dict] = []
     if resuming:
-        model.load_state_dict(ck.tensors_to_state_dict(state_t, "model."))
-        opt.load_state_dict(ck.tensors_to_optimizer(state_t, state_m["optimizer"], "optim."))
-        sched.load_state_dict(state_m["scheduler"])
-        if scaler is not None and state_m.get("scaler"):
-            scaler.load_state_dict(state_m["scaler"])
-        epoch, batch_done, step = state_m["epoch"], state_m["batch"], state_m["step"]
-        elapsed, acc = state_m["elapsed"], dict(state_m["accum"])
-        rows = _read_rows(csv_path)[:state_m["loss_rows"]]
+        try:
+            model.load_state_dict(ck.tensors_to_state_dict(state_t, "model."))
+            opt.load_state_dict(ck.tensors_to_optimizer(state_t, state_m["optimizer"], "optim."))
+            sched.load_state_dict(state_m["scheduler"])
+            if scaler is not None and state_m.get("scaler"):
+                scaler.load_state_dict(state_m["scaler"])
+            epoch, batch_done, step = (int(state_m[k]) for k in ("epoch", "batch", "step"))
+            elapsed, acc = float(state_m["elapsed"]), dict(state_m["accum"])
+            if batch_done:  # a mid-epoch checkpoint restores its RNG states in the loop below
+                state_t["rng.torch"], state_m["rng"]["numpy"], state_m["rng"]["python"]  # noqa: B018
+            if not 0 <= epoch <= cfg.epochs or not 0 <= batch_done or step < 0:
+                raise ValueError(f"position epoch {epoch}, batch {batch_done}, step {step} is out of range")
+            rows = _read_rows(csv_path)[:int(state_m["loss_rows"])]
+        except (KeyError, TypeError, ValueError, IndexError, RuntimeError, AttributeError) as e:
+            raise ck.CheckpointError(f"{last_path}: cannot resume from it ({type(e).__name__}: {e}); "
+                                     "pass --no-resume to start over") from None
         log.info("resuming %s from epoch %d, batch %d, step %d", out, epoch, batch_done, step)
-    if dist.main:
+    if dist.main:  # every check is done: from here on the run folder is written (under its lock)
+        hold.enter_context(folder_lock(out, f"recon train {kind}"))
+        ckpt_dir.mkdir(exist_ok=True)
+        for folder in (out, ckpt_dir):  # temporaries of a killed run
+            remove_temporaries(folder)
+        for old in [*ckpt_dir.glob(".*.ckpt.tmp-*"), out / "loss.csv.tmp"]:  # names of earlier versions
+            old.unlink(missing_ok=True)
+        if not resuming:  # a fresh run: no files of an earlier run may stay behind
+            for stale in (last_path, out / "model.ckpt"):
+                stale.unlink(missing_ok=True)
+        info = _config_dict(kind, cfg, data_desc, manifest_sha, spec, resolution)
+        atomic_json(out / "config.json", info, indent=2, sort_keys=False)
         _write_rows(csv_path, rows)
+    dist.barrier()
 
     net = model
     if dist.world > 1:
@@ -683,42 +733,68 @@ def load_run(run_dir: str | os.PathLike, device: str | torch.device = "cpu") -> 
     tensors, meta = ck.load_checkpoint(path)
     if meta.get("kind") not in KINDS or not isinstance(meta.get("net"), dict):
         raise ck.CheckpointError(f"{path}: not a trained-net checkpoint (no kind/net in its meta)")
-    model = build_net(meta["kind"], **meta["net"])
+    _check_net_spec(meta["net"], path)
     try:
+        model = build_net(meta["kind"], **meta["net"])
         model.load_state_dict(ck.tensors_to_state_dict(tensors, "model."))
-    except RuntimeError as e:
+    except (RuntimeError, ValueError) as e:
         raise ck.CheckpointError(f"{path}: weights do not fit the net {meta['kind']} {meta['net']}: {e}") from e
     return model.to(device).eval(), meta
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+#: ``build_net`` size arguments a checkpoint's ``net`` meta may hold, with their allowed ranges
+#: (an unknown key or a size beyond these is refused before any memory is spent on it).
+NET_SPEC_RANGES = {"n_down": (1, 8), "base": (1, 1024), "max_channels": (1, 4096), "dropout_inner": (0, 8),
+                   "views": (1, 64)}
+
+
+def _check_net_spec(spec: dict, path) -> None:
+    for key, value in spec.items():
+        if key == "mask_head":
+            if not isinstance(value, bool):
+                raise ck.CheckpointError(f"{path}: net meta 'mask_head' must be true or false, got {value!r}")
+            continue
+        if key not in NET_SPEC_RANGES:
+            raise ck.CheckpointError(f"{path}: unknown key {key!r} in the net meta "
+                                     f"(known: {', '.join([*NET_SPEC_RANGES, 'mask_head'])})")
+        lo, hi = NET_SPEC_RANGES[key]
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise ck.CheckpointError(f"{path}: net meta {key!r} must be an integer in {lo}..{hi}, got {value!r}")
+
+
+def _parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0],
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    count = int_in(1, 10**6)
+    every = int_in(0, 10**9)
     p.add_argument("kind", choices=KINDS, help="coord: the 2D-3D net; mdcn / mtdcn: the completion nets")
     p.add_argument("--data", required=True, help="dataset folder (manifest.yaml + shards)")
     p.add_argument("--out", required=True, help="run folder")
     p.add_argument("--preset", choices=sorted(PRESETS), default="cpu-small", help="net size and schedule")
-    p.add_argument("--epochs", type=int, help="schedule length (default: the preset's)")
-    p.add_argument("--decay-epochs", type=int, help="linear LR decay over the last N epochs (default: preset)")
-    p.add_argument("--max-epochs", type=int, help="stop after N epochs without finishing (rerun to continue)")
-    p.add_argument("--max-steps", type=int, help="end training after N optimizer steps")
-    p.add_argument("--batch-size", type=int, help="global batch size (default: the preset's)")
-    p.add_argument("--lr", type=float, help="initial learning rate (default: the preset's)")
-    p.add_argument("--n-down", type=int, help="override the net's number of down layers")
-    p.add_argument("--base", type=int, help="override the net's first-level channels")
+    p.add_argument("--epochs", type=count, help="schedule length (default: the preset's)")
+    p.add_argument("--decay-epochs", type=int_in(0, 10**6),
+                   help="linear LR decay over the last N epochs (default: preset)")
+    p.add_argument("--max-epochs", type=count, help="stop after N epochs without finishing (rerun to continue)")
+    p.add_argument("--max-steps", type=int_in(1, 10**12), help="end training after N optimizer steps")
+    p.add_argument("--batch-size", type=int_in(1, 4096), help="global batch size (default: the preset's)")
+    p.add_argument("--lr", type=float_in(0, 10, above=True), help="initial learning rate (default: the preset's)")
+    p.add_argument("--n-down", type=int_in(*NET_SPEC_RANGES["n_down"]),
+                   help="override the net's number of down layers")
+    p.add_argument("--base", type=int_in(*NET_SPEC_RANGES["base"]), help="override the net's first-level channels")
     p.add_argument("--views", choices=("all", "one"), default="all", help="coord: input views per object")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--amp", action="store_true", help="mixed precision (CUDA)")
     p.add_argument("--amp-dtype", choices=("bfloat16", "float16"), default="bfloat16")
-    p.add_argument("--workers", type=int, default=0, help="DataLoader workers")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--workers", type=int_in(0, 256), default=0, help="DataLoader workers")
+    p.add_argument("--threads", type=int_in(0, 1024), default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
                    help="continue from checkpoints/last.ckpt when present")
-    p.add_argument("--log-every", type=int, default=0, help="loss.csv row every N steps")
-    p.add_argument("--save-every", type=int, default=0, help="also write last.ckpt every N steps")
+    p.add_argument("--log-every", type=every, default=0, help="loss.csv row every N steps (0: epoch rows only)")
+    p.add_argument("--save-every", type=every, default=0, help="also write last.ckpt every N steps (0: never)")
     p.add_argument("--coord-loss", choices=("masked", "plain"), default="masked")
-    p.add_argument("--background-weight", type=float, default=0.1, help="background weight of the masked loss")
+    p.add_argument("--background-weight", type=float_in(0, 1000), default=0.1,
+                   help="background weight of the masked loss")
     p.add_argument("--mask-head", action="store_true",
                    help="mdcn/mtdcn: a mask output channel; depth/texture learnt on object pixels only")
     p.add_argument("--no-eval", action="store_true", help="do not evaluate the test split")
@@ -727,10 +803,21 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``python -m recon train``."""
+    """Entry point of ``python -m recon train``: expected failures are one line, exit status 2
+    (:func:`datagen.errors.run_command`)."""
+    return run_command(_main, argv)
+
+
+def _main(argv) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    check_folder(args.data, what="data folder")
+    check_writable(args.out)
+    if args.device == "cuda":
+        from recon.infer import resolve_device
+
+        resolve_device(args.device, "--device")
     size = None
     if args.n_down is not None or args.base is not None:
         size = dict(NET_SIZES[args.preset])
@@ -746,10 +833,6 @@ def main(argv=None) -> int:
                       max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss,
                       mask_head=args.mask_head,
                       background_weight=args.background_weight, evaluate=not args.no_eval, quiet=args.quiet)
-    try:
-        res = train(args.kind, args.data, args.out, cfg)
-    except (ValueError, FileNotFoundError, ck.CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    res = train(args.kind, args.data, args.out, cfg)
     print(json.dumps(res, indent=2))
     return 0

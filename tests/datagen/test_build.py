@@ -75,18 +75,6 @@ def assert_same_dataset(a: Path, b: Path, bitwise: bool = True):
             np.testing.assert_array_equal(ra[k][name], rb[k][name], err_msg=f"{k} {name}")
 
 
-@pytest.fixture(scope="module")
-def catalogue(tmp_path_factory):
-    return write_catalogue(tmp_path_factory.mktemp("cat") / "catalogue.yaml")
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory, catalogue):
-    out = tmp_path_factory.mktemp("ref") / "tiny"
-    build("tiny", out, catalogue=catalogue, jobs=1, progress=False)
-    return out
-
-
 def test_reference_build_is_sound(reference):
     m = shards.read_manifest(reference)
     assert m["complete"] and not m["failures"]

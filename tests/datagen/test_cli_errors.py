@@ -20,6 +20,7 @@ from tests.shardfixtures import make_fake_build
 
 PIX3D_CATALOGUE = """datasets:
   p3:
+    description: Pix3D records for the refusal tests
     source: {type: pix3d, root: null}
     categories: {seen: [chair], unseen: []}
     splits: {rule: fixed-test}
@@ -59,8 +60,11 @@ def _cases(tmp: Path) -> dict:
     (loop / "m.obj").write_text("mtllib a.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl x\nf 1 2 3\n")
     os.symlink("b.mtl", loop / "a.mtl")
     os.symlink("a.mtl", loop / "b.mtl")
-    cat = tmp / "pix3d.yaml"
-    cat.write_text(PIX3D_CATALOGUE)
+    import yaml
+
+    cat = tmp / "pix3d.yaml"  # the package catalogue's defaults, one Pix3D dataset
+    defaults = yaml.safe_load((Path(__file__).resolve().parents[2] / "data_manifest.yaml").read_text())["defaults"]
+    cat.write_text(yaml.safe_dump({"defaults": defaults}) + PIX3D_CATALOGUE)
     p3_types = _pix3d(tmp / "p3types", {"img": 7})
     p3_escape = _pix3d(tmp / "p3escape", {"model": "../../etc/passwd"})
     out = tmp / "out"

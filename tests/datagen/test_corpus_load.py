@@ -7,7 +7,6 @@ import logging
 from pathlib import Path
 
 import pytest
-import yaml
 
 from datagen.fidelity import corpus_meshes
 from datagen.mesh import MeshError, display_path, prepare_mesh

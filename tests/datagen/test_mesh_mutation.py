@@ -143,7 +143,10 @@ def run_cases(seed: int, n: int, work: Path) -> dict:
         except MeshError:
             ok = False
         except BaseException as e:  # noqa: BLE001 - every other exception is a failure
-            failures.append(f"{label}: {type(e).__name__}: {' '.join(str(e).split())[:300]}")
+            import traceback
+
+            where = " <- ".join(f"{Path(fr.filename).name}:{fr.lineno}" for fr in traceback.extract_tb(e.__traceback__)[::-1][:4])
+            failures.append(f"{label}: {type(e).__name__}: {' '.join(str(e).split())[:300]} at {where}")
         dt = time.perf_counter() - t0
         kinds[kind] = kinds.get(kind, 0) + 1
         per_format.setdefault(src.parent.name, [0, 0])[0 if ok else 1] += 1

@@ -215,6 +215,6 @@ def test_tiny_chain_runs_resumes_and_reports(sources, tmp_path, capsys):
     assert "train-mtdcn-B" in text and "    report-A done" in text
     # a step that fails says so and prints the command that resumes
     fresh = ["--shapenet", sources["v2"]["root"], "--out", str(tmp_path / "fresh"), "--tiny", "--only", "evaluate-B"]
-    assert paper.main(fresh) == 1
+    assert paper.main(fresh) == 2
     err = capsys.readouterr().err
     assert "evaluate-B" in err and "python -m pipelines paper " + " ".join(fresh) in err

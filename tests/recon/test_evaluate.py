@@ -242,7 +242,7 @@ def test_evaluate_cli_errors(smoke, runs, tmp_path, capsys):
     missing = tmp_path / "no-such-run"
     assert ev.main(["--data", str(smoke), "--runs", str(missing), "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
-    assert str(missing) in err and "does not exist" in err and "Traceback" not in err
+    assert str(missing) in err and "no such run folder" in err and "Traceback" not in err
     empty = tmp_path / "unfinished"
     empty.mkdir()
     assert ev.main(["--data", str(smoke), "--runs", str(empty), "--out", str(tmp_path / "r")]) == 2
@@ -253,7 +253,7 @@ def test_evaluate_cli_errors(smoke, runs, tmp_path, capsys):
     assert ev.main(["--data", str(smoke), "--runs", str(runs["mdcn"]), "--out", str(tmp_path / "r")]) == 2
     assert "coord" in capsys.readouterr().err
     assert ev.main(["--data", str(smoke), "--oracle", "--view", "5", "--out", str(tmp_path / "r")]) == 2
-    assert "view 5 out of range" in capsys.readouterr().err
+    assert "--view: 5 is out of range" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 

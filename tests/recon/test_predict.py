@@ -136,7 +136,7 @@ def test_predict_errors(runs, sample, tmp_path, capsys):
     text.write_text("not an image")
     assert pr.main([str(text), "--runs", *runs, "--out", out]) == 2
     err = capsys.readouterr().err
-    assert str(text) in err and "not an image" in err
+    assert str(text) in err and "not a decodable image" in err
 
     blank = tmp_path / "blank.png"
     Image.fromarray(np.zeros((32, 32), np.uint8)).save(blank)
@@ -150,12 +150,12 @@ def test_predict_errors(runs, sample, tmp_path, capsys):
     missing = tmp_path / "no-run"
     assert pr.main([str(sample["folder"] / "in.png"), "--runs", str(missing), "--out", out]) == 2
     err = capsys.readouterr().err
-    assert str(missing) in err and "does not exist" in err
+    assert str(missing) in err and "no such run folder" in err
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
     assert pr.main([str(sample["folder"] / "in.png"), "--runs", str(unfinished), "--out", out]) == 2
     assert "no model.ckpt" in capsys.readouterr().err
     assert pr.main([str(tmp_path / "nothing.png"), "--runs", *runs, "--out", out]) == 2
-    assert "does not exist" in capsys.readouterr().err
+    assert "nothing.png: no such image" in capsys.readouterr().err
     assert pr.main([str(sample["folder"] / "in.png"), "--runs", runs[1], "--out", out]) == 2
     assert "coord" in capsys.readouterr().err

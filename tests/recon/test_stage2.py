@@ -144,7 +144,7 @@ def test_stage2_cli(build, nets, tmp_path, capsys):
     argv = ["--data", str(build), "--good", "good", "--bad", "bad", "--out", str(out), "--device", "cpu"]
     assert stage2.main(argv + ["--U", "5", "--batch-size", "5"]) == 0
     assert "train_bad" in capsys.readouterr().out
-    assert stage2.main(argv) == 1  # refuses to overwrite
+    assert stage2.main(argv) == 2  # refuses to overwrite
     assert "already holds" in capsys.readouterr().err
     assert stage2.main(argv + ["--overwrite", "--eval-views", "all"]) == 0
     n_test = sum(s == "test" for s in BuildIndex(build).splits)
