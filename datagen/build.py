@@ -235,7 +235,9 @@ def _summarise(stats: list[dict]) -> dict:
                        ("coord_depth_off_fraction", ("coord_depth_vs_raycast", "off_fraction")),
                        ("silhouette_iou", ("silhouette_iou",)),
                        ("coord_mean_error", ("coord_vs_raycast", "mean_error")),
-                       ("coord_pixel_footprint", ("coord_vs_raycast", "mean_pixel_footprint"))]:
+                       ("coord_pixel_footprint", ("coord_vs_raycast", "mean_pixel_footprint")),
+                       ("edge_pixels", ("edge_rays", "edge_pixels")),
+                       ("edge_pixels_unmatched", ("edge_rays", "unmatched"))]:
         v = vals(path)
         if v:
             summary[name] = {"mean": float(np.mean(v)), "max": float(np.max(v)), "min": float(np.min(v)), "n": len(v)}

@@ -43,12 +43,12 @@ import torch
 
 from datagen import shards
 from datagen.errors import ArgumentParser, InputError, int_in, run_command
-from datagen.shards import ShardError
+from datagen.shards import STAGE2_COLUMNS, ShardError
 from datagen.files import check_folder, check_writable, folder_lock, remove_temporaries
 
 from . import encoding, geometry
+from .data import MODEL_COLUMNS, ModelRows
 from .geometry import MAX_U
-from .data import MODEL_COLUMNS, STAGE2_COLUMNS, ModelRows
 
 log = logging.getLogger(__name__)
 
