@@ -524,6 +524,9 @@ def model_ref_for_file(path: str | os.PathLike, root: str | os.PathLike | None =
     * a ShapeNetCore v1 / v2 model file (:func:`shapenet_model_dir`): root the model
       folder, key ``<synset>/<id>``, category the synset's name (``taxonomy.json`` of
       the ShapeNet root if present, else the built-in table), as :func:`list_shapenet`.
+    * a ModelNet file (``<category>/train|test/<category>_NNNN.off``): root the file's
+      folder, key ``<category>/<file name>``, category the folder above ``train``/``test``,
+      split that folder's name.
     * otherwise: root the file's folder, key the file name, category the folder's name.
     """
     p = Path(os.path.abspath(path))
@@ -543,6 +546,9 @@ def model_ref_for_file(path: str | os.PathLike, root: str | os.PathLike | None =
         tax_file = model_dir.parent.parent / "taxonomy.json"
         taxonomy = read_taxonomy(tax_file) if tax_file.is_file() else None
         return _shapenet_ref(model_dir, p, ver, synset_name(model_dir.parent.name, taxonomy), split)
+    if p.parent.name in ("train", "test") and p.suffix.lower() == ".off" and p.name.startswith(p.parent.parent.name + "_"):
+        cat = p.parent.parent.name
+        return ModelRef(key=f"{cat}/{p.name}", category=cat, split=p.parent.name, path=str(p), root=str(p.parent))
     return ModelRef(key=p.name, category=p.parent.name or "model", split=split, path=str(p), root=str(p.parent))
 
 

@@ -28,6 +28,8 @@ def test_corpus_mesh_loads_or_is_refused_for_its_reason(path, expect, caplog):
     if shapenet_model_dir(path) is not None:  # the ShapeNet-like layouts: synset name, <synset>/<id>
         synset = path.relative_to(CORPUS).parts[1]
         assert ref.category == SYNSET_NAMES[synset] and ref.key.startswith(synset + "/")
+    elif path.parent.name in ("train", "test") and path.suffix == ".off":  # the ModelNet layout
+        assert ref.category == path.parent.parent.name and ref.split == path.parent.name
     with caplog.at_level(logging.ERROR):
         if expect == "load":
             mesh = prepare_mesh(path, root=ref.root)

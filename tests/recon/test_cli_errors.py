@@ -186,22 +186,6 @@ CASE_NAMES = [
     "unknown_command",
 ]
 
-#: Cases the default run checks: for every command, one of each kind of refusal (a numeric option,
-#: a device, a path, a bad file, the lock). The others run with ``-m slow``: each is a subprocess
-#: that imports torch (about 2 s of CPU).
-DEFAULT_CASES = [
-    "train_batch_size_0", "train_threads_negative", "train_save_every_negative", "train_device_foo",
-    "train_data_file", "train_out_file", "train_torn_config", "train_corrupt_last", "train_locked",
-    "stage2_corrupt_good", "stage2_unknown_meta_key", "stage2_device_foo", "stage2_U_0", "stage2_out_file",
-    "stage2_locked",
-    "evaluate_out_file", "evaluate_limit_0", "evaluate_device_foo", "evaluate_corrupt_run",
-    "evaluate_view_out_of_range",
-    "predict_image_over_cap", "predict_tolerance_huge", "predict_out_folder", "predict_unknown_meta_key",
-    "unknown_command",
-]
-MORE_CASES = [n for n in CASE_NAMES if n not in DEFAULT_CASES]
-
-
 def _run_cases(tmp_path_factory, selected) -> tuple:
     tmp = tmp_path_factory.mktemp("recon-cli")
     cases = _cases(tmp)
@@ -216,31 +200,19 @@ def _run_cases(tmp_path_factory, selected) -> tuple:
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
-    return _run_cases(tmp_path_factory, DEFAULT_CASES)
+    # every case is a subprocess that imports torch (about 2 s of CPU); two run at a time
+    return _run_cases(tmp_path_factory, CASE_NAMES)
 
 
-@pytest.fixture(scope="module")
-def more_results(tmp_path_factory):
-    return _run_cases(tmp_path_factory, MORE_CASES)
-
-
-@pytest.mark.parametrize("name", DEFAULT_CASES)
+@pytest.mark.parametrize("name", CASE_NAMES)
 def test_refused_with_one_line(results, name):
     tmp, cases, procs, _ = results
     args, culprit, left = cases[name]
     assert_refused(procs[name], culprit, left)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", MORE_CASES)
-def test_refused_with_one_line_more(more_results, name):
-    tmp, cases, procs, _ = more_results
-    args, culprit, left = cases[name]
-    assert_refused(procs[name], culprit, left)
-
-
 def test_table_covers_every_case(results):
-    assert sorted(results[1]) == sorted(CASE_NAMES) and set(DEFAULT_CASES) <= set(CASE_NAMES)
+    assert sorted(results[1]) == sorted(CASE_NAMES)
 
 
 def test_refused_resumes_left_their_folders_as_they_were(results):
