@@ -527,22 +527,26 @@ def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int, st
 
 def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Rays through the centres of the pixels ``(rows[i], cols[i])`` of one view.
+    """Rays through the centres of the pixels ``(rows[i], cols[i])``.
+
+    ``extrinsic`` is one view's (4, 4), or (N, 4, 4), one per pixel.
 
     Returns:
-        origin: (3,) float64 camera centre, object frame; directions: (N, 3) float64 unit vectors.
+        origin: (3,) float64 camera centre, object frame (or (N, 3) for per-pixel extrinsics);
+        directions: (N, 3) float64 unit vectors.
     """
     E = np.asarray(extrinsic, dtype=np.float64)
-    R, t = E[:3, :3], E[:3, 3]
+    R, t = E[..., :3, :3], E[..., :3, 3]
     K = np.asarray(K, dtype=np.float64)
     y = ((np.asarray(rows) + 0.5) - K[1, 2]) / K[1, 1]
     x = ((np.asarray(cols) + 0.5) - K[0, 2] - K[0, 1] * y) / K[0, 0]
     # R^T [x, y, 1] = x R[0] + y R[1] + R[2], written out (much faster than an (N, 3) matmul)
     d = np.empty((len(x), 3))
     for j in range(3):
-        d[:, j] = x * R[0, j] + y * R[1, j] + R[2, j]
+        d[:, j] = x * R[..., 0, j] + y * R[..., 1, j] + R[..., 2, j]
     d /= np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
-    return -R.T @ t, d
+    origin = -np.einsum("...ji,...j->...i", R, t)  # -R^T t
+    return origin, d
 
 
 # --------------------------------------------------------------------------- scene
@@ -723,14 +727,7 @@ class MitsubaScene:
         self._check_open()
         _ensure_variant(self.variant)
         views = np.asarray(views, dtype=np.int64)
-        rows, cols = np.asarray(rows), np.asarray(cols)
-        origins = np.empty((len(views), 3))
-        dirs = np.empty((len(views), 3))
-        for v in np.unique(views):
-            sel = np.flatnonzero(views == v)
-            o, d = pixel_rays_at(E[v], self.K, rows[sel], cols[sel])
-            origins[sel] = o
-            dirs[sel] = d
+        origins, dirs = pixel_rays_at(E[views], self.K, rows, cols)
         t, idx = self._intersect(origins, dirs, with_part)
         ok = np.isfinite(t)
         pts = np.zeros((len(dirs), 3))
