@@ -18,6 +18,7 @@ checksums existed have no ``checksums`` attribute and stay readable.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import logging
@@ -202,6 +203,12 @@ def _publish_once(tmp: Path, path: Path, info: dict) -> dict:
         return info
     except FileExistsError:
         pass
+    except OSError as e:  # a file system without hard links: rename unless the name is taken
+        if e.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EMLINK):
+            raise
+        if not path.exists():
+            os.replace(tmp, path)  # not atomic against a second writer, the best such a file system allows
+            return info
     with open_shard(tmp) as a, open_shard(path) as b:
         same = a.attrs.get(CHECKSUMS_ATTR) == b.attrs.get(CHECKSUMS_ATTR) and not checksum_problems(b, path)
     if not same:

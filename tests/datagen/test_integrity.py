@@ -226,3 +226,21 @@ def test_verify_knows_stage2_folders(tmp_path, monkeypatch):
     shards.write_manifest(out, m)
     problems = verify(out)
     assert any("rows per split" in p for p in problems), problems
+
+
+def test_publish_without_hard_links_falls_back_to_rename(tmp_path, monkeypatch):
+    """On a file system that refuses hard links the shard is still published once."""
+    import errno
+    import os
+
+    def no_links(*_):
+        raise OSError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(os, "link", no_links)
+    cols = {"key": np.array(["a/1", "a/2"], dtype=object), "x": np.arange(6, dtype=np.float32).reshape(2, 3)}
+    path = tmp_path / "shard-00000.h5"
+    info = shards.write_shard(path, cols, {"schema_version": shards.SCHEMA_VERSION}, replace=False)
+    assert path.is_file() and info["rows"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["shard-00000.h5"]
+    again = shards.write_shard(path, cols, {"schema_version": shards.SCHEMA_VERSION}, replace=False)
+    assert again["sha256"] == info["sha256"]
