@@ -471,11 +471,20 @@ def test_close_releases_the_scenes_kernels(monkeypatch):
 
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
-        render_kernels(close=False)                      # compiled (or from disk), now resident
-        warm = render_kernels(close=True)                # same kernels: from memory, then closed
+        first = render_kernels(close=False)              # compiled (or from disk), now resident
+        warm = render_kernels(close=True)                # the same kernels: from memory, then closed
         cold = render_kernels(close=True)                # after the flush: from disk again
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
-    assert warm and cold
-    assert not any(k["cache_disk"] for k in warm if k["cache_hit"])
-    assert any(k["cache_disk"] for k in cold)
+    # A new scene may also need a kernel of its own (one that differs in a literal), which is
+    # compiled or taken from the disk cache depending on what earlier processes left there;
+    # the claim is about the kernels all three renders share, matched by their hash.
+    resident = {k["hash"] for k in first}
+    shared_warm = [k for k in warm if k["hash"] in resident]
+    first_use = {}  # a kernel launched twice in one render comes from memory the second time
+    for k in cold:
+        first_use.setdefault(k["hash"], k)
+    shared_cold = [first_use[h] for h in {k["hash"] for k in shared_warm} if h in first_use]
+    assert shared_warm and shared_cold
+    assert all(k["cache_hit"] and not k["cache_disk"] for k in shared_warm)
+    assert all(k["cache_hit"] and k["cache_disk"] for k in shared_cold)
