@@ -214,6 +214,31 @@ def see_through_filter(depth: np.ndarray, index: np.ndarray, tolerance: float = 
 
 if _numba is not None:
 
+    @_numba.njit(cache=True, nogil=True, inline="always")
+    def _tangent_z_nb(points, normals, i, E, v, rx, ry, use_plane, max_correction, min_cos):  # pragma: no cover
+        """(camera z of point i in view v, z where the ray (rx, ry, 1) meets the point's tangent
+        plane, NaN when ``use_plane`` is False, the ray is within arccos(min_cos) of the plane,
+        the hit lies behind the camera or further than ``max_correction`` from the point)."""
+        p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+        c2 = E[v, 2, 0] * p0 + E[v, 2, 1] * p1 + E[v, 2, 2] * p2 + E[v, 2, 3]
+        if not use_plane:
+            return c2, np.nan
+        q0, q1, q2 = normals[i, 0], normals[i, 1], normals[i, 2]
+        # point and normal in camera axes
+        c0 = E[v, 0, 0] * p0 + E[v, 0, 1] * p1 + E[v, 0, 2] * p2 + E[v, 0, 3]
+        c1 = E[v, 1, 0] * p0 + E[v, 1, 1] * p1 + E[v, 1, 2] * p2 + E[v, 1, 3]
+        n0 = E[v, 0, 0] * q0 + E[v, 0, 1] * q1 + E[v, 0, 2] * q2
+        n1 = E[v, 1, 0] * q0 + E[v, 1, 1] * q1 + E[v, 1, 2] * q2
+        n2 = E[v, 2, 0] * q0 + E[v, 2, 1] * q1 + E[v, 2, 2] * q2
+        nd = n0 * rx + n1 * ry + n2
+        cos = abs(nd) / np.sqrt(rx * rx + ry * ry + 1.0)
+        if cos < min_cos:
+            return c2, np.nan
+        z = (n0 * c0 + n1 * c1 + n2 * c2) / nd
+        if z > 0 and abs(z - c2) <= max_correction:
+            return c2, z
+        return c2, np.nan
+
     @_numba.njit(cache=True, nogil=True, parallel=True)
     def _plane_nb(depth, index, points, normals, K, E, max_correction, min_cos, out):  # pragma: no cover
         V, H, W = depth.shape
@@ -226,21 +251,8 @@ if _numba is not None:
                     if i < 0:
                         continue
                     dx = (x + 0.5 - K[0, 2] - K[0, 1] * dy) / K[0, 0]
-                    p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
-                    q0, q1, q2 = normals[i, 0], normals[i, 1], normals[i, 2]
-                    # point and normal in camera axes
-                    c0 = E[v, 0, 0] * p0 + E[v, 0, 1] * p1 + E[v, 0, 2] * p2 + E[v, 0, 3]
-                    c1 = E[v, 1, 0] * p0 + E[v, 1, 1] * p1 + E[v, 1, 2] * p2 + E[v, 1, 3]
-                    c2 = E[v, 2, 0] * p0 + E[v, 2, 1] * p1 + E[v, 2, 2] * p2 + E[v, 2, 3]
-                    n0 = E[v, 0, 0] * q0 + E[v, 0, 1] * q1 + E[v, 0, 2] * q2
-                    n1 = E[v, 1, 0] * q0 + E[v, 1, 1] * q1 + E[v, 1, 2] * q2
-                    n2 = E[v, 2, 0] * q0 + E[v, 2, 1] * q1 + E[v, 2, 2] * q2
-                    nd = n0 * dx + n1 * dy + n2
-                    cos = abs(nd) / np.sqrt(dx * dx + dy * dy + 1.0)
-                    if cos < min_cos:
-                        continue
-                    z = (n0 * c0 + n1 * c1 + n2 * c2) / nd
-                    if z > 0 and abs(z - c2) <= max_correction:
+                    _, z = _tangent_z_nb(points, normals, i, E, v, dx, dy, True, max_correction, min_cos)
+                    if z == z:
                         out[v, y, x] = np.float32(z)
 else:  # pragma: no cover - exercised where numba is absent
     _plane_nb = None
@@ -324,7 +336,7 @@ def _resolve_numpy(depth, index, v, y, x, z_ray, hit, points, normals, K, E, tol
         cos = np.abs(nd) / np.linalg.norm(d, axis=-1)
         with np.errstate(divide="ignore", invalid="ignore"):
             zp = (n * c).sum(-1) / nd
-        ok = (cos >= min_cos) & np.isfinite(zp) & (np.abs(zp - z_c) <= max_correction)
+        ok = (cos >= min_cos) & np.isfinite(zp) & (zp > 0) & (np.abs(zp - z_c) <= max_correction)
         z_c = np.where(ok, zp, z_c)
     err = np.where(has, np.abs(z_c - z_ray[:, None]), np.inf)
     best = np.argmin(err, axis=1)  # first of equal errors, as the compiled loop
@@ -368,7 +380,6 @@ if _numba is not None:
             vv, py, px = v[j], y[j], x[j]
             ry = (py + 0.5 - K[1, 2]) / K[1, 1]
             rx = (px + 0.5 - K[0, 2] - K[0, 1] * ry) / K[0, 0]
-            dn = np.sqrt(rx * rx + ry * ry + 1.0)
             own = index[vv, py, px]
             best_i = -1
             best_e = np.inf
@@ -386,19 +397,8 @@ if _numba is not None:
                 if i < 0:
                     continue
                 any_c = True
-                c0 = E[vv, 0, 0] * points[i, 0] + E[vv, 0, 1] * points[i, 1] + E[vv, 0, 2] * points[i, 2] + E[vv, 0, 3]
-                c1 = E[vv, 1, 0] * points[i, 0] + E[vv, 1, 1] * points[i, 1] + E[vv, 1, 2] * points[i, 2] + E[vv, 1, 3]
-                c2 = E[vv, 2, 0] * points[i, 0] + E[vv, 2, 1] * points[i, 1] + E[vv, 2, 2] * points[i, 2] + E[vv, 2, 3]
-                zc = c2
-                if use_normals:
-                    n0 = E[vv, 0, 0] * normals[i, 0] + E[vv, 0, 1] * normals[i, 1] + E[vv, 0, 2] * normals[i, 2]
-                    n1 = E[vv, 1, 0] * normals[i, 0] + E[vv, 1, 1] * normals[i, 1] + E[vv, 1, 2] * normals[i, 2]
-                    n2 = E[vv, 2, 0] * normals[i, 0] + E[vv, 2, 1] * normals[i, 1] + E[vv, 2, 2] * normals[i, 2]
-                    nd = n0 * rx + n1 * ry + n2
-                    if nd != 0 and abs(nd) / dn >= min_cos:
-                        zp = (n0 * c0 + n1 * c1 + n2 * c2) / nd
-                        if np.isfinite(zp) and abs(zp - c2) <= max_correction:
-                            zc = zp
+                c2, zp = _tangent_z_nb(points, normals, i, E, vv, rx, ry, use_normals, max_correction, min_cos)
+                zc = zp if zp == zp else c2
                 e = abs(zc - z_ray[j])
                 if k == 0:
                     own_e = e
