@@ -106,8 +106,10 @@ def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_poin
 
     tm = _trimesh_of(mesh)
     res = int(row["mask"].shape[-1])
-    in_depth, in_hit, in_pos = reference(tm, K, row["in_extrinsic"], res)
-    fx_depth, fx_hit, _ = reference(tm, K, view_extrinsic, res)
+    n_in = len(row["in_extrinsic"])
+    depth, hit, pos = reference(tm, K, np.concatenate([row["in_extrinsic"], view_extrinsic]), res)  # one BVH
+    in_depth, in_hit, in_pos = depth[:n_in], hit[:n_in], pos[:n_in]
+    fx_depth, fx_hit = depth[n_in:], hit[n_in:]
 
     mask = np.asarray(row["mask"], bool)
     cmask = np.asarray(row["coord_mask"], bool)
