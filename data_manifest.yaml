@@ -15,7 +15,9 @@
 #                  with --source-root), optional denylist (text file, one key per line)
 #                  and split_file (ShapeNet's official split CSV, or key,split).
 #                folder: root, extensions, category (null: parent folder name).
-#                pix3d: root (folder holding pix3d.json), drop_slightly_occluded.
+#                pix3d: root (folder holding pix3d.json), drop_slightly_occluded,
+#                  margin (around the mask's box, fraction of its longer side, default 0.1),
+#                  background (black: composited with the mask, as the renders | keep).
 #                Relative paths are relative to this file's folder.
 #   categories   seen: trained on; unseen: evaluation only.
 #   limit        optional: at most this many models per category (int or mapping),
@@ -37,7 +39,10 @@
 #                  fixed-test: every model is test (Pix3D).
 #                unseen: test (all models of unseen categories are test) | sha256.
 #   render       views: input views per model; resolution: H = W in pixels;
-#                spp: Mitsuba samples per pixel; points: stored surface points per
+#                spp: Mitsuba samples per pixel; sampler: independent | stratified |
+#                multijitter (the default) | ldsampler (bench/image_quality.py: 16
+#                multijitter samples are cleaner than 64 independent ones at a
+#                third of the time); points: stored surface points per
 #                model; U: sub-pixel buffer of the ground-truth point projection;
 #                elevation_range: [lo, hi] degrees of the random input views;
 #                shard_size: models per shard; seed: render/sampling seed;
@@ -55,7 +60,8 @@ defaults:
   render:
     views: 8
     resolution: 256
-    spp: 64
+    spp: 16
+    sampler: multijitter
     points: 100000
     U: 50
     elevation_range: [-30, 60]
@@ -126,11 +132,12 @@ datasets:
       Pix3D real images for evaluation, one row per image with its model;
       truncated and occluded images dropped (as the paper, following 3D-LMNet),
       slightly occluded kept. Seen: chair, sofa, table; unseen: bed, bookcase,
-      desk, misc, tool, wardrobe. views: 1 (the real photo is the input; ground
-      truth comes from the model). Root (holding pix3d.json) via --source-root.
-    source: {type: pix3d, root: null, drop_slightly_occluded: false}
+      desk, misc, tool, wardrobe. views: 1 (the real photo is the input, ground
+      truth aligned to it from Pix3D's pose); points: 40,000 (the supplementary's
+      protocol; points_1024 holds the paper's). Root (holding pix3d.json) via --source-root.
+    source: {type: pix3d, root: null, drop_slightly_occluded: false, margin: 0.1, background: black}
     categories:
       seen: [chair, sofa, table]
       unseen: [bed, bookcase, desk, misc, tool, wardrobe]
     splits: {rule: fixed-test}
-    render: {views: 1}
+    render: {views: 1, points: 40000}

@@ -1,48 +1,79 @@
-"""Dataset build throughput: models per minute with 1 and 2 workers, and the scaling efficiency.
+"""Dataset build throughput: models per minute, the scaling efficiency from 1 to 2 workers,
+the threads per worker, and the render defaults against the previous ones.
 
-Builds the same procedural set twice (``--jobs 1`` and ``--jobs 2``, loky backend) from
-an in-memory catalogue entry at the render settings given, in the same run.
-Prints models per minute of each, efficiency = rate(2) / (2 rate(1)), and last
-``ratio=<rate(2) / rate(1)>``.
+Builds the same procedural set from an in-memory catalogue entry (the ``demo`` set,
+``--per-category`` models of each of its 19 categories) in the same run:
+
+* ``--jobs 1`` and ``--jobs 2`` at the render defaults (sampler and spp of
+  ``datagen.render.RenderConfig``, or ``--sampler`` / ``--spp``), with the default threads
+  per worker (the cores over the jobs, ``datagen.build.worker_threads``);
+* ``--jobs 2`` with every worker's Dr.Jit and numba pools at one thread per core (what
+  each pool does by itself; skipped with ``--no-oversubscribed``);
+* ``--jobs 2`` at the previous render defaults, independent sampler at 64 spp
+  (skipped with ``--no-previous``).
+
+Prints models per minute of each, efficiency = rate(2 jobs) / (2 rate(1 job)), and last
+``ratio=<rate(2 jobs) / rate(1 job)>`` at the defaults.
 """
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
-from datagen.build import build
+from datagen.build import THREADS_ENV, available_cores, build
+from datagen.render import RenderConfig
 from datagen.sources import catalogue_entry
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--per-category", type=int, default=4)
-    ap.add_argument("--res", type=int, default=128)
+    ap.add_argument("--per-category", type=int, default=2)
+    ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--views", type=int, default=8)
-    ap.add_argument("--spp", type=int, default=32)
+    ap.add_argument("--spp", type=int, default=RenderConfig.spp)
+    ap.add_argument("--sampler", default=RenderConfig.sampler)
     ap.add_argument("--shard-size", type=int, default=4)
+    ap.add_argument("--no-oversubscribed", action="store_true", help="skip the run with one thread per core per worker")
+    ap.add_argument("--no-previous", action="store_true", help="skip the run at the previous render defaults")
     args = ap.parse_args()
     entry = catalogue_entry("demo")
     entry["source"] = {**entry["source"], "per_category": args.per_category, "per_category_unseen": args.per_category}
-    entry["render"] = {**entry["render"], "resolution": args.res, "views": args.views, "spp": args.spp,
-                       "shard_size": args.shard_size, "points": 100_000}
+    base = {**entry["render"], "resolution": args.res, "views": args.views, "shard_size": args.shard_size,
+            "points": 100_000}
+    now = {**base, "spp": args.spp, "sampler": args.sampler}
+    runs = [("--jobs 1", 1, None, now), ("--jobs 2", 2, None, now)]
+    if not args.no_oversubscribed:
+        runs.append(("--jobs 2, one thread per core in each worker", 2, available_cores(), now))
+    if not args.no_previous:
+        runs.append(("--jobs 2, previous defaults (independent, 64 spp)", 2, None,
+                     {**base, "spp": 64, "sampler": "independent"}))
     tmp = Path(tempfile.mkdtemp())
     rates = {}
-    n = None
-    for jobs in (1, 2):
-        out = tmp / f"j{jobs}"
-        t = time.perf_counter()
-        m = build("bench", out, entry=entry, jobs=jobs, progress=False)
-        dt = time.perf_counter() - t
-        n = sum(s["rows"] for s in m["shards"])
-        rates[jobs] = n / dt * 60
-        print(f"--jobs {jobs}: {n} models in {dt:.1f} s = {rates[jobs]:.1f} models/min")
-    shutil.rmtree(tmp, ignore_errors=True)
-    eff = rates[2] / (2 * rates[1])
-    print(f"{args.res} x {args.res}, {args.views} views, {args.spp} spp; scaling efficiency with 2 workers: {eff:.2f}")
-    print(f"ratio={rates[2] / rates[1]:.3f}")
+    try:
+        for label, jobs, threads, render in runs:
+            os.environ.pop(THREADS_ENV, None)
+            if threads:
+                os.environ[THREADS_ENV] = str(threads)
+            t = time.perf_counter()
+            m = build("bench", tmp / f"run{len(rates)}", entry={**entry, "render": render}, jobs=jobs, progress=False)
+            dt = time.perf_counter() - t
+            os.environ.pop(THREADS_ENV, None)
+            n = sum(s["rows"] for s in m["shards"])
+            rates[label] = n / dt * 60
+            print(f"{label}: {n} models in {dt:.1f} s = {rates[label]:.1f} models/min", flush=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"{args.res} x {args.res}, {args.views} views, {args.sampler} {args.spp} spp, {available_cores()} cores")
+    one = rates["--jobs 1"]
+    for label in list(rates)[1:3]:
+        print(f"scaling efficiency, {label}: {rates[label] / (2 * one):.2f}")
+    if not args.no_previous:
+        prev = rates["--jobs 2, previous defaults (independent, 64 spp)"]
+        print(f"models per minute at these settings over the previous defaults (2 jobs): {rates['--jobs 2'] / prev:.2f}")
+    print(f"ratio={rates['--jobs 2'] / one:.3f}")
 
 
 if __name__ == "__main__":

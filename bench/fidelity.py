@@ -36,6 +36,7 @@ import yaml
 
 from datagen import fidelity
 from datagen.build import mesh_for_ref, parse_model_spec
+from datagen.render import RenderConfig
 
 COLUMNS = [("rgb_mask_iou", "rgbIoU", "{:.4f}"), ("coord_mask_iou", "crdIoU", "{:.4f}"),
            ("coord_mean_error", "crdErr", "{:.4f}"), ("depth_median_error", "dMed", "{:.4f}"),
@@ -50,7 +51,7 @@ def render_and_check(path: Path, out: Path, args, gt: str) -> tuple[dict | None,
     t = time.perf_counter()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         rc = cli.main(["render", str(path), "--out", str(out), "--res", str(args.res), "--views", str(args.views),
-                       "--spp", str(args.spp), "--gt", gt, "--force"])
+                       "--spp", str(args.spp), "--sampler", args.sampler, "--gt", gt, "--force"])
     dt = time.perf_counter() - t
     if rc != 0:
         lines = [ln for ln in err.getvalue().splitlines() if ln.startswith("error")]
@@ -81,7 +82,8 @@ def main(argv=None) -> int:
     ap.add_argument("dir", type=Path)
     ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--views", type=int, default=8)
-    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--spp", type=int, default=RenderConfig.spp)
+    ap.add_argument("--sampler", default=RenderConfig.sampler)
     ap.add_argument("--compare", choices=["paper"], default=None, help="also measure this ground-truth method")
     ap.add_argument("--json", type=Path, default=None, help="write every figure to this file")
     args = ap.parse_args(argv)

@@ -1,11 +1,20 @@
-"""Random-access training reads from the shards against the same arrays in uncompressed .npy files.
+"""Shard filters and random-access training reads.
 
-Builds (or reuses, ``--data``) a dataset, then times random single-item reads of
-the coord training items (rgb, coord, coord_mask of one input view) through
+Part 1, the filter: the first ``--models`` models of a build (``--data``, else a
+small one is built at the default render settings) are written again through
+:func:`datagen.shards.write_shard` with each candidate filter HDF5 ships
+(deflate/gzip at several levels, shuffle on and off) and, for reference, LZF
+(h5py's own) and no compression, all with the same chunks (one (row, view) per
+chunk) and fletcher32. For each: bytes per model on disk, and the time of a
+random read of one input view (``rgb``, ``coord``, ``coord_mask`` of one view:
+a coord training item) and of one model's 8 fixed views (``view_depth``,
+``view_texture``: a stage-2 / evaluation item), warm page cache. The default
+filter (:data:`datagen.shards.COMPRESSION`) is marked.
+
+Part 2, the reader: random single-item reads of the coord training items through
 ``recon.data.CoordDataset`` against reading the same arrays from one
 uncompressed ``.npy`` per array and item (memory-mapped), in the same run, warm
-page cache. Prints reads per second of each, the bytes per model on disk with
-the chosen compression (and uncompressed), and last ``ratio=<shards / npy>``
+page cache. Prints reads per second of each and last ``ratio=<shards / npy>``
 (target: at least 0.5).
 """
 
@@ -21,79 +30,158 @@ from datagen import shards
 from datagen.build import build
 from datagen.sources import catalogue_entry
 
+#: (label, compression, level, shuffle)
+CANDIDATES = [
+    ("none", None, 0, False),
+    ("lzf", "lzf", 0, False),
+    ("lzf+shuffle", "lzf", 0, True),
+    *[(f"gzip-{lv}{s}", "gzip", lv, s == "+shuffle") for lv in (1, 3, 6, 9) for s in ("", "+shuffle")],
+]
+
+
+def _small_build(out: Path) -> None:
+    entry = catalogue_entry("procedural")  # the default render settings (256 px, 8 views)
+    build("bench-read", out, entry=entry, limit=1, jobs=2, progress=False)
+
+
+def _model_columns(data: Path, n: int) -> tuple[dict, dict]:
+    """Columns and attributes of the first ``n`` models of a build, as a build writes them."""
+    man = shards.read_manifest(data)
+    cols: dict = {}
+    attrs: dict = {}
+    got = 0
+    for s in man["shards"]:
+        with shards.open_shard(data / s["file"]) as f:
+            if not attrs:
+                attrs = {k: f.attrs[k] for k in ("K", "view_extrinsic", "resolution") if k in f.attrs}
+            take = min(n - got, s["rows"])
+            for name in f:
+                v = f[name][:take]
+                if f[name].dtype.kind == "O":
+                    v = shards.decode_strings(v)
+                cols.setdefault(name, []).append(v)
+            got += take
+        if got >= n:
+            break
+    out = {}
+    for k, parts in cols.items():
+        out[k] = sum(parts, []) if isinstance(parts[0], list) else np.concatenate(parts)
+    return out, attrs
+
+
+def _time_reads(path: Path, rows: int, views: int, reads: int, rng) -> tuple[float, float]:
+    """Mean ms of one random input-view read and of one random 8-fixed-view read."""
+    with shards.open_shard(path) as f:
+        rgb, coord, cmask, vd, vt = (f[k] for k in ("rgb", "coord", "coord_mask", "view_depth", "view_texture"))
+        picks = [(int(r), int(v)) for r, v in zip(rng.integers(0, rows, reads), rng.integers(0, views, reads))]
+        for r, v in picks[:10]:  # warm up
+            rgb[r, v], coord[r, v], cmask[r, v]
+        t = time.perf_counter()
+        for r, v in picks:
+            rgb[r, v], coord[r, v], cmask[r, v]
+        one = (time.perf_counter() - t) / reads
+        fixed_reads = max(reads // 4, 10)
+        t = time.perf_counter()
+        for r, _ in picks[:fixed_reads]:
+            vd[r], vt[r]
+        fixed = (time.perf_counter() - t) / fixed_reads
+    return one * 1e3, fixed * 1e3
+
+
+def filters(data: Path, tmp: Path, n_models: int, reads: int) -> None:
+    cols, attrs = _model_columns(data, n_models)
+    n = len(cols["key"])
+    views = cols["rgb"].shape[1]
+    res = cols["rgb"].shape[2]
+    raw = sum(np.asarray(v).nbytes for v in cols.values() if not isinstance(v, list)) / n
+    default = shards.COMPRESSION
+    print(f"filters: {n} models, {res} px, {views} input views; uncompressed arrays {raw / 1e6:.2f} MB per model; "
+          f"chunks one (row, view), fletcher32; {reads} random reads each, warm cache")
+    print(f"{'filter':<15} {'MB/model':>9} {'vs lzf':>7} {'1 input view ms':>16} {'8 fixed views ms':>17} {'write s':>8}")
+    results = {}
+    for label, comp, level, shuffle in CANDIDATES:
+        path = tmp / f"{label}.h5"
+        t = time.perf_counter()
+        info = shards.write_shard(path, cols, attrs, compression=comp, compression_level=level or 1, shuffle=shuffle)
+        wt = time.perf_counter() - t
+        one, fixed = _time_reads(path, n, views, reads, np.random.default_rng(0))
+        results[label] = (info["bytes"] / n, one, fixed, wt)
+        path.unlink()
+    lzf = results["lzf"][0]
+    want = f"gzip-{default['level']}{'+shuffle' if default['shuffle'] else ''}"
+    for label, (b, one, fixed, wt) in results.items():
+        mark = "  <- default" if label == want else ""
+        print(f"{label:<15} {b / 1e6:9.2f} {b / lzf:7.2f} {one:16.2f} {fixed:17.2f} {wt / n:8.2f}{mark}")
+    b, one, fixed, _ = results[want]
+    print(f"default {want} against lzf: bytes ratio={b / lzf:.3f}, one-view read ratio={one / results['lzf'][1]:.3f}, "
+          f"8-view read ratio={fixed / results['lzf'][2]:.3f}")
+
+
+def reader(data: Path, tmp: Path, reads: int) -> None:
+    import torch
+
+    from recon.data import CoordDataset
+
+    torch.set_num_threads(1)  # as in a DataLoader worker (on a busy machine, more threads stall)
+
+    ds = CoordDataset(str(data), split=None, views="all")
+    n = len(ds)
+    rng = np.random.default_rng(0)
+    order = [int(i) for i in rng.integers(0, n, size=reads)]
+    # the same arrays as .npy files, one per item and array (only the items read)
+    npy = tmp / "npy"
+    npy.mkdir()
+    for i in sorted(set(order)):
+        g, v = (int(x) for x in ds.items[i])
+        name, row = ds.index.locate(g)
+        r = ds.reader.read(name, row, ("rgb", "coord", "coord_mask"), {c: v for c in ("rgb", "coord", "coord_mask")})
+        np.save(npy / f"{i}_rgb.npy", r["rgb"])
+        np.save(npy / f"{i}_coord.npy", r["coord"])
+        np.save(npy / f"{i}_mask.npy", r["coord_mask"])
+    with shards.open_shard(data / ds.index.files[0]) as f:
+        comp = f["rgb"].compression or "uncompressed"
+        comp += "+shuffle" if f["rgb"].shuffle else ""
+    for i in order[:50]:
+        ds[i]
+    t = time.perf_counter()
+    for i in order:
+        ds[i]
+    t_h5 = time.perf_counter() - t
+
+    from recon.data import coord_item
+
+    def npy_item(i):  # the same item from the .npy files, decoded by the same function
+        return coord_item(np.load(npy / f"{i}_rgb.npy", mmap_mode="r"), np.load(npy / f"{i}_coord.npy", mmap_mode="r"),
+                          np.load(npy / f"{i}_mask.npy", mmap_mode="r"))
+
+    for i in order[:50]:
+        npy_item(i)
+    t = time.perf_counter()
+    for i in order:
+        npy_item(i)
+    t_npy = time.perf_counter() - t
+    r_h5, r_npy = reads / t_h5, reads / t_npy
+    print(f"reader: {n} items; {reads} random reads, warm cache")
+    print(f"shards ({comp}, one (row, view) per chunk, fletcher32): {r_h5:.0f} reads/s")
+    print(f"uncompressed .npy (memory-mapped):            {r_npy:.0f} reads/s")
+    print(f"ratio={r_h5 / r_npy:.3f}")
+
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default=None, help="an existing build folder (else a small one is built)")
-    ap.add_argument("--reads", type=int, default=2000)
+    ap.add_argument("--models", type=int, default=8, help="models written with each candidate filter")
+    ap.add_argument("--reads", type=int, default=400)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
-    data = Path(args.data) if args.data else tmp / "data"
-    if not args.data:
-        entry = catalogue_entry("demo")
-        entry["source"] = {**entry["source"], "per_category": 3, "per_category_unseen": 2}
-        entry["render"] = {**entry["render"], "resolution": 128, "views": 8, "spp": 8, "points": 100_000,
-                           "shard_size": 8}
-        build("bench-read", data, entry=entry, jobs=2, progress=False)
-    from recon.data import CoordDataset
-
-    ds = CoordDataset(str(data), split=None, views="all")
-    n = len(ds)
-    # the same arrays as .npy files, one per item and array
-    npy = tmp / "npy"
-    npy.mkdir()
-    man = shards.read_manifest(data)
-    idx = 0
-    raw_bytes = 0
-    for s in man["shards"]:
-        with shards.open_shard(data / s["file"]) as f:
-            for r in range(s["rows"]):
-                for name in f:
-                    if f[name].ndim > 1:
-                        raw_bytes += f[name][r].nbytes
-                for v in range(f["rgb"].shape[1]):
-                    np.save(npy / f"{idx}_rgb.npy", f["rgb"][r, v])
-                    np.save(npy / f"{idx}_coord.npy", f["coord"][r, v])
-                    np.save(npy / f"{idx}_mask.npy", f["coord_mask"][r, v])
-                    idx += 1
-    rows = sum(s["rows"] for s in man["shards"])
-    with shards.open_shard(data / man["shards"][0]["file"]) as f:
-        comp = f["rgb"].compression or "uncompressed"
-    disk = sum(s["bytes"] for s in man["shards"])
-    rng = np.random.default_rng(0)
-    order = rng.integers(0, min(n, idx), size=args.reads)
-    for i in order[:50]:
-        ds[int(i)]
-    t = time.perf_counter()
-    for i in order:
-        ds[int(i)]
-    t_h5 = time.perf_counter() - t
-
-    import torch
-
-    from recon.encoding import encode_rgb
-
-    def npy_item(i):
-        rgb = np.load(npy / f"{i}_rgb.npy", mmap_mode="r")
-        coord = np.load(npy / f"{i}_coord.npy", mmap_mode="r")
-        mask = np.load(npy / f"{i}_mask.npy", mmap_mode="r")
-        return {"rgb": encode_rgb(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)),
-                "coord": torch.from_numpy(np.ascontiguousarray(coord, dtype=np.float32)).permute(2, 0, 1),
-                "mask": torch.from_numpy(np.ascontiguousarray(mask))}
-
-    for i in order[:50]:
-        npy_item(int(i))
-    t = time.perf_counter()
-    for i in order:
-        npy_item(int(i))
-    t_npy = time.perf_counter() - t
-    shutil.rmtree(tmp, ignore_errors=True)
-    r_h5, r_npy = args.reads / t_h5, args.reads / t_npy
-    print(f"{n} items ({rows} models); {args.reads} random reads, warm cache")
-    print(f"shards ({comp}, one (row, view) per chunk, fletcher32): {r_h5:.0f} reads/s")
-    print(f"uncompressed .npy (memory-mapped):            {r_npy:.0f} reads/s")
-    print(f"bytes per model on disk: {disk / rows / 1e6:.2f} MB (uncompressed arrays: {raw_bytes / rows / 1e6:.2f} MB)")
-    print(f"ratio={r_h5 / r_npy:.3f}")
+    try:
+        data = Path(args.data) if args.data else tmp / "data"
+        if not args.data:
+            _small_build(data)
+        filters(data, tmp, args.models, args.reads)
+        reader(data, tmp, args.reads)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import yaml
 from datagen import camera
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.mitsuba_render import render_rgb_bare, select_variant
+from datagen.render import RenderConfig
 
 
 def measure(model: str, args, variant: str) -> float:
@@ -33,6 +34,7 @@ def measure(model: str, args, variant: str) -> float:
         out = tmp / f"r{r}"
         t = time.perf_counter()
         rc = cli.main(["render", model, "--out", str(out), "--res", str(args.res), "--spp", str(args.spp),
+                       "--sampler", args.sampler,
                        "--seed", "0"])
         dt = time.perf_counter() - t
         assert rc == 0
@@ -43,7 +45,7 @@ def measure(model: str, args, variant: str) -> float:
         s_views, _, _, s_render = (int(s.generate_state(1)[0]) for s in ss.spawn(4))
         E = camera.random_views(8, s_views)
         t = time.perf_counter()
-        render_rgb_bare(mesh, E, args.res, args.spp, s_render % (2**31))
+        render_rgb_bare(mesh, E, args.res, args.spp, s_render % (2**31), sampler=args.sampler)
         db = time.perf_counter() - t
         if r > 0:
             t_ours.append(dt)
@@ -51,7 +53,7 @@ def measure(model: str, args, variant: str) -> float:
             t_steps.append(steps)
     shutil.rmtree(tmp, ignore_errors=True)
     ours, bare = float(np.median(t_ours)), float(np.median(t_bare))
-    print(f"model {model}, 8 views at {args.res} x {args.res}, {args.spp} spp, variant {variant}")
+    print(f"model {model}, 8 views at {args.res} x {args.res}, {args.sampler} {args.spp} spp, variant {variant}")
     print(f"  bare Mitsuba RGB render of the 8 views: {bare:.3f} s (median of {args.repeat})")
     print(f"  whole render command:                   {ours:.3f} s (median of {args.repeat})")
     print(f"  everything beyond the RGB render:       {ours - bare:.3f} s")
@@ -67,7 +69,8 @@ def main():
     ap.add_argument("--model", nargs="+", default=["procedural/chair/0"],
                     help="one or more models (mesh files or procedural/<category>/<index>); ratio= is the largest")
     ap.add_argument("--res", type=int, default=256)
-    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--spp", type=int, default=RenderConfig.spp)
+    ap.add_argument("--sampler", default=RenderConfig.sampler)
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     variant = select_variant()

@@ -38,16 +38,23 @@ import numpy as np
 from . import camera, limits, shards
 from .errors import InputError, expected
 from .files import LOCK_NAME, TMP_PREFIX, folder_lock
+from .pix3d import photo_shapes, source_settings
 from .render import RenderConfig, add_check_columns, model_seed, render_model
+from .version import package_version
 
 log = logging.getLogger(__name__)
 
-PACKAGE_VERSION = "0.1.0"
+PACKAGE_VERSION = package_version()
 
 
 @expected
 class BuildError(RuntimeError):
     """A build cannot start or go on (bad catalogue entry, foreign output folder, ...)."""
+
+
+#: Environment variable: threads of each build worker's Dr.Jit and numba pools (default: the
+#: cores over ``--jobs`` for local workers, each pool's own default for a Dask scheduler's).
+THREADS_ENV = "DENSEPC_WORKER_THREADS"
 
 
 @dataclass
@@ -63,6 +70,8 @@ class ShardTask:
     variant: str
     env: dict
     strict_materials: bool = False
+    photo: dict | None = None  # Pix3D photo settings (datagen.pix3d.source_settings), None otherwise
+    threads: int | None = None  # Dr.Jit and numba threads of the worker (worker_threads); None: their default
 
 
 def printable(text: str) -> str:
@@ -110,10 +119,16 @@ def parse_model_spec(spec: str, root=None):
     return model_ref_for_file(p, root)
 
 
-def _plan_hash(render: dict, build_seed: int, keys: list[str], strict_materials: bool = False) -> str:
+def _plan_hash(render: dict, build_seed: int, keys: list[str], strict_materials: bool = False,
+               photo: dict | None = None) -> str:
     plan = {"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION}
     if strict_materials:  # (only when set, so that the shards of earlier builds keep their hash)
         plan["strict_materials"] = True
+    sampler = render.get("sampler", RenderConfig.sampler)
+    if sampler != "independent":  # the sampler of earlier builds; a default that changes changes the plan
+        plan["sampler"] = sampler
+    if photo is not None:
+        plan["photo"] = photo
     blob = json.dumps(plan, sort_keys=True)
     return hashlib.sha256(blob.encode("utf-8", "surrogateescape")).hexdigest()[:16]
 
@@ -164,20 +179,30 @@ def trim_heap() -> None:
         _LIBC.malloc_trim(0)
 
 
-def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None, strict_materials: bool = False):
+def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None, strict_materials: bool = False,
+                photo: dict | None = None):
     """Render a list of ModelRefs; returns (rows, kept refs, failures [(key, reason)], stats list).
 
     Each row carries ``degraded`` (:func:`add_mesh_columns`); with ``strict_materials`` a model
-    with a missing MTL or texture is a failure instead."""
+    with a missing MTL or texture is a failure instead. A Pix3D ref (one with an ``image``)
+    has its photograph as input view (:func:`datagen.pix3d.photo_row`, with ``photo``'s settings)."""
     from .mesh import MeshError
 
     rows, kept, failures, stats = [], [], [], []
     for ref in refs:
         try:
-            mesh = mesh_for_ref(ref, strict_materials)
-            row, st = render_model(mesh, cfg, model_seed(build_seed, ref.key))
+            if ref.get("image") is not None:
+                from .pix3d import photo_row
+
+                row, st, mesh = photo_row(ref, cfg, model_seed(build_seed, ref.key), strict_materials,
+                                          **(photo or {}))
+            else:
+                mesh = mesh_for_ref(ref, strict_materials)
+                row, st = render_model(mesh, cfg, model_seed(build_seed, ref.key))
         except MeshError as e:
             failures.append((printable(ref.key), printable(str(e.problem))))
+        except InputError as e:
+            failures.append((printable(ref.key), printable(" ".join(str(e).split()))))
         except MemoryError:
             failures.append((printable(ref.key), "out of memory while rendering"))
         except Exception as e:  # a model never crashes the build
@@ -194,6 +219,46 @@ def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None, strict_
     return rows, kept, failures, stats
 
 
+def available_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def worker_threads(jobs: int, scheduler: str | None) -> int | None:
+    """Threads per build worker: :data:`THREADS_ENV` when set, else the cores over ``jobs``
+    for local workers and None (each pool's own default) for the workers of a scheduler."""
+    text = os.environ.get(THREADS_ENV)
+    if text:
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise BuildError(f"{THREADS_ENV}={text!r}: expected a positive integer")
+        return n
+    return None if scheduler else max(1, available_cores() // max(int(jobs), 1))
+
+
+def set_worker_threads(n: int) -> None:
+    """Size Dr.Jit's and numba's thread pools of this process to ``n`` threads.
+
+    Each pool starts with one thread per core, so several workers on one machine would
+    run several times as many threads as there are cores (``bench/build.py`` measures it).
+    """
+    import drjit as dr
+
+    dr.set_thread_count(n)
+    try:
+        import numba
+
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    except ImportError:  # pragma: no cover - numba is a dependency
+        pass
+
+
 def run_shard(task: ShardTask) -> dict:
     """Worker entry point: render one shard's models and write the shard atomically."""
     for k, v in task.env.items():
@@ -201,13 +266,16 @@ def run_shard(task: ShardTask) -> dict:
     from .mitsuba_render import select_variant
 
     select_variant(task.variant)
+    if task.threads and not task.variant.startswith("scalar"):
+        set_worker_threads(task.threads)
     cfg = RenderConfig.from_dict(task.render)
     t0 = time.perf_counter()
-    rows, kept, failures, stats = render_rows(task.refs, cfg, task.build_seed, strict_materials=task.strict_materials)
+    rows, kept, failures, stats = render_rows(task.refs, cfg, task.build_seed, strict_materials=task.strict_materials,
+                                              photo=task.photo)
     degraded = [(printable(r.key), printable(row["degraded"])) for r, row in zip(kept, rows) if row["degraded"]]
     cols = shards.stack_rows(rows, [printable(r.key) for r in kept], [printable(r.category) for r in kept],
                              [r.split for r in kept],
-                             empty_shapes(cfg))
+                             {**empty_shapes(cfg), **(photo_shapes() if task.photo is not None else {})})
     attrs = shard_attrs(cfg, task.variant)
     attrs["plan_hash"] = task.plan_hash
     attrs["planned_keys"] = json.dumps([printable(r.key) for r in task.refs])
@@ -281,8 +349,10 @@ def _existing_shard(path: Path, plan_hash: str, keys: list[str], recorded: dict 
             "failures": [tuple(x) for x in failures], "degraded": [tuple(x) for x in degraded], "resumed": True}
 
 
-def plan(entry: dict, source_root=None, limit: int | None = None, name: str = ""):
-    """(render config dict, build seed, shard size, refs sorted by key) of a catalogue entry."""
+def plan(entry: dict, source_root=None, limit: int | None = None, name: str = "", skipped: list | None = None):
+    """(render config dict, build seed, shard size, refs sorted by key) of a catalogue entry.
+
+    ``skipped``: receives ``(record, reason)`` of the source records the listing refused."""
     from .sources import resolve_source
 
     render = dict(entry.get("render", {}))
@@ -292,13 +362,14 @@ def plan(entry: dict, source_root=None, limit: int | None = None, name: str = ""
     cfg = RenderConfig.from_dict(render)
     if limit is not None:
         entry = {**entry, "limit": int(limit)}
-    refs = resolve_source(entry, source_root)
+    refs = resolve_source(entry, source_root, skipped=skipped)
     refs = sorted(refs, key=lambda r: r.key)
     return cfg.to_dict(), build_seed, shard_size, refs
 
 
 def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dict, n_shards, variant_info,
-                  source_root, complete: bool, strict_materials: bool = False) -> dict:
+                  source_root, complete: bool, strict_materials: bool = False, skipped=(),
+                  photo: dict | None = None) -> dict:
     failures = []
     degraded = []
     agreement = {}
@@ -327,7 +398,7 @@ def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dic
         "description": entry.get("description", ""),
         "complete": bool(complete),
         "config": {"render": cfg_dict, "seed": build_seed, "shard_size": shard_size,
-                   "strict_materials": bool(strict_materials)},
+                   "strict_materials": bool(strict_materials), **({"photo": photo} if photo is not None else {})},
         "conventions": {
             "frame": "object frame, bounding box centred, unit diagonal",
             "camera": "pinhole, OpenCV axes (x right, y down, z forward), world-to-camera [R|t]",
@@ -342,12 +413,16 @@ def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dic
         "categories": entry.get("categories", {}),
         "counts": counts,
         "mitsuba": variant_info,
+        # the HDF5 filters of the shards' array datasets (older builds: LZF, not recorded)
+        "compression": dict(shards.COMPRESSION),
         "shards_planned": int(n_shards),
         "shards": [{k: done[i][k] for k in ("file", "rows", "sha256", "bytes")} for i in sorted(done)],
         "failures": failures,
         # models rendered with the default material (missing MTL or texture), with the reason
         "degraded": degraded,
         "raycast_agreement": agg,
+        # source records the listing refused (Pix3D: bad fields, files or poses), one line each
+        "skipped": [{"record": printable(str(w)), "reason": printable(str(r))} for w, r in skipped],
     }
 
 
@@ -356,9 +431,10 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
           recycle: int = 8, strict_materials: bool | None = None) -> dict:
     """Build (or resume) catalogue dataset ``name`` into folder ``out``; returns the manifest.
 
-    ``recycle``: with several jobs (loky) or a local Dask cluster, worker processes are replaced
-    after rendering this many shards each, so that memory stays flat over long builds (the
-    workers of an external ``scheduler`` are left alone).
+    ``recycle``: worker processes are replaced after rendering this many shards each, so that
+    memory stays flat over long builds: loky workers (several jobs), a local Dask cluster, and
+    the workers of an external ``scheduler`` (restarted through their nannies; workers started
+    without a nanny are left running, with a warning).
     ``strict_materials``: models with a missing MTL or texture fail instead of being rendered
     degraded; None takes the entry's ``strict_materials`` (default false).
     """
@@ -370,12 +446,19 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
     out = Path(out)
     if strict_materials is None:
         strict_materials = bool(entry.get("strict_materials", False))
-    cfg_dict, build_seed, shard_size, refs = plan(entry, source_root, limit, name)
+    skipped: list = []
+    cfg_dict, build_seed, shard_size, refs = plan(entry, source_root, limit, name, skipped)
+    try:
+        photo = source_settings(entry.get("source") or {})
+    except ValueError as e:
+        raise BuildError(f"dataset {name!r}: {e}") from None
     if not refs:
-        raise BuildError(f"dataset {name!r}: the source lists no models")
+        raise BuildError(f"dataset {name!r}: the source lists no models"
+                         + (f" ({len(skipped)} records skipped; first: {skipped[0][0]}: {skipped[0][1]})"
+                            if skipped else ""))
     with folder_lock(out, f"build {name}"):
         return _build_locked(name, out, entry, cfg_dict, build_seed, shard_size, refs, source_root, jobs, backend,
-                             scheduler, progress, recycle, strict_materials)
+                             scheduler, progress, recycle, strict_materials, skipped, photo)
 
 
 def check_build_args(out, *, jobs: int = 1, limit: int | None = None, recycle: int = 8, backend: str = "loky") -> None:
@@ -400,11 +483,11 @@ def _foreign_entries(out: Path) -> list[str]:
 
 
 def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs, source_root, jobs, backend,
-                  scheduler, progress, recycle, strict_materials) -> dict:
+                  scheduler, progress, recycle, strict_materials, skipped=(), photo=None) -> dict:
     from .mitsuba_render import select_variant, variant_info
 
     chunks = [refs[i:i + shard_size] for i in range(0, len(refs), shard_size)]
-    hashes = [_plan_hash(cfg_dict, build_seed, [r.key for r in c], strict_materials) for c in chunks]
+    hashes = [_plan_hash(cfg_dict, build_seed, [r.key for r in c], strict_materials, photo) for c in chunks]
 
     mpath = out / shards.MANIFEST
     recorded: dict = {}
@@ -438,6 +521,7 @@ def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs
     # (workers on other hosts see the caps of this one)
     env = {k: os.environ[k] for k in ("DRJIT_LIBLLVM_PATH", *(c.env for c in limits.CAPS.values()))
            if k in os.environ}
+    threads = worker_threads(jobs, scheduler)
 
     done: dict[int, dict] = {}
     for i, h in enumerate(hashes):
@@ -445,11 +529,11 @@ def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs
                                recorded.get(shards.shard_name(i)))
         if info is not None:
             done[i] = info
-    todo = [ShardTask(i, chunks[i], cfg_dict, build_seed, hashes[i], str(out), variant, env, strict_materials)
-            for i in range(len(chunks)) if i not in done]
+    todo = [ShardTask(i, chunks[i], cfg_dict, build_seed, hashes[i], str(out), variant, env, strict_materials, photo,
+                      threads) for i in range(len(chunks)) if i not in done]
     write = lambda complete: shards.write_manifest(out, make_manifest(  # noqa: E731
         name, entry, cfg_dict, build_seed, shard_size, refs, done, len(chunks), vinfo, source_root, complete,
-        strict_materials))
+        strict_materials, skipped, photo))
     write(not todo)
     if todo:
         log.info("%s: %d models in %d shards, %d to render (%d done)", name, len(refs), len(chunks),
@@ -458,6 +542,18 @@ def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs
              already=sum(len(chunks[i]) for i in done), total=len(refs), recycle=recycle)
         write(True)
     return shards.read_manifest(out)
+
+
+def _restart_dask_workers(client) -> None:
+    """Restart the workers of a Dask cluster through their nannies (a worker without a nanny
+    cannot be restarted: it is left running and the log says so)."""
+    workers = list(client.scheduler_info(n_workers=-1)["workers"])
+    try:
+        client.restart_workers(workers, raise_for_error=True)
+    except Exception as e:  # e.g. workers started with --no-nanny
+        log.warning("Dask workers not recycled (%s: %s)", type(e).__name__, " ".join(str(e).split())[:200])
+    else:
+        log.info("recycled %d Dask workers", len(workers))
 
 
 def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, recycle=8):
@@ -499,9 +595,18 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
                 with parallel_config(backend="dask", n_jobs=-1 if scheduler else max(jobs, 1)):
                     consume(Parallel(return_as="generator_unordered")(delayed(run_shard)(t) for t in tasks))
 
-            if scheduler:  # another's cluster: its workers are left alone
-                with Client(scheduler):
-                    dask_batch(todo)
+            if scheduler:
+                # an external cluster: between batches of `recycle` shards per worker its workers
+                # are restarted by their nannies (a lost worker's tasks go to the others)
+                with Client(scheduler) as client:
+                    i = 0
+                    while i < len(todo):
+                        workers = list(client.scheduler_info(n_workers=-1)["workers"])
+                        step = max(len(workers), 1) * max(int(recycle), 1)
+                        dask_batch(todo[i:i + step])
+                        i += step
+                        if i < len(todo):
+                            _restart_dask_workers(client)
             else:
                 # a fresh local cluster every `recycle` shards per worker, as the loky workers are
                 # replaced, so that whatever a renderer leaks cannot accumulate

@@ -16,6 +16,7 @@ from pathlib import Path
 from . import limits
 from .errors import ArgumentParser, InputError, int_in, run_command
 from .files import check_folder, check_owned_folder, check_writable, publish_folder, remove_owned_folder
+from .mitsuba_render import DEFAULT_SAMPLER, SAMPLERS
 
 log = logging.getLogger("datagen")
 
@@ -86,7 +87,7 @@ def cmd_render(args) -> int:
         raise InputError("--root", f"{args.root} is not a folder")
     extra = {} if args.check_stride is None else {"check_stride": args.check_stride}
     try:
-        cfg = RenderConfig(views=args.views, resolution=args.res, spp=args.spp, points=args.points,
+        cfg = RenderConfig(views=args.views, resolution=args.res, spp=args.spp, sampler=args.sampler, points=args.points,
                            gt=GTConfig(method=args.gt, U=args.U), **extra)
     except ValueError as e:
         raise InputError("render settings", str(e)) from None
@@ -216,6 +217,15 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
+    args = build_parser().parse_args(argv)
+    _setup_logging(args.verbose)
+    if hasattr(args, "max_faces"):
+        limits.raise_caps(faces=args.max_faces, image_pixels=args.max_texture_pixels, mesh_bytes=args.max_mesh_bytes)
+    return int(args.func(args) or 0)
+
+
+def build_parser() -> ArgumentParser:
+    """The ``python -m datagen`` command line (its render defaults are RenderConfig's; a test checks)."""
     p = ArgumentParser(prog="python -m datagen", description=__doc__)
     p.add_argument("-v", "--verbose", action="store_true")
     sub = p.add_subparsers(dest="command", required=True)
@@ -225,7 +235,9 @@ def _main(argv) -> int:
     r.add_argument("--out", required=True)
     r.add_argument("--views", type=_range("views"), default=8)
     r.add_argument("--res", type=_range("resolution"), default=256)
-    r.add_argument("--spp", type=_range("spp"), default=64)
+    r.add_argument("--spp", type=_range("spp"), default=16, help="samples per pixel of the RGB views")
+    r.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
+                   help="Mitsuba sampler of the RGB views (bench/image_quality.py compares them)")
     r.add_argument("--points", type=_range("points"), default=100_000)
     r.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0)
     r.add_argument("--gt", choices=["dense", "paper", "raycast"], default="dense",
@@ -277,9 +289,4 @@ def _main(argv) -> int:
     e.add_argument("--key", required=True)
     e.add_argument("--out", required=True)
     e.set_defaults(func=cmd_export)
-
-    args = p.parse_args(argv)
-    _setup_logging(args.verbose)
-    if hasattr(args, "max_faces"):
-        limits.raise_caps(faces=args.max_faces, image_pixels=args.max_texture_pixels, mesh_bytes=args.max_mesh_bytes)
-    return int(args.func(args) or 0)
+    return p

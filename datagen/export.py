@@ -4,7 +4,7 @@
 - ``coord_<i>.exr``: float32 OpenEXR, channels ``X``, ``Y``, ``Z`` (object frame) and ``A``
   (1 where valid), one per input view.
 - ``rgb_<i>.png`` (RGBA, alpha = silhouette), ``view_texture_<i>.png``.
-- ``points.ply``: binary little-endian PLY with float x, y, z and uchar red, green, blue.
+- ``points.ply``: binary little-endian PLY (``plyfile``) with float x, y, z and uchar red, green, blue.
 - ``cameras.json``: K, the input and fixed world-to-camera matrices and the conventions.
 """
 
@@ -17,6 +17,7 @@ import numpy as np
 
 from .files import publish_folder
 from .inspection import read_sample
+from .pointview import GREY
 
 
 def write_exr(path, channels: dict[str, np.ndarray]) -> None:
@@ -28,23 +29,24 @@ def write_exr(path, channels: dict[str, np.ndarray]) -> None:
         f.write(str(path))
 
 
+#: the uint8 grey of points without colours, as in the pictures
+PLY_GREY = round(GREY * 255)
+
+
 def write_ply(path, points: np.ndarray) -> None:
-    """(N, 6) xyz + rgb in [0, 1] to a binary PLY that MeshLab and Open3D open."""
+    """(N, 6) xyz + rgb in [0, 1] (or (N, 3), written grey) to a binary little-endian PLY
+    (``plyfile``) with float x, y, z and uchar red, green, blue, that MeshLab and Open3D open."""
+    from plyfile import PlyData, PlyElement
+
     pts = np.asarray(points, dtype=np.float32)
-    n = len(pts)
-    rec = np.empty(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    if pts.ndim != 2 or pts.shape[1] not in (3, 6):
+        raise ValueError(f"write_ply({path}): points must be (N, 3) or (N, 6), got {pts.shape}")
+    rec = np.empty(len(pts), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                    ("red", "u1"), ("green", "u1"), ("blue", "u1")])
     rec["x"], rec["y"], rec["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
-    if pts.shape[1] >= 6:
-        c = np.clip(np.round(pts[:, 3:6] * 255), 0, 255).astype(np.uint8)
-    else:
-        c = np.full((n, 3), 200, np.uint8)
-    rec["red"], rec["green"], rec["blue"] = c[:, 0], c[:, 1], c[:, 2]
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n")
-    with open(path, "wb") as f:
-        f.write(header.encode("ascii"))
-        f.write(rec.tobytes())
+    c = np.clip(np.round(pts[:, 3:6] * 255), 0, 255).astype(np.uint8) if pts.shape[1] == 6 else PLY_GREY
+    rec["red"], rec["green"], rec["blue"] = (c[:, k] if pts.shape[1] == 6 else c for k in range(3))
+    PlyData([PlyElement.describe(rec, "vertex")], byte_order="<").write(str(path))
 
 
 def export(folder, key: str, out) -> list[Path]:

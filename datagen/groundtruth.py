@@ -563,8 +563,9 @@ def agreement(depth: np.ndarray, ref_depth: np.ndarray, ref_hit: np.ndarray, thr
     obj = ref_hit.astype(bool)
     off = obj & ((depth <= 0) | (np.abs(depth - ref_depth) > threshold))
     extra = (depth > 0) & ~obj
-    n_obj = obj.reshape(len(obj), -1).sum(1)
-    per_view = off.reshape(len(obj), -1).sum(1) / np.maximum(n_obj, 1)
+    flat = (len(obj), int(np.prod(obj.shape[1:])))  # (also for zero views)
+    n_obj = obj.reshape(flat).sum(1)
+    per_view = off.reshape(flat).sum(1) / np.maximum(n_obj, 1)
     both = obj & (depth > 0)
     return {
         "threshold": float(threshold),

@@ -64,6 +64,9 @@ def inspect(folder, key: str | None = None, png: str | None = None) -> str:
     if m.get("failures"):
         lines.append(f"{len(m['failures'])} failed models:")
         lines += [f"  {f['key']}: {f['reason']}" for f in m["failures"]]
+    if m.get("skipped"):
+        lines.append(f"{len(m['skipped'])} source records skipped:")
+        lines += [f"  {s['record']}: {s['reason']}" for s in m["skipped"]]
     if png:
         from .preview import sample_preview
 
@@ -75,7 +78,11 @@ def inspect(folder, key: str | None = None, png: str | None = None) -> str:
         buf = io.BytesIO()
         sample_preview(row).save(buf, format="PNG")
         atomic_write(png, buf.getvalue())
-        lines.append(f"picture of {key} written to {png}")
+        lines.append(f"picture of {key} written to {png}"
+                     + (": photo, mask and aligned object coordinates side by side, then the 8 fixed views"
+                        if "photo_box" in row else ""))
+        if "photo_mask_iou" in row:
+            lines.append(f"  IoU of the aligned coordinates' mask with the photo's mask: {float(row['photo_mask_iou']):.4f}")
     elif key is not None:
         key, row, _ = read_sample(folder, key)
         lines.append(f"sample {key}:")

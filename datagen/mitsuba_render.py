@@ -24,6 +24,7 @@ from __future__ import annotations
 import glob
 import json
 import logging
+import math
 import os
 import re
 import subprocess
@@ -58,6 +59,41 @@ HEADLIGHT_IRRADIANCE = 2.2
 HEADLIGHT_DIRECTION_CAM = (0.6, 0.8, 0.7)
 #: Path length of the path tracer (direct light plus one bounce).
 MAX_DEPTH = 3
+#: Mitsuba samplers the RGB views may use (``bench/image_quality.py`` compares them).
+SAMPLERS = ("independent", "stratified", "multijitter", "ldsampler")
+#: The default sampler (with :data:`datagen.render.RenderConfig`'s spp; see DESIGN.md, "Input views").
+DEFAULT_SAMPLER = "multijitter"
+
+
+def sampler_spp(sampler: str, spp: int) -> int:
+    """Samples per pixel Mitsuba 3 renders when ``sampler`` is asked for ``spp`` (its rounding).
+
+    stratified: the next square; multijitter: ``b * ceil(spp / b)`` with ``b = floor(sqrt(spp))``;
+    ldsampler: the next power of 4 (at least 4); independent: ``spp``. A test checks these
+    against Mitsuba's own samplers.
+    """
+    spp = int(spp)
+    if sampler == "stratified":
+        return math.ceil(math.sqrt(spp)) ** 2
+    if sampler == "multijitter":
+        b = max(math.isqrt(spp), 1)
+        return b * math.ceil(spp / b)
+    if sampler == "ldsampler":
+        p = 4
+        while p < spp:
+            p *= 4
+        return p
+    return spp
+
+
+def check_sampler(sampler: str, spp: int | None = None) -> None:
+    """ValueError unless ``sampler`` is one of :data:`SAMPLERS` and renders ``spp`` without rounding."""
+    if sampler not in SAMPLERS:
+        raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
+    if spp is not None and sampler_spp(sampler, spp) != int(spp):
+        raise ValueError(f"spp {spp} with the {sampler} sampler would render {sampler_spp(sampler, spp)} "
+                         "samples per pixel; ask for that number")
+
 
 _STATE: dict | None = None
 #: DRJIT_LIBLLVM_PATH as this process found it (part of the cache key; select_variant may change it).
@@ -525,11 +561,13 @@ def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int, st
     return pixel_rays_at(extrinsic, K, v.ravel(), u.ravel())
 
 
-def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                  views: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rays through the centres of the pixels ``(rows[i], cols[i])``.
 
-    ``extrinsic`` is one view's (4, 4), or (N, 4, 4), one per pixel.
+    ``extrinsic`` is one view's (4, 4), or (N, 4, 4), one per pixel; or, with ``views``
+    (N,) indices, (V, 4, 4) and pixel i is in view ``views[i]`` (the same rays as
+    ``extrinsic[views]``, without building the (N, 4, 4) stack).
 
     Returns:
         origin: (3,) float64 camera centre, object frame (or (N, 3) for per-pixel extrinsics);
@@ -540,13 +578,21 @@ def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: 
     K = np.asarray(K, dtype=np.float64)
     y = ((np.asarray(rows) + 0.5) - K[1, 2]) / K[1, 1]
     x = ((np.asarray(cols) + 0.5) - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    if views is None:
+        def r(a, b):
+            return R[..., a, b]
+    else:
+        views = np.asarray(views, dtype=np.int64)
+
+        def r(a, b):
+            return R[:, a, b][views]
     # R^T [x, y, 1] = x R[0] + y R[1] + R[2], written out (much faster than an (N, 3) matmul)
     d = np.empty((len(x), 3))
     for j in range(3):
-        d[:, j] = x * R[..., 0, j] + y * R[..., 1, j] + R[..., 2, j]
+        d[:, j] = x * r(0, j) + y * r(1, j) + r(2, j)
     d /= np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     origin = -np.einsum("...ji,...j->...i", R, t)  # -R^T t
-    return origin, d
+    return (origin if views is None else origin[views]), d
 
 
 # --------------------------------------------------------------------------- scene
@@ -565,14 +611,19 @@ class MitsubaScene:
         resolution: image width = height in pixels; intrinsics are
             ``datagen.camera.intrinsics(resolution)``.
         variant: Mitsuba variant; None selects it with :func:`select_variant`.
+        sampler: Mitsuba sampler of the RGB views, one of :data:`SAMPLERS` (``bench/image_quality.py``
+            measures them).
     """
 
-    def __init__(self, mesh: Mesh, resolution: int = 256, *, variant: str | None = None):
+    def __init__(self, mesh: Mesh, resolution: int = 256, *, variant: str | None = None,
+                 sampler: str = DEFAULT_SAMPLER):
         if not isinstance(mesh, Mesh):
             raise TypeError(f"mesh must be a datagen.meshdata.Mesh, got {type(mesh).__name__}")
         resolution = int(resolution)
         if resolution <= 0:
             raise ValueError(f"resolution must be positive, got {resolution}")
+        check_sampler(sampler)
+        self.sampler = sampler
         self.variant = select_variant(variant) if variant is not None or _STATE is None else _STATE["variant"]
         _ensure_variant(self.variant)
         import mitsuba as mi
@@ -589,7 +640,7 @@ class MitsubaScene:
                 "fov_axis": "x",
                 "near_clip": 0.01,
                 "far_clip": 1000.0,
-                "sampler": {"type": "independent", "sample_count": 16},
+                "sampler": {"type": sampler, "sample_count": 16},
                 "film": {
                     "type": "hdrfilm",
                     "width": resolution,
@@ -659,7 +710,8 @@ class MitsubaScene:
 
         Args:
             extrinsics: (V, 4, 4) (or (4, 4)) world-to-camera, OpenCV axes.
-            spp: samples per pixel (box filter).
+            spp: samples per pixel (box filter); one the scene's sampler renders without
+                rounding (:func:`sampler_spp`).
             seed: base seed; view i uses a seed derived from (seed, i). The same
                 seed gives identical images.
 
@@ -674,6 +726,7 @@ class MitsubaScene:
         spp = int(spp)
         if spp <= 0:
             raise ValueError(f"spp must be positive, got {spp}")
+        check_sampler(self.sampler, spp)
         _ensure_variant(self.variant)
         H = W = self.resolution
         rgb = np.zeros((len(E), H, W, 3), dtype=np.uint8)
@@ -716,8 +769,12 @@ class MitsubaScene:
                 part.reshape(V, H, W) if with_part else None)
 
     def cast_pixels(self, extrinsics: np.ndarray, views: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                    with_part: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+                    with_part: bool = False, K: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """Exact hits of the rays through the centres of the listed pixels ``(views[i], rows[i], cols[i])``.
+
+        ``K``: intrinsics of the views (default the scene's, ``camera.intrinsics(resolution)``);
+        another one casts through the pixels of another camera (a cropped photograph's).
 
         Returns:
             depth (N,) float32 camera z (0 on a miss), hit (N,) bool, position (N, 3) float32
@@ -727,12 +784,11 @@ class MitsubaScene:
         self._check_open()
         _ensure_variant(self.variant)
         views = np.asarray(views, dtype=np.int64)
-        origins, dirs = pixel_rays_at(E[views], self.K, rows, cols)
+        origins, dirs = pixel_rays_at(E, self.K if K is None else K, rows, cols, views)
         t, idx = self._intersect(origins, dirs, with_part)
         ok = np.isfinite(t)
-        pts = np.zeros((len(dirs), 3))
-        pts[ok] = origins[ok] + t[ok, None] * dirs[ok]
-        fwd = E[views, 2, :3]  # camera z of the hit: R[2] . (p - c)
+        pts = origins + np.where(ok, t, 0.0)[:, None] * dirs  # the camera centre where the ray misses
+        fwd = E[:, 2, :3][views]  # camera z of the hit: R[2] . (p - c)
         z = np.where(ok, ((pts - origins) * fwd).sum(1), 0.0)
         return (z.astype(np.float32), ok, np.where(ok[:, None], pts, 0).astype(np.float32),
                 idx if with_part else None)
@@ -773,8 +829,9 @@ class MitsubaScene:
 
 
 def render_rgb_bare(
-    mesh: Mesh, extrinsics: np.ndarray, resolution: int = 256, spp: int = 64, seed: int = 0
+    mesh: Mesh, extrinsics: np.ndarray, resolution: int = 256, spp: int = 64, seed: int = 0,
+    sampler: str = DEFAULT_SAMPLER,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Build a :class:`MitsubaScene`, render it and close it: (V, H, W, 3) uint8 sRGB, (V, H, W) bool mask."""
-    with MitsubaScene(mesh, resolution=resolution) as scene:
+    with MitsubaScene(mesh, resolution=resolution, sampler=sampler) as scene:
         return scene.render_rgb(extrinsics, spp=spp, seed=seed)

@@ -63,15 +63,22 @@ def grid(rows: list[tuple[str, list[np.ndarray]]], tile: int = 128, pad: int = 2
 
 
 def sample_preview(row: dict, tile: int = 128):
-    """The standard picture of one shard row: input RGB, their object coordinates, GT depth and texture."""
+    """The standard picture of one shard row: input RGB, their object coordinates, GT depth and texture.
+
+    A photo row (a Pix3D build) shows the photo as prepared, its mask and the object
+    coordinates aligned to it side by side."""
     rgb, mask = row["rgb"], row["mask"]
     coord, cmask = row["coord"], row["coord_mask"]
     vd, vt = row["view_depth"], row["view_texture"]
     lo = float(vd[vd > 0].min()) if (vd > 0).any() else None
     hi = float(vd[vd > 0].max()) if (vd > 0).any() else None
-    rows = [
-        ("input RGB", [white_background(rgb[i], mask[i]) for i in range(len(rgb))]),
-        ("object coords", [colorize_coord(coord[i], cmask[i]) for i in range(len(coord))]),
+    if "photo_box" in row:  # a photograph (datagen.pix3d): photo, its mask and the aligned coordinates
+        sil = np.repeat(np.where(mask[0], 0, 255).astype(np.uint8)[..., None], 3, axis=-1)
+        first = [("photo / mask / aligned coords", [rgb[0], sil, colorize_coord(coord[0], cmask[0])])]
+    else:
+        first = [("input RGB", [white_background(rgb[i], mask[i]) for i in range(len(rgb))]),
+                 ("object coords", [colorize_coord(coord[i], cmask[i]) for i in range(len(coord))])]
+    rows = first + [
         ("GT depth (8)", [colorize_depth(vd[i], lo, hi) for i in range(len(vd))]),
         ("GT texture (8)", [white_background(vt[i], vd[i] > 0) for i in range(len(vt))]),
     ]

@@ -76,41 +76,71 @@ if _numba is not None:
                 if key < buf[lin]:
                     buf[lin] = key
 
-    @_numba.njit(cache=True, nogil=True, parallel=True)
-    def _centred_nb(pts, E, K, H, W, U, tol, buf, zout):  # pragma: no cover - compiled
-        """Both passes of :func:`project_points_centred`, one view at a time.
+    @_numba.njit(cache=True, nogil=True)
+    def _centred_view_nb(pts, E, v, K, H, W, U, tol, buf, zout):  # pragma: no cover - compiled
+        """Both passes of :func:`project_points_centred` for view ``v``.
 
-        Pass 1 fills the view's z-buffer (float32 nearest depth, +inf where empty), which
-        stays in cache for pass 2. Gives what :func:`project_points` followed by
-        :func:`_centre_numpy` gives (tested).
+        Pass 1 locates every point once, fills the view's z-buffer (float32 nearest depth,
+        +inf where empty) and keeps each point's pixel, float32 depth and squared distance
+        to the pixel centre; pass 2 reads them back.
         """
         HW = H * W
+        P = pts.shape[0]
+        zb = np.full(HW, np.inf, np.float32)
+        pix = np.empty(P, np.int64)
+        zs = np.empty(P, np.float32)
+        d2s = np.empty(P, np.float32)
+        base = v * HW
+        for i in range(P):
+            qx, qy, z, u, w = _locate_nb(pts, i, E, v, K, H, W, U)
+            if qx < 0:
+                pix[i] = -1
+                continue
+            r = qy * W + qx
+            zf = np.float32(z)
+            pix[i] = r
+            zs[i] = zf
+            du = u - (qx + 0.5)
+            dv = w - (qy + 0.5)
+            d2s[i] = np.float32(du * du + dv * dv)
+            if zf < zb[r]:
+                zb[r] = zf
+        for i in range(P):
+            r = pix[i]
+            if r < 0:
+                continue
+            if zs[i] > zb[r] + tol:
+                continue
+            key = (np.uint64(np.float32(d2s[i]).view(np.uint32)) << np.uint64(32)) | np.uint64(i)
+            if key < buf[base + r]:
+                buf[base + r] = key
+                zout[base + r] = zs[i]
+
+    @_numba.njit(cache=True, nogil=True, parallel=True)
+    def _centred_nb(pts, E, K, H, W, U, tol, buf, zout):  # pragma: no cover - compiled
+        """:func:`_centred_view_nb` for every view; gives what :func:`project_points` followed
+        by :func:`_centre_numpy` gives (tested)."""
         for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
-            zb = np.full(HW, np.inf, np.float32)
-            base = v * HW
-            for i in range(pts.shape[0]):
-                qx, qy, z, _, _ = _locate_nb(pts, i, E, v, K, H, W, U)
-                if qx >= 0:
-                    r = qy * W + qx
-                    zf = np.float32(z)
-                    if zf < zb[r]:
-                        zb[r] = zf
-            for i in range(pts.shape[0]):
-                qx, qy, z, u, w = _locate_nb(pts, i, E, v, K, H, W, U)
-                if qx < 0:
-                    continue
-                r = qy * W + qx
-                if np.float32(z) > zb[r] + tol:
-                    continue
-                du = u - (qx + 0.5)
-                dv = w - (qy + 0.5)
-                d2 = np.float32(du * du + dv * dv)
-                key = (np.uint64(d2.view(np.uint32)) << np.uint64(32)) | np.uint64(i)
-                if key < buf[base + r]:
-                    buf[base + r] = key
-                    zout[base + r] = np.float32(z)
+            _centred_view_nb(pts, E, v, K, H, W, U, tol, buf, zout)
 else:  # pragma: no cover - exercised where numba is absent
     _scatter_nb = _centred_nb = None
+
+
+def _locate_numpy(pts, E, v, K, H, W, U):
+    """Plain numpy :func:`_locate_nb` of every point in view ``v``: (valid, column, row, z, u, w)."""
+    cam = pts @ E[v, :3, :3].T + E[v, :3, 3]
+    z = cam[:, 2]
+    valid = z > NEAR
+    zs = np.where(valid, z, 1.0)
+    yn = cam[:, 1] / zs
+    u = K[0, 0] * cam[:, 0] / zs + K[0, 1] * yn + K[0, 2]
+    w = K[1, 1] * yn + K[1, 2]
+    su = np.floor(U * u)
+    sv = np.floor(U * w)
+    valid &= (su >= 0) & (su < U * W) & (sv >= 0) & (sv < U * H)
+    qx = np.where(valid, su, 0).astype(np.int64) // U
+    qy = np.where(valid, sv, 0).astype(np.int64) // U
+    return valid, qx, qy, z, u, w
 
 
 def _centre_numpy(pts, E, K, H, W, U, zmin, tol, buf):
@@ -118,18 +148,7 @@ def _centre_numpy(pts, E, K, H, W, U, zmin, tol, buf):
     idx = np.arange(P, dtype=np.uint64)
     dump = V * H * W
     for v in range(V):
-        cam = pts @ E[v, :3, :3].T + E[v, :3, 3]
-        z = cam[:, 2]
-        valid = z > NEAR
-        zs = np.where(valid, z, 1.0)
-        yn = cam[:, 1] / zs
-        u = K[0, 0] * cam[:, 0] / zs + K[0, 1] * yn + K[0, 2]
-        w = K[1, 1] * yn + K[1, 2]
-        su = np.floor(U * u)
-        sv = np.floor(U * w)
-        valid &= (su >= 0) & (su < U * W) & (sv >= 0) & (sv < U * H)
-        qx = np.where(valid, su, 0).astype(np.int64) // U
-        qy = np.where(valid, sv, 0).astype(np.int64) // U
+        valid, qx, qy, z, u, w = _locate_numpy(pts, E, v, K, H, W, U)
         lin = (v * H + qy) * W + qx
         valid &= ~(z.astype(np.float32) > zmin[np.where(valid, lin, 0)] + np.float32(tol))
         d2 = ((u - (qx + 0.5)) ** 2 + (w - (qy + 0.5)) ** 2).astype(np.float32)
@@ -199,16 +218,8 @@ def _scatter_numpy(pts, E, K, H, W, U, buf):
     idx = np.arange(P, dtype=np.uint64)
     dump = V * H * W
     for v in range(V):
-        cam = pts @ E[v, :3, :3].T + E[v, :3, 3]
-        z = cam[:, 2]
-        valid = z > NEAR
-        zs = np.where(valid, z, 1.0)
-        yn = cam[:, 1] / zs
-        su = np.floor(U * (K[0, 0] * cam[:, 0] / zs + K[0, 1] * yn + K[0, 2]))
-        sv = np.floor(U * (K[1, 1] * yn + K[1, 2]))
-        valid &= (su >= 0) & (su < U * W) & (sv >= 0) & (sv < U * H)
-        lin = (v * H + np.where(valid, sv, 0).astype(np.int64) // U) * W + np.where(valid, su, 0).astype(np.int64) // U
-        lin = np.where(valid, lin, dump)
+        valid, qx, qy, z, _, _ = _locate_numpy(pts, E, v, K, H, W, U)
+        lin = np.where(valid, (v * H + qy) * W + qx, dump)
         key = (z.astype(np.float32).view(np.uint32).astype(np.uint64) << np.uint64(32)) | idx
         np.minimum.at(buf, lin, key)
 

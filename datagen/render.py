@@ -16,6 +16,7 @@ import numpy as np
 
 from . import camera
 from .groundtruth import GTConfig, agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
+from .mitsuba_render import DEFAULT_SAMPLER, check_sampler
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +29,7 @@ class RenderConfig:
         views: number of random input views.
         resolution: image width = height in pixels (f = 1.875 W).
         spp: Mitsuba samples per pixel of the RGB views.
+        sampler: Mitsuba sampler of the RGB views (:data:`datagen.mitsuba_render.SAMPLERS`).
         points: number of stored surface points (``points`` dataset).
         elevation_range: [lo, hi] degrees of the random input views.
         gt: how the ground-truth maps are made (see :class:`GTConfig`).
@@ -38,7 +40,8 @@ class RenderConfig:
 
     views: int = 8
     resolution: int = 256
-    spp: int = 64
+    spp: int = 16
+    sampler: str = DEFAULT_SAMPLER
     points: int = 100_000
     elevation_range: tuple[float, float] = camera.DEFAULT_ELEVATION_RANGE
     gt: GTConfig = field(default_factory=GTConfig)
@@ -48,6 +51,7 @@ class RenderConfig:
     def __post_init__(self):
         if int(self.check_stride) != self.check_stride or self.check_stride < 1:
             raise ValueError(f"check_stride must be a positive integer, got {self.check_stride}")
+        check_sampler(self.sampler, self.spp)
 
     @classmethod
     def from_dict(cls, d: dict) -> "RenderConfig":
@@ -118,7 +122,7 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
 
     own_scene = scene is None
     if own_scene:
-        scene = MitsubaScene(mesh, resolution=res)
+        scene = MitsubaScene(mesh, resolution=res, sampler=config.sampler)
     try:
         return _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0)
     finally:

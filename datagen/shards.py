@@ -21,6 +21,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import json
+from concurrent.futures import ThreadPoolExecutor
 import logging
 import os
 import tempfile
@@ -74,6 +75,17 @@ STAGE2_REQUIRED = {
     "view_depth": ("float32", 4), "view_texture": ("uint8", 5),
 }
 STRING_DTYPE = h5py.string_dtype("utf-8")
+#: HDF5 file-format bounds of the shards: the 1.10 format (chunk indexes for random access)
+#: and nothing newer, so that HDF5 1.10 and later read them (h5py's own library is newer; with
+#: "latest" its files do not open in Debian 12's HDF5 1.10 tools).
+LIBVER = ("v110", "v110")
+#: The filters :func:`write_shard` applies by default to every array dataset, as the manifest
+#: names them. Deflate (gzip) ships with every HDF5 build, so HDF5's own tools, HDFView and the
+#: C, MATLAB and Julia readers open the shards without plugins (LZF needs h5py's). Level 1 with
+#: shuffle: in ``bench/read.py`` on 256 px models it is about 20% smaller than LZF and reads as
+#: fast or faster; higher levels save at most 8% more, write up to 12 times slower, read no faster.
+COMPRESSION = {"filter": "gzip", "level": 1, "shuffle": True, "fletcher32": True,
+               "chunks": "one row per chunk; image stacks one (row, view) per chunk"}
 
 
 @expected
@@ -117,7 +129,9 @@ def _is_string_column(arr) -> bool:
 
 
 def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: dict | None = None,
-                compression: str | None = "lzf", compression_level: int = 1, replace: bool = True) -> dict:
+                compression: str | None = COMPRESSION["filter"], compression_level: int = COMPRESSION["level"],
+                shuffle: bool | None = None,
+                replace: bool = True) -> dict:
     """Write one shard atomically and return ``{"file", "rows", "sha256", "bytes"}``.
 
     Args:
@@ -126,11 +140,12 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
         columns: name -> array with the row axis first (all the same length N). String
             columns are lists/arrays of ``str``.
         attrs: file attributes (numbers, strings, arrays).
-        compression: "lzf" (the default: in ``bench/read.py`` it reads faster than gzip-1 with
-            shuffle at about 13% more bytes), "gzip" (level ``compression_level``, with shuffle)
-            or None.
+        compression: "gzip" (the default; HDF5's own deflate filter, level ``compression_level``),
+            "lzf" (a filter only h5py bundles; earlier builds used it and stay readable) or None.
+            :data:`COMPRESSION` and ``bench/read.py`` say why gzip level 1 with shuffle.
             Array datasets are chunked one row (and, for image stacks, one view) per chunk so
             random access reads what it needs.
+        shuffle: HDF5's byte-shuffle filter before the compressor (None: on for gzip, off for lzf).
         replace: replace an existing ``path``. With False (builds, where a task may run
             twice), the file is published only if ``path`` is absent; when it exists with the
             same contents (per-dataset checksums) the new copy is dropped and the existing
@@ -151,8 +166,10 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
     os.close(fd)
     tmp = Path(tmp_name)
     try:
-        digests = {}
-        with h5py.File(tmp, "w", libver="latest") as f:
+        digests, pending = {}, {}
+        # the arrays' checksums are computed in a second thread while h5py compresses and writes
+        # (hashlib lets other threads run while it hashes a large buffer)
+        with ThreadPoolExecutor(1) as hasher, h5py.File(tmp, "w", libver=LIBVER) as f:
             for name, arr in columns.items():
                 if _is_string_column(arr):
                     values = list(arr)
@@ -160,18 +177,23 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
                     digests[name] = _strings_digest(values)
                     continue
                 a = np.ascontiguousarray(arr)
+                pending[name] = hasher.submit(_array_digest, a.dtype, a.shape, [_raw(a)])
                 kw = {}
                 if a.ndim >= 2 and a.size and compression:
                     # one chunk per row, and per view for (N, V, H, W, ...) image stacks, so that
                     # a training read of one view decompresses that view only
                     kw["chunks"] = (1, 1) + a.shape[2:] if a.ndim >= 4 else (1,) + a.shape[1:]
                     if compression == "gzip":
-                        kw.update(compression="gzip", compression_opts=compression_level, shuffle=True)
+                        kw.update(compression="gzip", compression_opts=compression_level)
+                    elif compression == "lzf":
+                        kw.update(compression="lzf")
                     else:
-                        kw.update(compression=compression)
+                        raise ValueError(f"{path}: compression must be 'gzip', 'lzf' or None, got {compression!r}")
+                    kw["shuffle"] = (compression == "gzip" and COMPRESSION["shuffle"]) if shuffle is None \
+                        else bool(shuffle)
                     kw["fletcher32"] = True
                 f.create_dataset(name, data=a, **kw)
-                digests[name] = _array_digest(a.dtype, a.shape, [a.tobytes()])
+            digests.update({name: d.result() for name, d in pending.items()})
             for k, v in (attrs or {}).items():
                 f.attrs[k] = v
             f.attrs["schema_version"] = SCHEMA_VERSION
@@ -221,6 +243,11 @@ def _publish_once(tmp: Path, path: Path, info: dict) -> dict:
 # per-dataset and per-attribute checksums
 
 
+def _raw(a: np.ndarray) -> np.ndarray:
+    """The bytes of a C-contiguous array, without a copy (what ``a.tobytes()`` holds)."""
+    return a.reshape(-1).view(np.uint8)
+
+
 def _array_digest(dtype, shape, blobs) -> str:
     h = hashlib.sha256()
     h.update(f"{np.dtype(dtype).str}{tuple(int(x) for x in shape)}".encode())
@@ -251,7 +278,7 @@ def _value_digest(v) -> str:
     a = np.asarray(v)
     if a.dtype.kind in ("O", "U", "S"):
         return _strings_digest([x for x in a.reshape(-1)])
-    return _array_digest(a.dtype, a.shape, [np.ascontiguousarray(a).tobytes()])
+    return _array_digest(a.dtype, a.shape, [_raw(np.ascontiguousarray(a))])
 
 
 def _attrs_digests(f) -> dict:
@@ -262,8 +289,8 @@ def _dataset_digest(ds) -> str:
     if ds.dtype.kind == "O" or h5py.check_string_dtype(ds.dtype) is not None:
         return _strings_digest(ds[()] if ds.shape else [ds[()]])
     if ds.ndim == 0 or ds.shape[0] == 0:
-        return _array_digest(ds.dtype, ds.shape, [np.ascontiguousarray(ds[()]).tobytes()])
-    return _array_digest(ds.dtype, ds.shape, (np.ascontiguousarray(ds[i]).tobytes() for i in range(ds.shape[0])))
+        return _array_digest(ds.dtype, ds.shape, [_raw(np.ascontiguousarray(ds[()]))])
+    return _array_digest(ds.dtype, ds.shape, (_raw(np.ascontiguousarray(ds[i])) for i in range(ds.shape[0])))
 
 
 def stored_checksums(f) -> dict | None:

@@ -67,6 +67,7 @@ from typing import Any
 import yaml
 
 from .errors import expected
+from .mitsuba_render import DEFAULT_SAMPLER, check_sampler
 
 logger = logging.getLogger(__name__)
 
@@ -797,6 +798,42 @@ def _inside_root(root: Path, rel: str, where: str, field: str) -> Path:
     return p
 
 
+def _printable(text: str) -> str:
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace") \
+        if isinstance(text, str) else repr(text)
+
+
+def _pix3d_problem(root: Path, rec) -> tuple[str | None, tuple]:
+    """Why a pix3d.json record cannot be used (one line) or None, and its (img, mask, model) paths."""
+    if not isinstance(rec, Mapping):
+        return "record is not a JSON object", ()
+    lacking = [k for k in _PIX3D_REQUIRED if k not in rec]
+    if lacking:
+        return f"record lacks the fields {lacking}", ()
+    for k in ("img", "category", "mask", "model"):
+        if not isinstance(rec[k], str) or not rec[k]:
+            return f"field {k!r} must be a non-empty string, got {_printable(rec[k])!r}", ()
+        try:
+            rec[k].encode("utf-8")
+        except UnicodeEncodeError:
+            return f"field {k!r} is not valid UTF-8: {_printable(rec[k])}", ()
+    paths = []
+    for k in ("img", "mask", "model"):
+        try:
+            paths.append(_inside_root(root, rec[k], "record", k))
+        except SourceError:
+            return f"{k} path {rec[k]!r} leaves the Pix3D root; refused", ()
+    missing = [rec[k] for k, p in zip(("img", "mask", "model"), paths) if not p.is_file()]
+    if missing:
+        return f"missing files {missing}", ()
+    from .pix3d import pose_problem
+
+    problem = pose_problem(rec)
+    if problem:
+        return problem, ()
+    return None, tuple(paths)
+
+
 def list_pix3d(
     root: str | os.PathLike,
     categories: Iterable[str] | str | None = None,
@@ -809,9 +846,15 @@ def list_pix3d(
 
     Images marked ``truncated`` or ``occluded`` are dropped, following the paper
     (which follows 3D-LMNet and Pix3D's own evaluation); ``slightly_occluded``
-    images are kept unless ``drop_slightly_occluded``. Records whose image,
-    mask or model file is missing, or that lack a required field, are skipped
-    (logged and appended to ``skipped``).
+    images are kept unless ``drop_slightly_occluded``. A record that cannot be
+    used is skipped (logged, and ``(record, reason)`` appended to ``skipped``,
+    one line): it lacks a required field or has one of the wrong type, a path
+    that is not valid UTF-8 or leaves ``root``, a missing image, mask or model
+    file, or a pose that cannot place the model in the photo
+    (:func:`datagen.pix3d.pose_problem`: non-finite values, a rotation that is
+    not orthonormal, the object behind the camera). What needs the pixels (a
+    mask that is empty or of another size than its photo) is checked when the
+    row is built, and fails that row with the reason.
 
     Returns:
         One ModelRef per image, split ``"test"``: ``key =
@@ -820,15 +863,16 @@ def list_pix3d(
         is not ``model``), ``path`` the absolute model OBJ, ``root`` its folder,
         ``extra``: ``image``, ``mask`` (absolute paths), ``model_key``
         (``"pix3d/<category>/<model name>"``), ``seen`` (category in
-        :data:`PIX3D_SEEN`), ``truncated``, ``occluded``, ``slightly_occluded``
-        and, where present, ``img_size`` (w, h), ``bbox`` (x0, y0, x1, y1 pixels),
-        ``focal_length`` (mm), ``cam_position``, ``inplane_rotation`` (rad),
-        ``rot_mat``, ``trans_mat``.
+        :data:`PIX3D_SEEN`), ``truncated``, ``occluded``, ``slightly_occluded``,
+        ``focal_length`` (mm), ``rot_mat``, ``trans_mat`` and, where present,
+        ``img_size`` (w, h), ``bbox`` (x0, y0, x1, y1 pixels), ``cam_position``,
+        ``inplane_rotation`` (rad).
     """
     root = Path(root)
     jpath = root / "pix3d.json"
     try:
-        records = json.loads(jpath.read_text(encoding="utf-8"))
+        # names that are not valid UTF-8 survive as surrogate escapes and refuse their own record only
+        records = json.loads(jpath.read_bytes().decode("utf-8", "surrogateescape"))
     except (OSError, ValueError) as exc:
         raise SourceError(f"Pix3D index {jpath}: cannot read ({exc})") from None
     if not isinstance(records, list):
@@ -843,26 +887,24 @@ def list_pix3d(
         keep = known
     deny = resolve_denylist(denylist)
     refs = []
+    seen_keys: set[str] = set()
     n_dropped = 0
     for i, rec in enumerate(records):
         where = f"{jpath} record {i}"
-        if not isinstance(rec, Mapping) or any(k not in rec for k in _PIX3D_REQUIRED):
-            _skip(skipped, where, f"record lacks one of {_PIX3D_REQUIRED}")
+        if isinstance(rec, Mapping) and isinstance(rec.get("img"), str):
+            where += f" ({_printable(rec['img'])})"
+        if isinstance(rec, Mapping) and isinstance(rec.get("category"), str) and rec["category"] not in keep:
             continue
-        bad = [k for k in ("img", "category", "mask", "model") if not isinstance(rec[k], str) or not rec[k]]
-        if bad:
-            raise SourceError(f"{where}: field {bad[0]!r} must be a non-empty string, got {rec[bad[0]]!r}")
-        cat = rec["category"]
-        if cat not in keep:
-            continue
-        if rec["truncated"] or rec["occluded"] or (drop_slightly_occluded and rec.get("slightly_occluded")):
+        if isinstance(rec, Mapping) and all(k in rec for k in _PIX3D_REQUIRED) and (
+                rec["truncated"] or rec["occluded"] or (drop_slightly_occluded and rec.get("slightly_occluded"))):
             n_dropped += 1
             continue
-        img, mask, model = (_inside_root(root, rec[k], where, k) for k in ("img", "mask", "model"))
-        missing = [str(p) for p in (img, mask, model) if not p.is_file()]
-        if missing:
-            _skip(skipped, where, f"missing files {missing}")
+        problem, paths = _pix3d_problem(root, rec)
+        if problem:
+            _skip(skipped, where, problem)
             continue
+        cat = rec["category"]
+        img, mask, model = paths
         mrel = Path(rec["model"])
         parts = mrel.parts
         if len(parts) >= 4 and parts[0] == "model":
@@ -875,31 +917,29 @@ def list_pix3d(
         key = f"{model_key}/{Path(rec['img']).stem}"
         if key in deny or model_key in deny:
             continue
+        if key in seen_keys:
+            _skip(skipped, where, f"duplicate image key {key}")
+            continue
+        seen_keys.add(key)
         info = {k: rec[k] for k in _PIX3D_KEEP if k in rec and rec[k] is not None}
-        refs.append(
-            ModelRef(
-                key=key,
-                category=cat,
-                split="test",
-                path=str(model),
-                root=str(model.parent),
-                extra=make_extra(
-                    image=str(img),
-                    mask=str(mask),
-                    model_key=model_key,
-                    seen=cat in PIX3D_SEEN,
-                    truncated=bool(rec["truncated"]),
-                    occluded=bool(rec["occluded"]),
-                    slightly_occluded=bool(rec.get("slightly_occluded", False)),
-                    **info,
-                ),
+        try:
+            extra = make_extra(
+                image=str(img),
+                mask=str(mask),
+                model_key=model_key,
+                seen=cat in PIX3D_SEEN,
+                truncated=bool(rec["truncated"]),
+                occluded=bool(rec["occluded"]),
+                slightly_occluded=bool(rec.get("slightly_occluded", False)),
+                **info,
             )
-        )
-    keys = [r.key for r in refs]
-    if len(set(keys)) != len(keys):
-        dup = sorted({k for k in keys if keys.count(k) > 1})
-        raise SourceError(f"Pix3D index {jpath}: duplicate image keys {dup[:5]}")
-    logger.info("Pix3D: %d images kept, %d truncated/occluded dropped", len(refs), n_dropped)
+            ref = ModelRef(key=key, category=cat, split="test", path=str(model), root=str(model.parent), extra=extra)
+        except (SourceError, TypeError) as exc:
+            _skip(skipped, where, f"unusable field values ({' '.join(str(exc).split())})")
+            continue
+        refs.append(ref)
+    logger.info("Pix3D: %d images kept, %d truncated/occluded dropped, %d skipped", len(refs), n_dropped,
+                len(skipped) if skipped is not None else -1)
     refs.sort(key=lambda r: r.key)
     return refs
 
@@ -1031,6 +1071,10 @@ def validate_entry(name: str, entry: Mapping, where: str = "catalogue") -> None:
         raise bad(f"render.elevation_range must be [lo, hi] degrees with -90 <= lo < hi <= 90, got {er!r}")
     if "gt_method" in r and not isinstance(r["gt_method"], str):
         raise bad("render.gt_method must be a string")
+    try:
+        check_sampler(r.get("sampler", DEFAULT_SAMPLER), r["spp"])
+    except ValueError as e:
+        raise bad(f"render: {e}") from None
 
 
 def load_catalogue(path: str | os.PathLike | None = None) -> dict:

@@ -11,9 +11,11 @@ Tasks (each in its own folder under ``--out``, with the demo's layout: ``data/``
   ones (``A/eval-unseen``), plus the oracle of both.
 * **B, single category**: ``shapenet-chair`` and the same chain.
 * **C, Pix3D** (with ``--pix3d``): build ``pix3d`` and evaluate task A's nets on its
-  seen (chair, sofa, table) and unseen categories. The build renders the input
-  images from the Pix3D models with the renderer (the real photographs are not
-  used), so this measures the method on Pix3D shapes, not on real photos.
+  seen (chair, sofa, table) and unseen categories. The input views are Pix3D's real
+  photographs (cropped to their masks, padded and resized: datagen.pix3d), with
+  ground truth aligned to each photo from Pix3D's pose; the evaluation gives
+  Table 3's layout (1,024 and 40,000 ground-truth points, before and after ICP)
+  and the 2D-3D net's coordinate error on the photos.
 
 ``OUT/paper.md`` puts our figures beside the paper's published ones (the tables
 of :data:`PAPER_TABLES`, transcribed from the paper). Every step is a named
@@ -140,9 +142,11 @@ PAPER_TABLES = {
     "tab:icp_imp": PAPER_ICP_IMPROVEMENT,
 }
 
-PIX3D_NOTE = ("Pix3D: the input images of our Pix3D build are renders of the Pix3D models made by our "
-              "renderer (ground truth from its models), not the real photographs the paper used; "
-              "figures are not directly comparable with the paper's.")
+PIX3D_NOTE = ("Pix3D: the input views are Pix3D's real photographs (truncated and occluded ones dropped), "
+              "cropped to their masks with a margin, padded to a square and resized, background black; "
+              "Chamfer distances against 1,024 points of each model (Table 3's protocol) and 40,000 "
+              "(the supplementary's); the 2D-3D net's coordinate error is measured against object "
+              "coordinates aligned to each photo from Pix3D's pose.")
 
 # ----------------------------------------------------------------------------
 # configuration and the step list
@@ -225,7 +229,9 @@ def step_specs(with_pix3d: bool) -> list[StepSpec]:
     if with_pix3d:
         s.append(StepSpec("build-C", "C", "build", "build pix3d into C/data",
                           {"dataset": "pix3d", "folder": "C/data", "source": "pix3d"}))
-        s.append(StepSpec("evaluate-C", "C", "evaluate", "evaluate task A's nets on Pix3D",
+        s.append(StepSpec("evaluate-C", "C", "evaluate",
+                          "evaluate task A's nets on the Pix3D photographs (Table 3: 1,024 and 40,000 GT "
+                          "points, before/after ICP; 2D-3D coordinate error)",
                           {"data": "C/data", "runs": ["A/runs/coord_good", "A/runs/mdcn", "A/runs/mtdcn"],
                            "out": "C/eval", "optional": False}))
         s.append(StepSpec("oracle-C", "C", "oracle", "oracle (ground-truth views) on Pix3D",
@@ -239,11 +245,10 @@ def step_specs(with_pix3d: bool) -> list[StepSpec]:
 
 
 def _device(name: str) -> str:
-    if name != "auto":
-        return name
-    import torch
+    """The device name ``--device`` stands for (:func:`recon.infer.resolve_device`)."""
+    from recon.infer import resolve_device
 
-    return "cuda" if torch.cuda.is_available() else "cpu"
+    return str(resolve_device(name, "--device"))
 
 
 def _epochs(cfg: PaperConfig) -> int | None:
@@ -452,7 +457,7 @@ def _our_figs(groups: dict, group: str, cat: str, method: str):
 def _compare(paper_rows: dict, methods: tuple, keep: tuple, groups: dict, group: str,
              extra_cats: bool = True) -> list[str]:
     """Rows: the paper's categories (+ ours not in the paper), mean last; paper's columns in ``keep``, then ours."""
-    from .report import _table
+    from recon.tables import markdown_table
 
     idx = [methods.index(m) for m in keep]
     cats = [c for c in paper_rows if c != "mean"]
@@ -466,7 +471,7 @@ def _compare(paper_rows: dict, methods: tuple, keep: tuple, groups: dict, group:
         row += [_our_cell(_our_figs(groups, group, c, m)) for m in ("S_dt", "S_d+t")]
         rows.append(row)
     head = ["category"] + [f"paper {methods[i]}" for i in idx] + ["ours S_dt", "ours S_d+t"]
-    return _table(head, rows)
+    return markdown_table(head, rows)
 
 
 def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
@@ -475,7 +480,9 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
     Cells are "CD (CD after ICP)", CD x 100; "–" where a figure does not exist (not in
     the paper, or not evaluated yet).
     """
-    from .report import _f, _ratio, _table, load_evaluations
+    from recon.tables import markdown_table
+
+    from .report import _f, _ratio, _read_json, load_evaluations
 
     out = Path(out)
     lines = ["## Our figures beside the paper's", "",
@@ -509,7 +516,7 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
             rows.append(["chair (single-category task)", f"{pd:.2f}", f"{sdt:.2f}",
                          "–" if o_pd is None else _f(o_pd), "–" if o_s is None else _f(o_s),
                          "–" if _ratio(o_pd, o_s) is None else _f(_ratio(o_pd, o_s))])
-        lines += _table(["category", "paper P_d", "paper S_d+t", "ours P_d", "ours S_d+t", "ours P_d / S_d+t"],
+        lines += markdown_table(["category", "paper P_d", "paper S_d+t", "ours P_d", "ours S_d+t", "ours P_d / S_d+t"],
                         rows)
     if "B" in tasks:
         single, _, _ = load_evaluations(out / "B", ("eval",))
@@ -517,10 +524,13 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
         rows = [[m, f"{v:.2f}"] for m, v in PAPER_SINGLE_CATEGORY.items()]
         for m in ("S_dt", "S_d+t"):
             rows.append([f"**ours {m}**", _our_cell(_our_figs(single, "seen", "mean", m))])
-        lines += _table(["method", "CD"], rows)
+        lines += markdown_table(["method", "CD"], rows)
     if "C" in tasks:
         pix, _, _ = load_evaluations(out / "C", ("eval",))
-        lines += ["### Task C, Pix3D (paper: Table tab:pix3d-seen-unseen)", "", PIX3D_NOTE, ""]
+        js, _ = _read_json(out / "C" / "eval" / "metrics.json")
+        by_gt = (js or {}).get("groups_by_gt") or {} if isinstance(js, dict) else {}
+        pix = by_gt.get("points_1024") or pix  # the paper's Table 3 counts 1,024 ground-truth points
+        lines += ["### Task C, Pix3D (paper: Table tab:pix3d-seen-unseen, 1,024 GT points)", "", PIX3D_NOTE, ""]
         for g in ("seen", "unseen"):
             lines += [f"{g.capitalize()} categories:", ""]
             lines += _compare(PAPER_PIX3D[g], PAPER_PIX3D["methods"], ("3D-LMNet", "Ours-S_dt", "Ours-S_d+t"),
@@ -540,7 +550,7 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
         rows.append(["ours S_d+t"] + ours)
         lines += ["### Relative CD improvement after ICP, (CD - CD_ICP) / CD of the means "
                   "(paper: Table tab:icp_imp)", ""]
-        lines += _table(["method"] + list(groups), rows)
+        lines += markdown_table(["method"] + list(groups), rows)
     return lines
 
 
@@ -940,10 +950,8 @@ def _main(argv) -> int:
     for name, path in (("--shapenet", cfg.shapenet), ("--pix3d", cfg.pix3d)):
         if path is not None:
             check_folder(path, name)
-    if args.device == "cuda":
-        from recon.infer import resolve_device
-
-        resolve_device(args.device, "--device")
+    if args.device == "cuda":  # checked here, before any step runs
+        _device(args.device)
     from .steps import check_steps, run_steps
 
     steps = make_steps(cfg)

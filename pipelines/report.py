@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.files import atomic_path, atomic_write
+from recon.tables import markdown_table
 
 log = logging.getLogger(__name__)
 
@@ -107,12 +108,6 @@ def _duration(seconds) -> str:
     return f"{s / 3600:.2f} h"
 
 
-def _table(head: list[str], rows: list[list[str]]) -> list[str]:
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return out + [""]
-
-
 def _read_json(path: Path):
     """(object, None) of a JSON file, or (None, reason)."""
     if not path.is_file():
@@ -148,12 +143,13 @@ def _save_png(img, path: Path) -> Path:
 # point pictures
 
 
-def render_points(points, extrinsic, res: int = 128, K=None, background=(255, 255, 255)) -> np.ndarray:
-    """A picture of a coloured point cloud: point projection with a 2 x 2 splat and a z-test.
+#: the splat of :func:`render_points`: a 2 x 2 square, the point's pixel at its top left
+SQUARE_2X2 = ((0, 1), (1, 0), (1, 1))
 
-    Each point is projected (:func:`datagen.projection.project_points`, U = 1) and
-    also covers the pixels right, below and below-right of its own; the nearest
-    point wins every pixel.
+
+def render_points(points, extrinsic, res: int = 128, K=None, background=(255, 255, 255)) -> np.ndarray:
+    """A picture of a coloured point cloud with a 2 x 2 splat and a z-test:
+    :func:`datagen.pointview.render_points` with the splat :data:`SQUARE_2X2`, unshaded.
 
     Args:
         points: (N, 6) float xyz (object frame) + rgb in [0, 1], or (N, 3) (drawn grey).
@@ -164,44 +160,16 @@ def render_points(points, extrinsic, res: int = 128, K=None, background=(255, 25
     Returns:
         (res, res, 3) uint8 image.
     """
-    from datagen import camera, projection
+    from datagen import pointview
 
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] not in (3, 6):
-        raise ValueError(f"render_points: points must be (N, 3) or (N, 6), got {pts.shape}")
-    E = np.asarray(extrinsic, dtype=np.float64)
-    if E.shape != (4, 4):
-        raise ValueError(f"render_points: extrinsic must be (4, 4), got {E.shape}")
-    res = int(res)
-    img = np.empty((res, res, 3), np.uint8)
-    img[:] = np.asarray(background, np.uint8)
-    if len(pts) == 0:
-        return img
-    K = camera.intrinsics(res) if K is None else np.asarray(K, dtype=np.float64)
-    depth, index = projection.project_points(pts[:, :3], K, E[None], res, res, U=1)
-    z = np.where(index[0] >= 0, depth[0].astype(np.float64), np.inf)
-    best, bidx = z.copy(), index[0].copy()
-    for dy, dx in ((0, 1), (1, 0), (1, 1)):
-        zs = np.full_like(z, np.inf)
-        zs[dy:, dx:] = z[:res - dy, :res - dx]
-        ids = np.full_like(bidx, -1)
-        ids[dy:, dx:] = index[0][:res - dy, :res - dx]
-        better = zs < best
-        best[better] = zs[better]
-        bidx[better] = ids[better]
-    hit = bidx >= 0
-    col = pts[bidx[hit], 3:6] if pts.shape[1] == 6 else np.full((int(hit.sum()), 3), 200.0 / 255.0)
-    img[hit] = np.clip(np.round(col * 255.0), 0, 255).astype(np.uint8)
-    return img
+    return pointview.render_points(points, extrinsic, res, K, splat=SQUARE_2X2, background=background)
 
 
 def _cloud_picture(points, extrinsic, res: int = 128) -> np.ndarray:
-    """recon.infer.render_cloud when it is there (splat 1, depth shading), else :func:`render_points`."""
-    try:
-        from recon.infer import render_cloud
-    except ImportError:
-        return render_points(points, extrinsic, res)
-    return render_cloud(points, extrinsic, res=res, splat=1)
+    """The report's picture of a cloud: a disc splat of radius 1 and depth shading."""
+    from datagen import pointview
+
+    return pointview.render_points(points, extrinsic, res, splat=1, shade=True)
 
 
 def _show_views():
@@ -364,7 +332,7 @@ def _section_dataset(out: Path, n_examples: int) -> list[str]:
         order = sorted(info["counts"], key=lambda c: ({"seen": 0, "unseen": 1}.get(info["group"][c], 2), c))
         rows = [[c, info["group"][c] or "–"] + [str(info["counts"][c].get(s, 0)) for s in splits] for c in order]
         rows.append(["**total**", ""] + [str(sum(info["counts"][c].get(s, 0) for c in order)) for s in splits])
-        lines += _table(["category", "group"] + splits, rows)
+        lines += markdown_table(["category", "group"] + splits, rows)
         # example renders: the first model of the first few categories (seen first)
         shown = 0
         for c in order:
@@ -377,8 +345,10 @@ def _section_dataset(out: Path, n_examples: int) -> list[str]:
             except Exception as e:
                 lines += [_na(f"example render of {key}", f"{type(e).__name__}: {e}"), ""]
                 continue
+            first = ("the photograph as the nets see it, its mask and the object coordinates aligned to it "
+                     "from Pix3D's pose" if "photo_box" in row else "input renders, their object coordinates")
             lines += [f"![{k}]({png.name})", "",
-                      f"*{k} ({c}): input renders, their object coordinates (x, y, z as red, green, blue), "
+                      f"*{k} ({c}): {first} (x, y, z as red, green, blue), "
                       "the ground-truth depth (near is yellow) and texture of the 8 fixed views.*", ""]
             shown += 1
     return lines
@@ -419,7 +389,7 @@ def _section_training(out: Path) -> list[str]:
                      _f(last.get("test_loss"), 4) if last.get("test_loss") is not None else "–",
                      _duration(last.get("seconds"))])
         runs.append((n, loss))
-    lines += _table(["run", "kind", "settings", "epochs", "steps", "last train loss", "last test loss", "time"],
+    lines += markdown_table(["run", "kind", "settings", "epochs", "steps", "last train loss", "last test loss", "time"],
                     rows)
     if not runs:
         return lines + [_na("training curves", "no run has a loss.csv"), ""]
@@ -488,7 +458,7 @@ def _cd_tables(groups: dict, methods: list[str]) -> list[str]:
         mean = grp.get("mean") or {}
         n = next((mean[m].get("n") for m in cols if m in mean), None)
         rows.append(["**mean**", str(n if n is not None else "–")] + [_cd_cell(mean.get(m)) for m in cols])
-        lines += _table(["category", "models"] + [f"Ours-{m}" for m in cols], rows)
+        lines += markdown_table(["category", "models"] + [f"Ours-{m}" for m in cols], rows)
     return lines
 
 
@@ -523,13 +493,13 @@ def _section_ablation(groups: dict, methods: list[str]) -> list[str]:
             ["Ours-S_d+t"] + [_f(_mean_cd(groups, g, "S_d+t")) for g in gs],
             ["ratio P_d / S_d+t"] + [_f(_ratio(_mean_cd(groups, g, "P_d"), _mean_cd(groups, g, "S_d+t")))
                                      for g in gs]]
-    lines += _table([""] + [f"{g} (mean)" for g in gs], rows)
+    lines += markdown_table([""] + [f"{g} (mean)" for g in gs], rows)
     rows = []
     for g in gs:
         for c, figs in (groups[g].get("categories") or {}).items():
             p, s = (figs.get("P_d") or {}).get("cd"), (figs.get("S_d+t") or {}).get("cd")
             rows.append([c, g, _f(p), _f(s), _f(_ratio(p, s))])
-    lines += ["Per category:", ""] + _table(["category", "group", "P_d", "Ours-S_d+t", "ratio"], rows)
+    lines += ["Per category:", ""] + markdown_table(["category", "group", "P_d", "Ours-S_d+t", "ratio"], rows)
     return lines
 
 
@@ -559,7 +529,7 @@ def _section_oracle(out: Path, groups: dict) -> list[str]:
             else:
                 row += ["–", "–"]
             rows.append(row)
-    lines += _table(["category", "group"] + cols + ["Ours-S_d+t", "S_d+t / oracle"], rows)
+    lines += markdown_table(["category", "group"] + cols + ["Ours-S_d+t", "S_d+t / oracle"], rows)
     for f in files:
         js, _ = _read_json(f)
         abl = (js or {}).get("filter_ablation")
@@ -578,7 +548,7 @@ def _ablation_table(abl: dict, where) -> list[str]:
         rows.append([name, _f(np.mean(pts), 0) if pts else "–"] + [_cd_cell(per.get(g)) if g in per else "–"
                                                                    for g in gs])
     return ([f"Fusion filters on the ground-truth views (`{where}`): what each filter does to the oracle "
-             "cloud (mean points per model; CD x 100, after ICP in brackets).", ""] + _table(head, rows))
+             "cloud (mean points per model; CD x 100, after ICP in brackets).", ""] + markdown_table(head, rows))
 
 
 def _section_gap(out: Path) -> list[str]:
@@ -602,7 +572,7 @@ def _section_gap(out: Path) -> list[str]:
         d = gap.get(name)
         if isinstance(d, dict):
             rows.append([f"*{name}*", ""] + [_f(d.get(k), 4) for k in keys])
-    lines += _table(["partial views", "rows"] + list(keys), rows)
+    lines += markdown_table(["partial views", "rows"] + list(keys), rows)
     defs = gap.get("definition") or {}
     if defs.get("with_scheme"):
         lines += [f"with_scheme = {defs['with_scheme']}; without_scheme = {defs.get('without_scheme', '?')}. "
@@ -621,7 +591,7 @@ def _section_gap(out: Path) -> list[str]:
             rows.append(cells)
         lines += ["The paper's relative difference eps = |f(X2) - f(T2)| / f(X2) between the completion nets' "
                   "training inputs X2 and test inputs T2 (smaller is better):", ""]
-        lines += _table(["figure f", "eps with the scheme (X2 from B)", "eps without (X2 from G)"], rows)
+        lines += markdown_table(["figure f", "eps with the scheme (X2 from B)", "eps without (X2 from G)"], rows)
     rc = m.get("rows") or {}
     if rc:
         lines += ["Stage-2 rows: " + ", ".join(f"{k} {v}" for k, v in rc.items()) + ".", ""]
@@ -764,7 +734,7 @@ def _section_timings(out: Path, state) -> list[str]:
     rows.append(["**total**", "", _duration(total), _f(peak, 0) if peak is not None else "–"])
     lines += ["Wall time of each step and the peak resident memory of the pipeline process (and its finished "
               "children) at the step's end, MB.", ""]
-    lines += _table(["step", "status", "time", "peak RSS MB"], rows)
+    lines += markdown_table(["step", "status", "time", "peak RSS MB"], rows)
     failed = [n for n, r in steps.items() if isinstance(r, dict) and r.get("status") not in ("done", None)]
     for n in failed:
         err = steps[n].get("error")

@@ -1,19 +1,20 @@
-"""Checkpoints as raw tensors plus a JSON header: nothing is ever unpickled.
+"""Checkpoints as safetensors files: nothing is ever unpickled.
 
-File layout (all integers little-endian)::
+A checkpoint is a plain `safetensors <https://huggingface.co/docs/safetensors>`_ file
+(readable by ``safetensors.safe_open`` and every tool that reads the format). Its
+``__metadata__`` holds three strings::
 
-    magic      8 bytes   b"DPCCKPT1"
-    hlen       8 bytes   uint64, length of the header
-    header     hlen      UTF-8 JSON: {"format": 1, "data_nbytes": n,
-                                      "tensors": {name: {"dtype", "shape", "offset", "nbytes"}},
-                                      "meta": {...}}
-    data       n bytes   the tensors' raw little-endian bytes, at their offsets
-    sha256     32 bytes  digest of everything before it
+    "format"  "densepc-checkpoint/2"
+    "meta"    the JSON meta (plain data; tuples kept as {"__tuple__": [...]})
+    "sha256"  hex digest of the content: the format, the meta, each tensor's name,
+              dtype and shape, and its bytes (see :func:`_digest`)
 
-``load_checkpoint`` checks the magic, the sizes, the digest and the header
-before it builds a single tensor, and reads tensors with ``torch.frombuffer``:
-a foreign file (a ``torch.save`` pickle, random bytes), a truncated or tampered
-file raises :class:`CheckpointError` naming the file and the problem.
+``load_checkpoint`` reads the header first (its size, JSON, format tag and the span
+of the data it describes are checked before any tensor is made), memory-maps the
+tensors with ``safetensors.safe_open`` and checks the digest over what it read: a
+foreign file (a ``torch.save`` pickle, random bytes, a safetensors file of another
+program), a checkpoint of the first densepc format, a truncated or tampered file
+raises :class:`CheckpointError` naming the file and the problem.
 
 The helpers below turn a model ``state_dict``, an optimizer ``state_dict``, a
 LambdaLR scheduler and the torch / numpy / Python RNG states into tensors and
@@ -25,24 +26,28 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import os
 import random
 import struct
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
 
 from datagen.errors import expected
 from datagen.files import atomic_path
 
+from .plain import to_plain, untag_tuples
+
 log = logging.getLogger(__name__)
 
-MAGIC = b"DPCCKPT1"
-FORMAT_VERSION = 1
-_DIGEST = 32
+FORMAT = "densepc-checkpoint/2"
+#: first bytes of a checkpoint of the first densepc format (a custom layout, no longer read)
+OLD_MAGIC = b"DPCCKPT1"
+#: the largest header safetensors reads (its own limit)
+_MAX_HEADER = 100_000_000
 
 _DTYPES: dict[str, torch.dtype] = {
     "float64": torch.float64, "float32": torch.float32, "float16": torch.float16,
@@ -57,43 +62,24 @@ class CheckpointError(RuntimeError):
     """A checkpoint file that cannot be used; the message names the file and the problem."""
 
 
-def _require_little_endian() -> None:
-    if sys.byteorder != "little":
-        raise CheckpointError("checkpoints are little-endian; this host is big-endian")
-
-
 def _to_json(obj, where: str = "meta"):
-    """Plain JSON value of ``obj``; tuples become ``{"__tuple__": [...]}`` so they round-trip."""
-    if obj is None or isinstance(obj, (bool, str)):
-        return obj
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj)
-    if isinstance(obj, tuple):
-        return {"__tuple__": [_to_json(v, where) for v in obj]}
-    if isinstance(obj, list):
-        return [_to_json(v, where) for v in obj]
-    if isinstance(obj, dict):
-        out = {}
-        for k, v in obj.items():
-            if not isinstance(k, str):
-                raise TypeError(f"{where}: dict keys must be str, got {k!r}")
-            out[k] = _to_json(v, f"{where}.{k}")
-        return out
-    if isinstance(obj, torch.Tensor) and obj.numel() == 1 and obj.dim() == 0:
-        return obj.item()
-    raise TypeError(f"{where}: {type(obj).__name__} is not plain JSON data")
+    """Plain JSON value of ``obj`` (:func:`recon.plain.to_plain`: anything else is refused);
+    tuples become ``{"__tuple__": [...]}`` so they round-trip (:func:`recon.plain.untag_tuples`)."""
+    return to_plain(obj, tuples="tag", where=where)
 
 
-def _from_json(obj):
-    if isinstance(obj, list):
-        return [_from_json(v) for v in obj]
-    if isinstance(obj, dict):
-        if set(obj) == {"__tuple__"}:
-            return tuple(_from_json(v) for v in obj["__tuple__"])
-        return {k: _from_json(v) for k, v in obj.items()}
-    return obj
+def _digest(meta_json: str, tensors: dict[str, torch.Tensor]) -> str:
+    """SHA-256 (hex) of the format, the meta text, every tensor's name, dtype and shape
+    (in name order), then the tensors' bytes in the same order."""
+    names = sorted(tensors)
+    table = {n: [_NAMES[tensors[n].dtype], list(tensors[n].shape)] for n in names}
+    h = hashlib.sha256(json.dumps({"format": FORMAT, "meta": meta_json, "tensors": table},
+                                  sort_keys=True, separators=(",", ":")).encode("utf-8"))
+    for n in names:
+        t = tensors[n]
+        if t.numel():
+            h.update(t.reshape(-1).view(torch.uint8).numpy())
+    return h.hexdigest()
 
 
 def save_checkpoint(path: str | os.PathLike, tensors: dict[str, torch.Tensor], meta: dict) -> Path:
@@ -101,100 +87,102 @@ def save_checkpoint(path: str | os.PathLike, tensors: dict[str, torch.Tensor], m
     ``meta`` (plain JSON data; tuples are kept as tuples) to ``path`` atomically
     (:func:`datagen.files.atomic_path`: a unique temporary in the same folder, fsync, rename).
     Returns the path."""
-    _require_little_endian()
     path = Path(path)
-    entries, blobs, offset = {}, [], 0
+    flat: dict[str, torch.Tensor] = {}
+    storages: set[int] = set()
     for name, t in tensors.items():
-        if not isinstance(name, str) or not name:
+        if not isinstance(name, str) or not name or name == "__metadata__":
             raise TypeError(f"save_checkpoint({path}): tensor names must be non-empty str, got {name!r}")
         if not isinstance(t, torch.Tensor):
             raise TypeError(f"save_checkpoint({path}): {name!r} is a {type(t).__name__}, not a tensor")
         if t.dtype not in _NAMES:
             raise TypeError(f"save_checkpoint({path}): {name!r} has unsupported dtype {t.dtype}")
         t = t.detach().to("cpu").contiguous()
-        raw = t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b""
-        entries[name] = {"dtype": _NAMES[t.dtype], "shape": list(t.shape), "offset": offset, "nbytes": len(raw)}
-        blobs.append(raw)
-        offset += len(raw)
-    header = {"format": FORMAT_VERSION, "data_nbytes": offset, "tensors": entries, "meta": _to_json(meta)}
-    hbytes = json.dumps(header, separators=(",", ":")).encode("utf-8")
+        if t.numel():
+            ptr = t.untyped_storage().data_ptr()
+            if ptr in storages:  # safetensors stores each storage once: give a shared one its own copy
+                t = t.clone()
+            storages.add(t.untyped_storage().data_ptr())
+        flat[name] = t
+    meta_json = json.dumps(_to_json(meta), separators=(",", ":"))
+    metadata = {"format": FORMAT, "meta": meta_json, "sha256": _digest(meta_json, flat)}
     path.parent.mkdir(parents=True, exist_ok=True)
-    digest = hashlib.sha256()
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        for chunk in (MAGIC, struct.pack("<Q", len(hbytes)), hbytes, *blobs):
-            f.write(chunk)
-            digest.update(chunk)
-        f.write(digest.digest())
+    with atomic_path(path) as tmp:
+        save_file(flat, tmp, metadata=metadata)
     return path
+
+
+def _read_header(path: Path) -> tuple[dict, int]:
+    """The checked JSON header of a checkpoint file, and the file size."""
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            head = f.read(8)
+            if head == OLD_MAGIC:
+                raise CheckpointError(f"{path}: a checkpoint of the first densepc format ({OLD_MAGIC.decode()}), "
+                                      "which is no longer read; train the run again (train --no-resume starts its folder over)")
+            if head[:1] == b"\x80" or head[:2] == b"PK":
+                raise CheckpointError(f"{path}: not a checkpoint of this format: the magic bytes {head[:2]!r} "
+                                      "of a pickle / torch.save file, which is not loaded")
+            if len(head) < 8:
+                raise CheckpointError(f"{path}: truncated checkpoint ({size} bytes)")
+            (hlen,) = struct.unpack("<Q", head)
+            if hlen > _MAX_HEADER:
+                raise CheckpointError(f"{path}: not a checkpoint of this format (not a safetensors file: "
+                                      f"first bytes {head!r})")
+            if 8 + hlen > size:
+                raise CheckpointError(f"{path}: truncated checkpoint: header of {hlen} bytes does not fit "
+                                      f"in {size} bytes")
+            raw = f.read(hlen)
+    except OSError as e:
+        raise CheckpointError(f"{path}: cannot read checkpoint: {e}") from e
+    try:
+        header = json.loads(raw.decode("utf-8"))
+        info = header["__metadata__"]
+        fmt = info.get("format")
+        ends = [int(e["data_offsets"][1]) for k, e in header.items() if k != "__metadata__"]
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError,
+            IndexError) as e:
+        raise CheckpointError(f"{path}: bad header: {type(e).__name__}: {e}") from e
+    if fmt != FORMAT:
+        raise CheckpointError(f"{path}: not a checkpoint of this format (a safetensors file with format "
+                              f"{fmt!r}, this code reads {FORMAT!r})")
+    want = 8 + hlen + max(ends, default=0)
+    if size < want:
+        raise CheckpointError(f"{path}: truncated checkpoint: {size} bytes, header says {want}")
+    if size > want:
+        raise CheckpointError(f"{path}: {size - want} unexpected trailing bytes after the tensor data")
+    return info, size
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict]:
     """Read a file written by :func:`save_checkpoint`: ``(tensors on CPU, meta)``.
 
-    Raises :class:`CheckpointError` for a missing file, wrong magic (not a
-    checkpoint of this format, e.g. a pickle), a truncated file, a checksum
-    mismatch or a bad header. Never executes code from the file.
+    Raises :class:`CheckpointError` for a missing file, a file that is not a
+    safetensors checkpoint of this format (e.g. a pickle, or the first densepc
+    format), a truncated file, a bad header or a digest mismatch. Never executes
+    code from the file.
     """
-    _require_little_endian()
     path = Path(path)
+    info, _ = _read_header(path)
     try:
-        buf = path.read_bytes()
-    except OSError as e:
-        raise CheckpointError(f"{path}: cannot read checkpoint: {e}") from e
-    size = len(buf)
-    if size < len(MAGIC) or buf[:len(MAGIC)] != MAGIC:
-        if buf[:len(MAGIC)] == MAGIC[:size]:
-            raise CheckpointError(f"{path}: truncated checkpoint ({size} bytes)")
-        pickled = buf[:1] == b"\x80" or buf[:2] == b"PK"
-        hint = " (it looks like a pickle / torch.save file, which is not loaded)" if pickled else ""
-        raise CheckpointError(f"{path}: not a checkpoint of this format: wrong magic bytes {buf[:8]!r}{hint}")
-    fixed = len(MAGIC) + 8
-    if size < fixed + _DIGEST:
-        raise CheckpointError(f"{path}: truncated checkpoint ({size} bytes)")
-    (hlen,) = struct.unpack("<Q", buf[len(MAGIC):fixed])
-    if fixed + hlen + _DIGEST > size:
-        raise CheckpointError(f"{path}: truncated checkpoint: header of {hlen} bytes does not fit in {size} bytes")
-    try:
-        header = json.loads(buf[fixed:fixed + hlen].decode("utf-8"))
-        data_nbytes = header["data_nbytes"]
-        entries = header["tensors"]
-        meta = header["meta"]
-        fmt = header["format"]
-    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as e:
-        raise CheckpointError(f"{path}: bad header: {e}") from e
-    if not isinstance(data_nbytes, int) or data_nbytes < 0 or not isinstance(entries, dict) \
-            or not isinstance(meta, dict):
-        raise CheckpointError(f"{path}: bad header: malformed fields")
-    if fmt != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: unsupported checkpoint format {fmt!r} (this code reads {FORMAT_VERSION})")
-    expected = fixed + hlen + data_nbytes + _DIGEST
-    if size < expected:
-        raise CheckpointError(f"{path}: truncated checkpoint: {size} bytes, header says {expected}")
-    if size > expected:
-        raise CheckpointError(f"{path}: {size - expected} unexpected trailing bytes after the checksum")
-    body = memoryview(buf)[:expected - _DIGEST]
-    if hashlib.sha256(body).digest() != buf[expected - _DIGEST:]:
+        with safe_open(path, framework="pt", device="cpu") as f:
+            tensors = {name: f.get_tensor(name) for name in f.keys()}
+    except (SafetensorError, OSError, RuntimeError, ValueError) as e:
+        raise CheckpointError(f"{path}: bad header: {' '.join(str(e).split())}") from e
+    for name, t in tensors.items():
+        if t.dtype not in _NAMES:
+            raise CheckpointError(f"{path}: tensor {name!r} has unsupported dtype {t.dtype}")
+    meta_json = info.get("meta")
+    if not isinstance(meta_json, str) or _digest(meta_json, tensors) != info.get("sha256"):
         raise CheckpointError(f"{path}: checksum mismatch: the file is corrupted or was modified")
-    start = fixed + hlen
-    tensors: dict[str, torch.Tensor] = {}
-    for name, e in entries.items():
-        try:
-            dtype = _DTYPES[e["dtype"]]
-            shape = [int(s) for s in e["shape"]]
-            off, nb = int(e["offset"]), int(e["nbytes"])
-        except (KeyError, TypeError, ValueError) as err:
-            raise CheckpointError(f"{path}: bad header entry for tensor {name!r}: {err}") from err
-        numel = math.prod(shape)
-        if any(s < 0 for s in shape) or nb != numel * torch.empty((), dtype=dtype).element_size() \
-                or off < 0 or off + nb > data_nbytes:
-            raise CheckpointError(f"{path}: bad header entry for tensor {name!r}: "
-                                  f"shape {shape}, dtype {e['dtype']}, offset {off}, nbytes {nb}")
-        if numel == 0:
-            tensors[name] = torch.empty(shape, dtype=dtype)
-            continue
-        raw = torch.frombuffer(bytearray(buf[start + off:start + off + nb]), dtype=torch.uint8)
-        tensors[name] = raw.view(dtype).reshape(shape)
-    return tensors, _from_json(meta)
+    try:
+        meta = json.loads(meta_json)
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"{path}: bad header: meta is not JSON: {e}") from e
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path}: bad header: meta is not a JSON object")
+    return tensors, untag_tuples(meta)
 
 
 # --- model / optimizer / scheduler / RNG helpers ---------------------------------------------
@@ -238,7 +226,7 @@ def tensors_to_optimizer(tensors: dict[str, torch.Tensor], meta: dict, prefix: s
             state[int(pid)][key] = t
     for pid, vals in meta["scalars"].items():
         state[int(pid)].update(vals)
-    return {"state": state, "param_groups": _from_json(meta["param_groups"])}
+    return {"state": state, "param_groups": untag_tuples(meta["param_groups"])}
 
 
 def scheduler_state(scheduler) -> dict:

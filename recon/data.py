@@ -12,8 +12,10 @@ split. The datasets read single rows on demand:
   file and the row when the row is read; rows of other shards stay readable.
   Corrupt includes altered: the per-dataset and per-attribute checksums a shard
   carries (:func:`datagen.shards.check_once`) are checked lazily, once per shard
-  per process: its string columns and attributes when the index is built, every
-  dataset when the first row of the shard is read. Shards written before these
+  and dataset per process: its string columns and attributes when the index is
+  built, each other dataset before the first read of one of its rows (so a coord
+  training worker checks ``rgb``, ``coord`` and ``coord_mask`` only: what it
+  reads). Shards written before these
   checksums existed are read unchecked (logged once). A
   shard whose string columns cannot be read at indexing time is logged; its rows
   keep their place (split unknown, so they pass every split filter and the error
@@ -73,7 +75,7 @@ class ShardReader:
     def __init__(self, folder, max_open: int = 64):
         self.folder = Path(folder)
         self.max_open = int(max_open)
-        self._handles: OrderedDict = OrderedDict()
+        self._handles: OrderedDict = OrderedDict()  # name -> (file, {column: checked h5py Dataset})
         self._pid = os.getpid()
 
     def __getstate__(self):
@@ -83,27 +85,42 @@ class ShardReader:
         return state
 
     def _file(self, name: str):
+        """(open file, its dict of checked datasets) of shard ``name``."""
         if self._pid != os.getpid():
             self._handles = OrderedDict()  # inherited from the parent: never reuse
             self._pid = os.getpid()
-        f = self._handles.get(name)
-        if f is not None:
+        entry = self._handles.get(name)
+        if entry is not None:
             self._handles.move_to_end(name)
-            return f
+            return entry
         f = open_shard(self.folder / name)
         try:
-            check_once(f, self.folder / name)  # every dataset and attribute, once per process
+            check_once(f, self.folder / name, ())  # the attributes, once per process
         except BaseException:
             f.close()
             raise
-        self._handles[name] = f
+        entry = self._handles[name] = (f, {})
         while len(self._handles) > self.max_open:
-            _, old = self._handles.popitem(last=False)
+            _, (old, _) = self._handles.popitem(last=False)
             try:
                 old.close()
             except Exception:  # a broken handle must not stop the read
                 pass
-        return f
+        return entry
+
+    def _dataset(self, name: str, f, checked: dict, col: str, row: int):
+        """Dataset ``col`` of the open shard, its checksum checked before its first use here."""
+        ds = checked.get(col)
+        if ds is None:
+            path = self.folder / name
+            if col not in f:
+                raise ShardError(f"{path}: dataset {col!r} is missing (reading row {row})")
+            try:
+                check_once(f, path, (col,))  # once per (file, dataset) per process
+            except ShardError as e:
+                raise ShardError(f"{e} (reading row {row})") from e
+            ds = checked[col] = f[col]
+        return ds
 
     def read(self, name: str, row: int, columns, select=None) -> dict:
         """Row ``row`` of shard ``name``: ``{column: array}`` (strings as ``str``).
@@ -114,14 +131,12 @@ class ShardReader:
         """
         path = self.folder / name
         try:
-            f = self._file(name)
+            f, checked = self._file(name)
         except ShardError as e:
             raise ShardError(f"{e} (reading row {row})") from e
         out = {}
         for col in columns:
-            if col not in f:
-                raise ShardError(f"{path}: dataset {col!r} is missing (reading row {row})")
-            ds = f[col]
+            ds = self._dataset(name, f, checked, col, row)
             try:
                 if select and col in select:
                     val = ds[(int(row), select[col])]
@@ -135,7 +150,7 @@ class ShardReader:
         return out
 
     def close(self) -> None:
-        for f in self._handles.values():
+        for f, _ in self._handles.values():
             try:
                 f.close()
             except Exception:
@@ -313,20 +328,29 @@ class CoordDataset(_ShardDataset):
         g, v = (int(x) for x in self.items[i])
         sel = {c: v for c in ("rgb", "coord", "coord_mask")}
         r = self._read(g, ("rgb", "coord", "coord_mask"), sel)
-        mask = torch.from_numpy(np.asarray(r["coord_mask"], dtype=bool))
-        coord = torch.from_numpy(r["coord"].astype(np.float32)).permute(2, 0, 1)
-        coord = torch.where(mask[None], coord, torch.zeros_like(coord)).contiguous()
-        rgb = encoding.encode_rgb(torch.from_numpy(r["rgb"]).permute(2, 0, 1)).contiguous()
-        return {"rgb": rgb, "coord": coord, "mask": mask, "key": self.index.keys[g] or "", "view": v}
+        item = coord_item(r["rgb"], r["coord"], r["coord_mask"])
+        item.update(key=self.index.keys[g] or "", view=v)
+        return item
+
+
+def coord_item(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndarray) -> dict:
+    """The tensors of a coord item from one view's stored arrays: (H, W, 3) uint8 ``rgb``,
+    (H, W, 3) float16 ``coord``, (H, W) bool ``coord_mask`` (module docstring)."""
+    mask = np.asarray(coord_mask, dtype=bool)
+    # (3, H, W) float32 in one pass: the float16 values where the mask is set, 0 elsewhere
+    out = np.zeros((3,) + mask.shape, dtype=np.float32)
+    np.copyto(out, np.asarray(coord).transpose(2, 0, 1), where=mask[None], casting="same_kind")
+    rgb = encoding.encode_rgb(torch.from_numpy(np.ascontiguousarray(np.asarray(rgb).transpose(2, 0, 1))))
+    return {"rgb": rgb, "coord": torch.from_numpy(out), "mask": torch.from_numpy(mask.copy())}
 
 
 def _encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
     """(8, H, W) z and optional (8, H, W, 3) uint8 -> (8, 1 or 4, H, W) float32 encoded."""
     d = encoding.encode_depth(torch.from_numpy(np.asarray(depth, dtype=np.float32)))[:, None]
     if texture is None:
-        return d.contiguous()
-    t = encoding.encode_rgb(torch.from_numpy(np.asarray(texture)).permute(0, 3, 1, 2))
-    return torch.cat([t, d], dim=1).contiguous()
+        return d
+    t = encoding.encode_rgb(torch.from_numpy(np.ascontiguousarray(np.asarray(texture).transpose(0, 3, 1, 2))))
+    return torch.cat([t, d], dim=1)
 
 
 class Stage2Dataset(_ShardDataset):

@@ -24,6 +24,17 @@ Written to the ``--out`` folder:
 * ``metrics.json``: per-category and mean figures per method, seen and unseen
   separately, plus the settings, the run folders and the data folder.
 
+On a Pix3D build (rows with a ``points_1024`` dataset: the photographs are the
+input views, datagen.pix3d) every cloud is also compared with the model's 1,024
+ground-truth points (the paper's Table 3 protocol) besides the stored ``points``
+(40,000 there: the supplementary's); ``metrics.md`` then opens with Table 3's
+layout (seen categories, their mean, unseen categories, their mean; CD before and
+after ICP, both point counts), and the 2D-3D net's coordinate error on the photos
+(mean distance of the predicted to the aligned ground-truth object coordinates
+over the pixels where both the photo's mask and the aligned ``coord_mask`` hold)
+is tabulated per category (``coord_error`` in the CSV). Every report times the
+evaluation per model (``timing``).
+
 "mean" rows are the mean over categories of the per-category means (each
 category weighs the same, as in the paper); ``mean_models`` in the JSON is the
 mean over models. An empty predicted cloud has no Chamfer distance: it is left
@@ -36,17 +47,21 @@ import csv
 import dataclasses
 import logging
 import math
+import time
 from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser, int_in, run_command
+from datagen.errors import ArgumentParser, int_in
 from datagen.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
 
 from . import metrics
+from .cli import add_device_option, run_cli
 from .geometry import MAX_U
 from .fusion import FusionConfig
-from .infer import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle, resolve_device
+from .infer import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle
+from .plain import to_plain
+from .tables import markdown_table
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +77,8 @@ ABLATION = (
                                           "radius": True}),
 )
 GROUPS = ("seen", "unseen", "other")
+#: Section titles of the groups in metrics.md.
+GROUP_TITLES = {"seen": "seen categories", "unseen": "unseen categories", "other": "other categories"}
 
 
 def _metric_names(thresholds) -> list[str]:
@@ -97,6 +114,14 @@ def _group_of(category: str, cats) -> str:
     return "other"
 
 
+def _by_group(records: list[dict]):
+    """``(group, its records, its sorted categories)`` for each of :data:`GROUPS` that has records."""
+    for g in GROUPS:
+        rg = [r for r in records if r["group"] == g]
+        if rg:
+            yield g, rg, sorted({r["category"] for r in rg})
+
+
 def aggregate(records: list[dict], methods: list[str], names: list[str]) -> dict:
     """Per group, category and method figures of per-model ``records`` (see the module docstring).
 
@@ -104,11 +129,7 @@ def aggregate(records: list[dict], methods: list[str], names: list[str]) -> dict
     "mean_models": {method: figures}}}`` for the groups that have models.
     """
     out = {}
-    for g in GROUPS:
-        rg = [r for r in records if r["group"] == g]
-        if not rg:
-            continue
-        cats = sorted({r["category"] for r in rg})
+    for g, rg, cats in _by_group(records):
         per_cat = {c: {m: _summarise([r for r in rg if r["category"] == c and r["method"] == m], names)
                        for m in methods} for c in cats}
         mean = {}
@@ -140,11 +161,58 @@ def _cell(fig: dict, key: str, icp: bool, scale=1.0, digits=2) -> str:
 
 
 def _table(group: dict, methods: list[str], key: str, icp: bool, scale=1.0, digits=2) -> list[str]:
-    lines = ["| category | " + " | ".join(methods) + " |", "|---" * (len(methods) + 1) + "|"]
     rows = [(c, group["categories"][c]) for c in group["categories"]] + [("**mean**", group["mean"])]
-    for name, figs in rows:
-        lines.append(f"| {name} | " + " | ".join(_cell(figs[m], key, icp, scale, digits) for m in methods) + " |")
-    return lines
+    return markdown_table(["category", *methods],
+                          [[name] + [_cell(figs[m], key, icp, scale, digits) for m in methods] for name, figs in rows])
+
+
+def _gt_label(name: str, report: dict) -> str:
+    return f"{report['gt_points'][name]:,} GT points"
+
+
+def table3_markdown(report: dict) -> list[str]:
+    """Table 3's layout: rows seen categories, mean-seen, unseen categories, mean-unseen; columns
+    each method's CD x 100 before and after ICP for each ground-truth point count."""
+    by_gt = report.get("groups_by_gt") or {}
+    if not by_gt:
+        return []
+    methods = report["methods"]
+    icp = report["settings"]["icp"]
+    cols = [(g, m, k) for g in by_gt for m in methods for k in (("cd", "cd_icp") if icp else ("cd",))]
+    head = ["category"] + [f"{m} {'ICP' if k == 'cd_icp' else 'CD'} ({report['gt_points'][g]:,})" for g, m, k in cols]
+    rows = []
+    for group in ("seen", "unseen"):
+        cats = sorted(set().union(*[set(v.get(group, {}).get("categories", {})) for v in by_gt.values()]))
+        if not cats:
+            continue
+        for c in cats + [f"**mean-{group}**"]:
+            cells = [c]
+            for g, m, k in cols:
+                grp = by_gt[g].get(group, {})
+                fig = grp.get("mean", {}) if c.startswith("**") else grp.get("categories", {}).get(c, {})
+                cells.append(_fmt((fig.get(m) or {}).get(k)))
+            rows.append(cells)
+    return ["## Table 3 layout: Chamfer distance x 100 on the photographs", "",
+            "CD before and after ICP, against 1,024 and 40,000 ground-truth points of each model "
+            "(mean = mean over categories).", ""] + markdown_table(head, rows)
+
+
+def coord_error_markdown(report: dict) -> list[str]:
+    """The 2D-3D net's coordinate error on the inputs, per category (mean over models)."""
+    ce = report.get("coord_error")
+    if not ce:
+        return []
+    rows = []
+    for group in GROUPS:
+        if group not in ce:
+            continue
+        named = list(ce[group]["categories"].items()) + [(f"**mean-{group}**", ce[group]["mean"])]
+        rows += [[c, fig["n"], _fmt(fig["coord_error"], digits=4), _fmt(fig["pixels"], digits=0)] for c, fig in named]
+    return ["## 2D-3D net: coordinate error on the input views", "",
+            "Mean distance (object units, bounding-box diagonal 1) of the predicted object coordinates to "
+            "the aligned ground truth, over the pixels where the input mask and the ground-truth "
+            "coord_mask both hold; mean = mean over categories.", ""] + markdown_table(
+        ["category", "models", "coordinate error", "pixels compared (mean)"], rows)
 
 
 def markdown(report: dict) -> str:
@@ -153,6 +221,7 @@ def markdown(report: dict) -> str:
     icp = s["icp"]
     methods = report["methods"]
     ab = " (after ICP in brackets)" if icp else ""
+    t = report.get("timing")
     out = ["# Evaluation", "",
            f"- data: `{report['data']}`, split `{s['split']}`, input view {s['view']}, "
            f"{report['n_models']} models",
@@ -162,23 +231,27 @@ def markdown(report: dict) -> str:
            "- fusion (effective, at the views' resolution): "
            + ", ".join(f"{k}={v}" for k, v in report["fusion_effective"].items()),
            "- Chamfer distance: mean Euclidean nearest-neighbour distance both ways, summed, x 100 "
-           "(object frame, bounding-box diagonal 1). F-score x 100. mean = mean over categories.",
-           ""]
-    for g, title in (("seen", "seen categories"), ("unseen", "unseen categories"), ("other", "other categories")):
+           "(object frame, bounding-box diagonal 1). F-score x 100. mean = mean over categories."]
+    if t:
+        out.append(f"- time: {t['seconds_per_model']:.3f} s per model ({t['seconds']:.1f} s for {t['models']}; "
+                   f"nets {t['reconstruct_seconds_per_model']:.3f} s, metrics {t['metrics_seconds_per_model']:.3f} s "
+                   "per model)")
+    out.append("")
+    out += table3_markdown(report) + coord_error_markdown(report)
+    for g, title in GROUP_TITLES.items():
         if g not in report["groups"]:
             continue
         grp = report["groups"][g]
-        out += [f"## Chamfer distance x 100{ab}, {title}", ""] + _table(grp, methods, "cd", icp) + [""]
+        out += [f"## Chamfer distance x 100{ab}, {title}", ""] + _table(grp, methods, "cd", icp)
         empties = {m: grp["mean"][m]["n_empty"] for m in methods if grp["mean"][m]["n_empty"]}
         if empties:
             out += ["Empty predictions (left out of the CD means): "
                     + ", ".join(f"{m}: {n}" for m, n in empties.items()), ""]
     for t in s["thresholds"]:
-        for g, title in (("seen", "seen categories"), ("unseen", "unseen categories"),
-                         ("other", "other categories")):
+        for g, title in GROUP_TITLES.items():
             if g in report["groups"]:
                 out += [f"## F-score x 100 at {t:g}{ab}, {title}", ""]
-                out += _table(report["groups"][g], methods, f"f@{t:g}", icp, scale=100.0, digits=1) + [""]
+                out += _table(report["groups"][g], methods, f"f@{t:g}", icp, scale=100.0, digits=1)
     if report.get("filter_ablation"):
         out += _ablation_markdown(report["filter_ablation"], icp, s["thresholds"])
     return "\n".join(out) + "\n"
@@ -190,35 +263,20 @@ def _ablation_markdown(abl: dict, icp: bool, thresholds) -> list[str]:
     head = ["filters", "points"]
     for g in groups:
         head += [f"CD {g}" + (" (ICP)" if icp else ""), f"F@{t:g} {g}"]
-    lines = ["## Filter ablation on the ground-truth views (oracle)", "",
-             "Mean over categories; points: mean fused points per model.", "",
-             "| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    rows = []
     for name, per_group in abl.items():
         n = _nanmean(per_group[g]["n_pred"] for g in groups if g in per_group)
         cells = [name, _fmt(n, digits=0)]
         for g in groups:
             fig = per_group.get(g, {})
             cells += [_cell(fig, "cd", icp), _fmt(fig.get(f"f@{t:g}"), 100.0, 1)]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines + [""]
+        rows.append(cells)
+    return ["## Filter ablation on the ground-truth views (oracle)", "",
+            "Mean over categories; points: mean fused points per model.", ""] + markdown_table(head, rows)
 
 
 # ----------------------------------------------------------------------------
 # the evaluation
-
-
-def _json_safe(x):
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
 
 
 def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test", limit: int | None = None,
@@ -254,99 +312,26 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
         figures) when asked; plus ``records`` (per model and method), which is not
         written to the JSON (it is metrics.csv).
     """
-    from tqdm import tqdm
-
-    from .data import ModelRows
-
-    data = check_folder(data, what="data folder")
-    if not (data / "manifest.yaml").is_file():
-        raise InputError(data, "has no manifest.yaml (not a built dataset)")
-    if out is not None:
-        check_writable(out)
-    for name, v, lo in (("--limit", limit, 1), ("--batch-size", batch_size, 1), ("--U", U, 1),
-                        ("--icp-iterations", icp_iterations, 1), ("--icp-sample", icp_sample, 1),
-                        ("--view", view, 0)):
-        if v is not None and (int(v) != v or v < lo):
-            raise InputError(name, f"must be an integer >= {lo}, got {v}")
-    runs = [str(r) for r in (runs or [])]
-    if not runs and not oracle and not filter_ablation:
-        raise InputError("--runs", "give --runs (at least a coord run) or --oracle")
+    data, runs = _check_options(data, runs, out, oracle, filter_ablation, limit=limit, batch_size=batch_size, U=U,
+                                icp_iterations=icp_iterations, icp_sample=icp_sample, view=view)
     fusion = FusionConfig() if fusion is None else fusion
     thresholds = tuple(float(t) for t in thresholds)
-    rows = ModelRows(data, None if split == "all" else split)
-    if len(rows) == 0:
-        raise InputError("--split", f"{data} has no models in split {split!r}")
-    n = len(rows) if limit is None else max(0, min(int(limit), len(rows)))
-    n_views = rows.n_views
-    if not 0 <= view < n_views:
-        raise InputError("--view", f"{view} is out of range: the models of {data} have {n_views} input views")
-    K, E = rows.K, rows.view_extrinsic
-    rec = Reconstructor.from_runs(runs, device=device, fusion=fusion, U=U, K=K, extrinsics=E,
-                                  scale_fusion=scale_fusion) if runs \
-        else Reconstructor(device=device, fusion=fusion, U=U, K=K, extrinsics=E, scale_fusion=scale_fusion)
+    rows, n = _model_rows(data, split, limit, view)
+    kw = dict(device=device, fusion=fusion, U=U, K=rows.K, extrinsics=rows.view_extrinsic,
+              scale_fusion=scale_fusion)
+    rec = Reconstructor.from_runs(runs, **kw) if runs else Reconstructor(**kw)
     if runs and "coord" not in rec.nets:
         raise InputError("--runs", "the runs must include a coord (2D-3D) run")
     methods = list(rec.methods) + (["oracle", "P_d_gt"] if oracle else [])
-    methods = [m for m in TABLE_ORDER if m in methods]
-    cats = rows.index.manifest.get("categories") or {}
-    names = _metric_names(thresholds)
-    width = None
-    ablation_cfgs = [(name, dataclasses.replace(fusion, **chg)) for name, chg in ABLATION]
-
-    cols = ["rgb", "mask", "points"]
-    if oracle or filter_ablation:
-        cols += ["view_depth", "view_texture"]
-    if oracle:
-        cols += ["coord", "coord_mask"]
-    records: list[dict] = []
-    abl_records: dict[str, list[dict]] = {name: [] for name, _ in ablation_cfgs}
-    keys = []
-    bar = tqdm(total=n, desc="evaluate", unit="model", disable=not progress)
-    for start in range(0, n, max(1, int(batch_size))):
-        items = [rows.read(i, cols) for i in range(start, min(n, start + batch_size))]
-        width = items[0]["rgb"].shape[2]
-        clouds = [dict() for _ in items]
-        if runs:
-            rgb = np.stack([it["rgb"][view] for it in items])
-            mask = np.stack([it["mask"][view] for it in items]).astype(bool)
-            for c, r in zip(clouds, rec.reconstruct_batch(rgb, mask)):
-                c.update({m: r[m] for m in rec.methods})
-        for c, it in zip(clouds, items):
-            if oracle:
-                c["oracle"] = rec.oracle(it["view_depth"], it["view_texture"])
-                cm = it["coord_mask"][view].astype(bool)
-                c["P_d_gt"] = it["coord"][view].astype(np.float32)[cm]
-            base = {"key": it["key"], "category": it["category"], "group": _group_of(it["category"], cats),
-                    "split": it["split"], "view": view}
-            keys.append(it["key"])
-            gt = it["points"]
-            # The figures depend on the geometry only, so a cloud whose xyz was already
-            # evaluated for this model reuses them: S_d is S_d+t without colour, and the
-            # ablation's default filters give the oracle's cloud again.
-            done = []
-
-            def figures(cloud):
-                xyz = np.asarray(cloud)[:, :3]
-                for x, f in done:
-                    if x.shape == xyz.shape and np.array_equal(x, xyz):
-                        return f
-                f = metrics.evaluate_cloud(cloud, gt, icp=icp, thresholds=thresholds, icp_sample=icp_sample,
-                                           icp_iterations=icp_iterations)
-                done.append((xyz, f))
-                return f
-
-            for m in methods:
-                records.append({**base, "method": m, **figures(c[m])})
-            if filter_ablation:
-                for name, cfg in ablation_cfgs:
-                    eff = fusion_for_resolution(cfg, width) if scale_fusion else cfg
-                    fig = figures(fuse_oracle(it["view_depth"], it["view_texture"], K, E, eff))
-                    abl_records[name].append({**base, "method": name, **fig})
-                    records.append({**base, "method": f"oracle/{name}", **fig})
-        bar.update(len(items))
-    bar.close()
-
-    groups = aggregate([r for r in records if r["method"] in methods], methods, names)
+    gt_points = _gt_points(rows.index)
+    ablation = [(name, dataclasses.replace(fusion, **chg)) for name, chg in ABLATION] if filter_ablation else []
+    tally = _Tally([m for m in TABLE_ORDER if m in methods], gt_points, view,
+                   rows.index.manifest.get("categories") or {},
+                   dict(icp=icp, thresholds=thresholds, icp_sample=icp_sample, icp_iterations=icp_iterations),
+                   coord_error=bool(runs) and rows.index.column_shape("coord") is not None
+                   and "points_1024" in gt_points,
+                   ablation=ablation, ablation_views=(rows.K, rows.view_extrinsic, scale_fusion))
+    width, timing = _score_models(rows, n, tally.columns(oracle), batch_size, rec, tally, oracle, progress)
     report = {
         "data": str(data.resolve()),
         "runs": {k: str(Path(v).resolve()) for k, v in rec.runs.items()},
@@ -357,19 +342,190 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
                      "bn_mode": "eval (running statistics)"},
         "fusion": dataclasses.asdict(fusion),
         "fusion_effective": dataclasses.asdict(rec.fusion_config(width) if width else fusion),
-        "methods": methods,
+        "methods": tally.methods,
         "n_models": n,
-        "models": keys,
-        "groups": groups,
+        "models": tally.keys,
     }
-    if filter_ablation:
-        report["filter_ablation"] = {
-            name: {g: v["mean"][name] for g, v in aggregate(abl_records[name], [name], names).items()}
-            for name, _ in ablation_cfgs}
+    names = _metric_names(thresholds)
+    figures = tally.figures(names)
+    report.update(groups=figures.pop("groups"), gt_points=figures.pop("gt_points"), timing=timing, **figures)
     if out is not None:
-        write_report(report, records, out, names)
-    report["records"] = records
+        write_report(report, tally.csv_records(), out, names)
+    report["records"] = tally.records
     return report
+
+
+def _check_options(data, runs, out, oracle, filter_ablation, **counts):
+    """``(data folder, run folders as str)`` once the folders and the integer options
+    (``counts``: option name with ``_`` for ``-`` -> value) are checked."""
+    data = check_folder(data, what="data folder")
+    if not (data / "manifest.yaml").is_file():
+        raise InputError(data, "has no manifest.yaml (not a built dataset)")
+    if out is not None:
+        check_writable(out)
+    for name, v in counts.items():
+        lo = 0 if name == "view" else 1
+        if v is not None and (int(v) != v or v < lo):
+            raise InputError("--" + name.replace("_", "-"), f"must be an integer >= {lo}, got {v}")
+    runs = [str(r) for r in (runs or [])]
+    if not runs and not oracle and not filter_ablation:
+        raise InputError("--runs", "give --runs (at least a coord run) or --oracle")
+    return data, runs
+
+
+def _model_rows(data, split: str, limit, view: int):
+    """``(the split's ModelRows, the number of models to evaluate)``."""
+    from .data import ModelRows
+
+    rows = ModelRows(data, None if split == "all" else split)
+    if len(rows) == 0:
+        raise InputError("--split", f"{data} has no models in split {split!r}")
+    if not 0 <= view < rows.n_views:
+        raise InputError("--view", f"{view} is out of range: the models of {data} have {rows.n_views} input views")
+    return rows, len(rows) if limit is None else max(0, min(int(limit), len(rows)))
+
+
+def _gt_points(index) -> dict:
+    """Ground-truth point sets a cloud is compared with -> their point counts: ``points``, and
+    on a Pix3D build ``points_1024`` first (both protocols)."""
+    shape = index.column_shape("points")
+    counts = {"points": int(shape[0]) if shape else None}
+    shape = index.column_shape("points_1024")
+    return counts if shape is None else {"points_1024": int(shape[0]), **counts}
+
+
+def _score_models(rows, n: int, cols: list[str], batch_size: int, rec: Reconstructor, tally: _Tally,
+                  oracle: bool, progress: bool) -> tuple[int | None, dict]:
+    """Reconstruct the first ``n`` models of ``rows`` in batches and score them into ``tally``;
+    return the views' width (None without models) and the report's ``timing``."""
+    from tqdm import tqdm
+
+    view = tally.view
+    width = None
+    t_start = time.perf_counter()
+    t_nets = 0.0
+    bar = tqdm(total=n, desc="evaluate", unit="model", disable=not progress)
+    for start in range(0, n, max(1, int(batch_size))):
+        items = [rows.read(i, cols) for i in range(start, min(n, start + batch_size))]
+        width = items[0]["rgb"].shape[2]
+        clouds = [dict() for _ in items]
+        if rec.nets:
+            t0 = time.perf_counter()
+            rgb = np.stack([it["rgb"][view] for it in items])
+            mask = np.stack([it["mask"][view] for it in items]).astype(bool)
+            for c, r in zip(clouds, rec.reconstruct_batch(rgb, mask)):
+                c.update({m: r[m] for m in rec.methods}, _coord=r["coord"])
+            t_nets += time.perf_counter() - t0
+        for c, it in zip(clouds, items):
+            if oracle:
+                c["oracle"] = rec.oracle(it["view_depth"], it["view_texture"])
+                c["P_d_gt"] = it["coord"][view].astype(np.float32)[it["coord_mask"][view].astype(bool)]
+            tally.add(it, c)
+        bar.update(len(items))
+    bar.close()
+    seconds = time.perf_counter() - t_start
+    return width, {"seconds": seconds, "models": n, "seconds_per_model": seconds / max(n, 1),
+                   "reconstruct_seconds_per_model": t_nets / max(n, 1),
+                   "metrics_seconds_per_model": (seconds - t_nets) / max(n, 1)}
+
+
+class _Tally:
+    """The per-model figures of an evaluation as they accumulate, and their summaries."""
+
+    def __init__(self, methods: list[str], gt_points: dict, view: int, cats, metric_options: dict,
+                 coord_error: bool, ablation: list, ablation_views: tuple):
+        self.methods, self.gt_points, self.view, self.cats = methods, gt_points, view, cats
+        self.metric_options = metric_options       # keyword arguments of metrics.evaluate_cloud
+        self.coord_error = coord_error             # also score the predicted coordinates
+        self.ablation = ablation                   # [(name, FusionConfig)] fused from the ground-truth views
+        self.ablation_views = ablation_views       # (K, extrinsics, scale_fusion) of that fusion
+        self.keys: list[str] = []
+        self.records: list[dict] = []              # against ``points``, and the ablation's clouds
+        self.by_gt: dict[str, list[dict]] = {g: [] for g in gt_points}
+        self.coord_records: list[dict] = []
+        self.ablation_records: dict[str, list[dict]] = {name: [] for name, _ in ablation}
+
+    def columns(self, oracle: bool) -> list[str]:
+        """The model columns the scoring reads (``oracle``: the oracle's clouds are scored too)."""
+        cols = ["rgb", "mask"] + list(self.gt_points)
+        if self.coord_error and not oracle:
+            cols += ["coord", "coord_mask"]
+        if oracle or self.ablation:
+            cols += ["view_depth", "view_texture"]
+        if oracle:
+            cols += ["coord", "coord_mask"]
+        return cols
+
+    def add(self, it: dict, clouds: dict) -> None:
+        """Score one model's ``clouds`` (method -> cloud) against its ground truth ``it``."""
+        view = self.view
+        base = {"key": it["key"], "category": it["category"], "group": _group_of(it["category"], self.cats),
+                "split": it["split"], "view": view}
+        self.keys.append(it["key"])
+        if self.coord_error and "_coord" in clouds:
+            both = it["coord_mask"][view].astype(bool) & it["mask"][view].astype(bool)
+            d = np.linalg.norm(clouds["_coord"].astype(np.float64) - it["coord"][view].astype(np.float64), axis=-1)
+            self.coord_records.append({**base, "coord_error": float(d[both].mean()) if both.any() else None,
+                                       "pixels": int(both.sum())})
+            base["coord_error"] = self.coord_records[-1]["coord_error"]
+        # The figures depend on the geometry only, so a cloud whose xyz was already
+        # evaluated for this model reuses them: S_d is S_d+t without colour, and the
+        # ablation's default filters give the oracle's cloud again.
+        done = []
+
+        def figures(cloud, gt_name="points"):
+            xyz = np.asarray(cloud)[:, :3]
+            for x, g, f in done:
+                if g == gt_name and x.shape == xyz.shape and np.array_equal(x, xyz):
+                    return f
+            f = metrics.evaluate_cloud(cloud, it[gt_name], **self.metric_options)
+            done.append((xyz, gt_name, f))
+            return f
+
+        for m in self.methods:
+            for g in self.gt_points:
+                r = {**base, "method": m, "gt_points": self.gt_points[g], **figures(clouds[m], g)}
+                self.by_gt[g].append(r)
+                if g == "points":
+                    self.records.append(r)
+        for name, cfg in self.ablation:
+            K, E, scale = self.ablation_views
+            eff = fusion_for_resolution(cfg, it["rgb"].shape[2]) if scale else cfg
+            fig = figures(fuse_oracle(it["view_depth"], it["view_texture"], K, E, eff))
+            self.ablation_records[name].append({**base, "method": name, **fig})
+            self.records.append({**base, "method": f"oracle/{name}", **fig})
+
+    def figures(self, names: list[str]) -> dict:
+        """The report's summaries: ``groups``, ``gt_points``, and ``groups_by_gt``,
+        ``coord_error``, ``filter_ablation`` where they apply."""
+        out = {"groups": aggregate([r for r in self.records if r["method"] in self.methods], self.methods, names),
+               "gt_points": dict(self.gt_points)}
+        if len(self.gt_points) > 1:
+            out["groups_by_gt"] = {g: aggregate(self.by_gt[g], self.methods, names) for g in self.gt_points}
+        if self.coord_records:
+            out["coord_error"] = _coord_summary(self.coord_records)
+        if self.ablation:
+            out["filter_ablation"] = {
+                name: {g: v["mean"][name] for g, v in aggregate(self.ablation_records[name], [name], names).items()}
+                for name, _ in self.ablation}
+        return out
+
+    def csv_records(self) -> list[dict]:
+        """metrics.csv's rows: every (model, method) against each ground-truth point set."""
+        return self.by_gt["points_1024"] + self.records if len(self.gt_points) > 1 else self.records
+
+
+def _coord_summary(records: list[dict]) -> dict:
+    """Per group: per-category and mean (over categories) coordinate error and pixel count."""
+    out = {}
+    for g, rg, cats in _by_group(records):
+        per = {c: {"coord_error": _nanmean(r["coord_error"] for r in rg if r["category"] == c),
+                   "pixels": _nanmean(r["pixels"] for r in rg if r["category"] == c),
+                   "n": sum(r["category"] == c for r in rg)} for c in cats}
+        out[g] = {"categories": per,
+                  "mean": {"coord_error": _nanmean(per[c]["coord_error"] for c in cats),
+                           "pixels": _nanmean(per[c]["pixels"] for c in cats), "n": len(rg)}}
+    return out
 
 
 def write_report(report: dict, records: list[dict], out, names: list[str] | None = None) -> list[Path]:
@@ -379,20 +535,41 @@ def write_report(report: dict, records: list[dict], out, names: list[str] | None
     names = names or _metric_names(report["settings"]["thresholds"])
     paths = [out / "metrics.md", out / "metrics.csv", out / "metrics.json"]
     atomic_write(paths[0], markdown(report))
-    fields = ["key", "category", "group", "split", "view", "method", "n_gt", "empty_pred"] + names
+    fields = ["key", "category", "group", "split", "view", "method", "gt_points", "n_gt", "empty_pred"] + names
+    if any("coord_error" in r for r in records):
+        fields.append("coord_error")
     with atomic_path(paths[1]) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         w.writeheader()
         for r in records:
             w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()})
-    body = {k: v for k, v in report.items() if k != "records"}
+    body = {k: v for k, v in report.items() if k not in ("records", "gt_records")}
     # metrics.json last: a pipeline takes its presence as "this evaluation is done"
-    atomic_json(paths[2], _json_safe(body), indent=1, sort_keys=False, allow_nan=False)
+    atomic_json(paths[2], to_plain(body, unknown="keep", non_finite="none"), indent=1, sort_keys=False, allow_nan=False)
     return paths
 
 
 # ----------------------------------------------------------------------------
 # command line
+
+
+def main(argv=None) -> int:
+    """Entry point of ``python -m recon evaluate``: expected failures are one line, exit status 2."""
+    return run_cli(build_parser, _run, argv)
+
+
+def _run(args) -> int:
+    report = evaluate(args.data, args.runs, args.out, oracle=args.oracle, split=args.split,
+                      limit=args.limit, icp=not args.no_icp, view=args.view, device=args.device,
+                      batch_size=args.batch_size, scale_fusion=not args.no_fusion_scaling,
+                      filter_ablation=args.filter_ablation, U=args.U, progress=not args.quiet,
+                      icp_iterations=args.icp_iterations, icp_sample=args.icp_sample)
+    print(f"evaluate: {report['n_models']} models, methods {', '.join(report['methods']) or 'none'}"
+          + (" + filter ablation" if args.filter_ablation else "") + f" -> {args.out}")
+    for g, grp in report["groups"].items():
+        print(f"  {g:7s} CD x100 (mean over categories): " + ", ".join(
+            f"{m} {_fmt(grp['mean'][m]['cd'])}" for m in report["methods"]))
+    return 0
 
 
 def build_parser() -> ArgumentParser:
@@ -411,33 +588,10 @@ def build_parser() -> ArgumentParser:
     p.add_argument("--icp-sample", type=int_in(1, 10**7), default=6000,
                    help="points per cloud used by ICP (default 6000)")
     p.add_argument("--view", type=int_in(0, 1023), default=0, help="input view of each model (default 0)")
-    p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
+    add_device_option(p)
     p.add_argument("--batch-size", type=int_in(1, 4096), default=8, help="models per network call (default 8)")
     p.add_argument("--U", type=int_in(1, MAX_U), default=5, help="sub-pixel buffer of the joint projection (default 5)")
     p.add_argument("--no-fusion-scaling", action="store_true",
                    help="use the paper's 256 x 256 filter sizes at any resolution")
     p.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
     return p
-
-
-def main(argv=None) -> int:
-    """Entry point of ``python -m recon evaluate``: expected failures are one line, exit status 2."""
-    return run_command(_main, argv)
-
-
-def _main(argv) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
-    resolve_device(args.device, "--device")
-    report = evaluate(args.data, args.runs, args.out, oracle=args.oracle, split=args.split,
-                      limit=args.limit, icp=not args.no_icp, view=args.view, device=args.device,
-                      batch_size=args.batch_size, scale_fusion=not args.no_fusion_scaling,
-                      filter_ablation=args.filter_ablation, U=args.U, progress=not args.quiet,
-                      icp_iterations=args.icp_iterations, icp_sample=args.icp_sample)
-    print(f"evaluate: {report['n_models']} models, methods {', '.join(report['methods']) or 'none'}"
-          + (" + filter ablation" if args.filter_ablation else "") + f" -> {args.out}")
-    for g, grp in report["groups"].items():
-        print(f"  {g:7s} CD x100 (mean over categories): " + ", ".join(
-            f"{m} {_fmt(grp['mean'][m]['cd'])}" for m in report["methods"]))
-    return 0

@@ -17,6 +17,10 @@ Steps of :meth:`Reconstructor.reconstruct_batch` (paper, Fig. 2):
    :class:`~recon.fusion.FusionConfig`: ``S_d`` (MDCN depth, geometry only),
    ``S_dt`` (MTDCN depth and texture), ``S_d+t`` (MDCN geometry, MTDCN colour).
 
+Steps 1 and 2 are :func:`predict_coords` and :func:`partial_views`: the one path
+from images to partial views, which ``recon stage2`` (the completion nets'
+training data), ``recon evaluate`` and ``recon predict`` all take.
+
 The nets run in eval mode (BatchNorm with running statistics, no dropout).
 The authors' code ran its test pass in train mode (batch statistics); we do not.
 
@@ -36,23 +40,23 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from datagen import camera, projection
+from datagen import camera, pointview
 from datagen.errors import InputError
 
 from . import encoding, fusion, geometry
 from .fusion import FusionConfig
+from .train import check_run, load_run
 
 log = logging.getLogger(__name__)
 
 #: Resolution the paper's fusion parameters are given for.
 REFERENCE_RESOLUTION = 256
 #: Colour (rgb in [0, 1]) of points without texture (``S_d``).
-GREY = 200.0 / 255.0
+GREY = pointview.GREY
 #: Kinds of runs the method uses.
 RUN_KINDS = ("coord", "mdcn", "mtdcn")
 #: Names of the clouds in a reconstruction, in the order of the paper's tables.
@@ -61,37 +65,6 @@ METHODS = ("S_dt", "S_d+t", "S_d", "P_d")
 
 # ----------------------------------------------------------------------------
 # runs
-
-
-def check_run(run) -> Path:
-    """The ``model.ckpt`` path of run folder ``run`` (or ``run`` itself if it is a ``.ckpt`` file).
-
-    Raises :class:`InputError` naming the folder when it or its ``model.ckpt`` is missing.
-    """
-    path = Path(run)
-    if path.is_file():
-        return path
-    if not path.exists():
-        raise InputError(path, "no such run folder")
-    if not path.is_dir():
-        raise InputError(path, "is neither a run folder nor a checkpoint file")
-    ckpt = path / "model.ckpt"
-    if not ckpt.is_file():
-        raise InputError(path, "run folder has no model.ckpt (is the training finished?)")
-    return ckpt
-
-
-def load_run(run, device="cpu"):
-    """``(model in eval mode, meta)`` of a run folder; :class:`InputError` when it is missing.
-
-    Wraps :func:`recon.train.load_run` (checkpoint errors keep their type and message).
-    """
-    from .train import load_run as _load
-
-    check_run(run)
-    model, meta = _load(run, device=device)
-    model.eval()
-    return model, meta
 
 
 def run_resolution(meta: dict) -> tuple[int, int] | None:
@@ -163,6 +136,38 @@ def fusion_for_resolution(config: FusionConfig, width: int, reference: int = REF
     )
 
 
+@torch.no_grad()
+def predict_coords(net, rgb, device="cpu") -> np.ndarray:
+    """The 2D-3D net on images: (B, H, W, 3) uint8 -> (B, H, W, 3) float32 predicted object
+    coordinates of every pixel (the net runs on ``device``)."""
+    x = torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2)
+    y = net(encoding.encode_rgb(x))
+    if y.shape != x.shape:
+        raise ValueError(f"the 2D-3D net returned {tuple(y.shape)}, expected {tuple(x.shape)}")
+    return y.float().permute(0, 2, 3, 1).cpu().numpy()
+
+
+@torch.no_grad()
+def partial_views(coord, rgb, mask, K, extrinsics, U: int = 5, device="cpu"):
+    """The coloured partial clouds of input images in the fixed views: the joint texture-shape
+    mapping and the joint projection (:mod:`recon.geometry`), on ``device``.
+
+    Args:
+        coord: (B, H, W, 3) float object coordinates (only the ``mask`` pixels are read).
+        rgb: (B, H, W, 3) uint8. mask: (B, H, W) bool.
+        K: (3, 3) intrinsics. extrinsics: (V, 4, 4) world-to-camera. U: sub-pixel buffer size.
+    Returns:
+        part_depth (B, V, H, W) float32 camera z (0 empty), part_texture (B, V, H, W, 3) uint8.
+    """
+    H, W = np.shape(mask)[1:]
+    c = torch.from_numpy(np.ascontiguousarray(coord, dtype=np.float32)).to(device).permute(0, 3, 1, 2)
+    r = torch.from_numpy(np.ascontiguousarray(rgb)).to(device).permute(0, 3, 1, 2)
+    m = torch.from_numpy(np.ascontiguousarray(mask, dtype=bool)).to(device)
+    pts, cols, valid = geometry.joint_texture_shape_mapping(c, r, m)
+    depth, tex, _ = geometry.joint_projection(pts, cols, K, extrinsics, H, W, U=U, valid=valid)
+    return depth.cpu().numpy(), tex.cpu().numpy()
+
+
 def _decode(net, y: torch.Tensor, channel: int) -> torch.Tensor:
     """Camera z from a completion net's output ``y`` (B, V, C, H, W): channel ``channel``
     holds the depth encoding; a mask-head net's last channel says which pixels are object."""
@@ -208,7 +213,7 @@ class Reconstructor:
             then left out of the results; without ``coord_run`` only :meth:`oracle`
             and reconstructions from given coordinates work).
         device: ``"cpu"``, ``"cuda"``, ``"auto"`` or a torch device.
-        fusion: :class:`~recon.fusion.FusionConfig` at the reference resolution 256.
+        fusion: :class:`~recon.fusion.FusionConfig` at the reference resolution 256 (default: a new ``FusionConfig()``).
         U: sub-pixel buffer of the joint projection (paper: 5).
         K: (3, 3) intrinsics; default ``datagen.camera.intrinsics(W, H)`` at the input size.
         extrinsics: (8, 4, 4) world-to-camera of the fixed views; default
@@ -222,12 +227,12 @@ class Reconstructor:
     """
 
     def __init__(self, coord_run=None, mdcn_run=None, mtdcn_run=None, device="cpu",
-                 fusion: FusionConfig = FusionConfig(), U: int = 5, K=None, extrinsics=None,
+                 fusion: FusionConfig | None = None, U: int = 5, K=None, extrinsics=None,
                  scale_fusion: bool = True):
         if int(U) != U or U < 1:
             raise ValueError(f"U must be a positive integer, got {U}")
         self.device = resolve_device(device)
-        self.fusion = fusion
+        self.fusion = FusionConfig() if fusion is None else fusion
         self.U = int(U)
         self.scale_fusion = bool(scale_fusion)
         self.K = None if K is None else np.asarray(K, dtype=np.float64)
@@ -246,9 +251,7 @@ class Reconstructor:
         for kind, run in given.items():
             if run is None:
                 continue
-            model, meta = load_run(run, self.device)
-            if meta.get("kind") != kind:
-                raise InputError(run, f"holds a {meta.get('kind')!r} net, expected {kind!r}")
+            model, meta = load_run(run, self.device, kind=kind)
             self.nets[kind], self.metas[kind], self.runs[kind] = model, meta, str(run)
         self.resolution = None
         for kind, meta in self.metas.items():
@@ -328,33 +331,16 @@ class Reconstructor:
                                         f"sizes divisible by {f}")
         return rgb, mask
 
-    @torch.no_grad()
     def predict_coords(self, rgb) -> np.ndarray:
-        """(B, H, W, 3) uint8 images -> (B, H, W, 3) float32 predicted object coordinates (every pixel)."""
+        """:func:`predict_coords` with this reconstructor's 2D-3D net."""
         if "coord" not in self.nets:
             raise InputError("runs", "no coord run given: cannot predict object coordinates")
-        x = torch.from_numpy(np.ascontiguousarray(rgb)).to(self.device).permute(0, 3, 1, 2)
-        y = self.nets["coord"](encoding.encode_rgb(x)).float()
-        return y.permute(0, 2, 3, 1).cpu().numpy()
+        return predict_coords(self.nets["coord"], rgb, self.device)
 
-    @torch.no_grad()
     def partial_views(self, coord, rgb, mask):
-        """Joint projection of the coloured partial clouds into the fixed views.
-
-        Args:
-            coord: (B, H, W, 3) float object coordinates. rgb: (B, H, W, 3) uint8. mask: (B, H, W) bool.
-        Returns:
-            part_depth (B, V, H, W) float32 camera z (0 empty), part_texture (B, V, H, W, 3) uint8.
-        """
-        B, H, W = mask.shape
-        dev = self.device
-        c = torch.from_numpy(np.ascontiguousarray(coord, dtype=np.float32)).to(dev).permute(0, 3, 1, 2)
-        r = torch.from_numpy(np.ascontiguousarray(rgb)).to(dev).permute(0, 3, 1, 2)
-        m = torch.from_numpy(np.ascontiguousarray(mask)).to(dev)
-        pts, cols, valid = geometry.joint_texture_shape_mapping(c, r, m)
-        depth, tex, _ = geometry.joint_projection(pts, cols, self.intrinsics(H, W), self.extrinsics, H, W,
-                                                  U=self.U, valid=valid)
-        return depth.cpu().numpy(), tex.cpu().numpy()
+        """:func:`partial_views` with this reconstructor's cameras and U."""
+        H, W = np.shape(mask)[1:]
+        return partial_views(coord, rgb, mask, self.intrinsics(H, W), self.extrinsics, self.U, self.device)
 
     @torch.no_grad()
     def complete(self, part_depth, part_texture) -> dict:
@@ -474,24 +460,10 @@ def render_views(distance: float = camera.CAMERA_DISTANCE) -> np.ndarray:
     return np.stack([camera.look_at(e) for e in eyes])
 
 
-def _shift(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
-    """``out[v, u] = a[v - dy, u - dx]`` (fill outside)."""
-    H, W = a.shape[:2]
-    out = np.full_like(a, fill)
-    ys, yd = (slice(0, H - dy), slice(dy, H)) if dy >= 0 else (slice(-dy, H), slice(0, H + dy))
-    xs, xd = (slice(0, W - dx), slice(dx, W)) if dx >= 0 else (slice(-dx, W), slice(0, W + dx))
-    out[yd, xd] = a[ys, xs]
-    return out
-
-
 def render_cloud(points, extrinsic, res: int = 256, K=None, splat: int = 1, background=(255, 255, 255),
                  shade: bool = True) -> np.ndarray:
-    """A picture of a coloured point cloud by point projection.
-
-    Each point is projected (:func:`datagen.projection.project_points`, U = 1, true
-    z-test) and splatted over the pixels within ``splat`` pixels (a disc), the
-    nearest point winning every pixel. With ``shade``, colours are darkened with
-    distance (up to 40 % at the far end) so that shapes read without lighting.
+    """A picture of a coloured point cloud: :func:`datagen.pointview.render_points` with a
+    disc splat of radius ``splat`` and, with ``shade``, depth shading.
 
     Args:
         points: (N, 6) float xyz (object frame) + rgb in [0, 1], or (N, 3) (drawn grey).
@@ -503,41 +475,4 @@ def render_cloud(points, extrinsic, res: int = 256, K=None, splat: int = 1, back
     Returns:
         (res, res, 3) uint8 image.
     """
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] not in (3, 6):
-        raise ValueError(f"points must be (N, 3) or (N, 6), got {pts.shape}")
-    E = np.asarray(extrinsic, dtype=np.float64)
-    if E.shape != (4, 4):
-        raise ValueError(f"extrinsic must be (4, 4), got {E.shape}")
-    if int(res) != res or res < 1 or splat < 0:
-        raise ValueError(f"res must be a positive int and splat >= 0, got {res}, {splat}")
-    res = int(res)
-    K = camera.intrinsics(res) if K is None else np.asarray(K, dtype=np.float64)
-    img = np.empty((res, res, 3), dtype=np.uint8)
-    img[:] = np.asarray(background, dtype=np.uint8)
-    if pts.shape[0] == 0:
-        return img
-    depth, index = projection.project_points(pts[:, :3], K, E[None], res, res, U=1)
-    z = np.where(index[0] >= 0, depth[0].astype(np.float64), np.inf)
-    idx = index[0]
-    best, bidx = z.copy(), idx.copy()
-    r = int(splat)
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            if (dy, dx) == (0, 0) or dy * dy + dx * dx > r * r + r:
-                continue
-            zs = _shift(z, dy, dx, np.inf)
-            better = zs < best
-            best[better] = zs[better]
-            bidx[better] = _shift(idx, dy, dx, -1)[better]
-    hit = bidx >= 0
-    if not hit.any():
-        return img
-    col = pts[bidx[hit], 3:6] if pts.shape[1] == 6 else np.full((int(hit.sum()), 3), GREY)
-    if shade:
-        zh = best[hit]
-        lo, hi = zh.min(), zh.max()
-        f = 1.0 - 0.4 * (zh - lo) / max(hi - lo, 1e-9)
-        col = col * f[:, None]
-    img[hit] = np.clip(np.round(col * 255.0), 0, 255).astype(np.uint8)
-    return img
+    return pointview.render_points(points, extrinsic, res, K, splat=splat, shade=shade, background=background)

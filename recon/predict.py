@@ -1,7 +1,11 @@
 """``python -m recon predict IMAGE --runs RUN... --out CLOUD.ply``: one RGB image to a coloured point cloud.
 
 The image (PNG or JPEG, RGB or RGBA) must have the nets' resolution (read from
-the runs), or is resized with ``--resize``. The object mask comes from, in
+the runs), or is prepared as a Pix3D photograph is for the build
+(:func:`datagen.pix3d.prepare_photo`) when ``--mask`` is given or with
+``--resize``: cropped to the mask's bounding box grown by ``--margin`` of its
+longer side on every side, padded to a square and resized, so that its aspect
+ratio is kept (a 640 x 480 photo is not squeezed). The object mask comes from, in
 this order: ``--mask`` (a PNG, non-zero grey level = object); the alpha
 channel of the image (alpha > 127 = object) when it has a non-opaque one; or
 the plain-background rule (:func:`background_mask`): pixels close to the
@@ -25,13 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser, int_in, run_command
+from datagen.errors import ArgumentParser, int_in
 from datagen.export import write_ply
 from datagen.files import atomic_path, check_writable
 from datagen.limits import open_image
+from datagen.pix3d import DEFAULT_MARGIN, prepare_photo
 from datagen.preview import colorize_coord, colorize_depth, grid, white_background
 
-from .infer import InputError, Reconstructor, render_cloud, render_views, resolve_device
+from .cli import add_device_option, run_cli
+from .infer import InputError, Reconstructor, render_cloud, render_views
 
 log = logging.getLogger(__name__)
 
@@ -101,24 +107,14 @@ def background_mask(rgb, background: str = "auto", tolerance: int = 16) -> np.nd
     return ~(np.isin(labels, edge) & close)
 
 
-def _resize(rgb, mask, size):
-    """Resize rgb (bicubic) and mask (bilinear, then > 0.5) to ``size`` = (H, W)."""
-    from PIL import Image
-
-    H, W = size
-    if abs(rgb.shape[1] / rgb.shape[0] - W / H) > 0.01:
-        log.warning("resizing %dx%d to %dx%d changes the aspect ratio", rgb.shape[1], rgb.shape[0], W, H)
-    r = np.asarray(Image.fromarray(rgb).resize((W, H), Image.BICUBIC))
-    m = np.asarray(Image.fromarray(mask.astype(np.float32)).resize((W, H), Image.BILINEAR)) > 0.5
-    return r, m
-
-
 def prepare(image, reconstructor: Reconstructor, mask=None, background: str = "auto", resize: bool = False,
-            tolerance: int = 16) -> tuple[np.ndarray, np.ndarray]:
+            tolerance: int = 16, margin: float = DEFAULT_MARGIN) -> tuple[np.ndarray, np.ndarray]:
     """The net input of an image file: ``(rgb (H, W, 3) uint8 with black background, mask (H, W) bool)``.
 
-    See the module docstring for the mask rules. Raises :class:`InputError` for a
-    wrong size (without ``resize``) or an empty mask.
+    See the module docstring for the mask rules. An image of another size than the
+    nets' is cropped, padded and resized (:func:`datagen.pix3d.prepare_photo`, the
+    Pix3D build's preparation) when ``mask`` is given or ``resize``. Raises
+    :class:`InputError` for a wrong size (without ``mask`` or ``resize``) or an empty mask.
     """
     rgb, alpha = load_image(image)
     h, w = rgb.shape[:2]
@@ -132,14 +128,23 @@ def prepare(image, reconstructor: Reconstructor, mask=None, background: str = "a
         m = background_mask(rgb, background, tolerance)
         how = f"the {background} background rule (tolerance {tolerance})"
     res = reconstructor.resolution
-    if res is not None and (h, w) != tuple(res):
-        if not resize:
-            raise InputError(image, f"is {w}x{h} pixels, the nets expect {res[1]}x{res[0]} "
-                                    "(pass --resize to resize it)")
-        rgb, m = _resize(rgb, m, res)
+    crop = res is not None and (h, w) != tuple(res)
+    if crop and not (resize or mask is not None):
+        raise InputError(image, f"is {w}x{h} pixels, the nets expect {res[1]}x{res[0]} "
+                                "(pass --resize, or --mask, to crop it to the object and resize it)")
     if not m.any():
         raise InputError(image, f"the object mask is empty (from {how}); "
                                 "give --mask, an alpha channel or an image on a plain background")
+    if crop:
+        if res[0] != res[1]:
+            raise InputError(image, f"the nets' input is not square ({res[1]}x{res[0]})")
+        if not margin >= 0:
+            raise InputError("--margin", f"must be >= 0, got {margin}")
+        rgb, m, box = prepare_photo(rgb, m, int(res[0]), margin)
+        log.info("cropped to %d x %d pixels at (%d, %d), resized to %d x %d", box.side, box.side, box.x0,
+                 box.y0, res[1], res[0])
+        if not m.any():
+            raise InputError(image, f"the object mask is empty after resizing to {res[1]}x{res[0]} (from {how})")
     rgb = np.where(m[..., None], rgb, 0).astype(np.uint8)
     log.info("mask from %s: %d object pixels", how, int(m.sum()))
     return rgb, m
@@ -174,12 +179,13 @@ def figure(result: dict, rgb: np.ndarray, cloud: np.ndarray, method: str, tile: 
 
 
 def predict(image, runs, out, mask=None, background: str = "auto", resize: bool = False, method: str = "auto",
-            device="cpu", tolerance: int = 16, reconstructor: Reconstructor | None = None) -> dict:
+            device="cpu", tolerance: int = 16, reconstructor: Reconstructor | None = None,
+            margin: float = DEFAULT_MARGIN) -> dict:
     """Reconstruct one image file and write ``out`` (PLY) and ``out`` with suffix ``.png``.
 
     Args:
         image: PNG/JPEG path. runs: run folders (coord required; mdcn, mtdcn optional).
-        out: PLY path (its folder is created). mask, background, resize, tolerance:
+        out: PLY path (its folder is created). mask, background, resize, tolerance, margin:
             see :func:`prepare`. method: ``auto`` (first of :data:`AUTO_ORDER` the runs
             allow) or one of ``S_d+t``, ``S_dt``, ``S_d``, ``P_d``.
         device: torch device. reconstructor: reuse a loaded one instead of ``runs``.
@@ -201,7 +207,7 @@ def predict(image, runs, out, mask=None, background: str = "auto", resize: bool 
     elif method not in rec.methods:
         raise InputError("--method", f"{method!r} needs runs that were not given "
                                      f"(available: {', '.join(rec.methods)})")
-    rgb, m = prepare(image, rec, mask, background, resize, tolerance)
+    rgb, m = prepare(image, rec, mask, background, resize, tolerance, margin)
     result = rec.reconstruct(rgb, m)
     cloud = result[method]
     if cloud.shape[0] == 0:
@@ -216,6 +222,19 @@ def predict(image, runs, out, mask=None, background: str = "auto", resize: bool 
             "result": result}
 
 
+def main(argv=None) -> int:
+    """Entry point of ``python -m recon predict``: expected failures are one line, exit status 2."""
+    return run_cli(build_parser, _run, argv)
+
+
+def _run(args) -> int:
+    res = predict(args.image, args.runs, args.out, mask=args.mask, background=args.background,
+                  resize=args.resize, method=args.method, device=args.device, tolerance=args.tolerance,
+                  margin=args.margin)
+    print(f"predict: {res['n_points']} points ({res['method']}) -> {res['ply']}, figure {res['png']}")
+    return 0
+
+
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m recon predict", description=__doc__.split("\n\n")[0])
     p.add_argument("image", help="input image (PNG or JPEG, RGB or RGBA)")
@@ -226,22 +245,11 @@ def build_parser() -> ArgumentParser:
                    help="plain-background colour for the mask when there is no --mask or alpha (default auto)")
     p.add_argument("--tolerance", type=int_in(0, 255), default=16,
                    help="background colour tolerance 0..255 (default 16)")
-    p.add_argument("--resize", action="store_true", help="resize the image to the nets' resolution")
+    p.add_argument("--resize", action="store_true",
+                   help="crop the image to the object (its mask's box with --margin), pad it to a square and "
+                        "resize it to the nets' resolution (done anyway when --mask is given)")
+    p.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
+                   help=f"margin around the mask's box, a fraction of its longer side (default {DEFAULT_MARGIN})")
     p.add_argument("--method", choices=("auto",) + AUTO_ORDER, default="auto", help="which cloud to write")
-    p.add_argument("--device", default="cpu", help="cpu, cuda or auto (default cpu)")
+    add_device_option(p)
     return p
-
-
-def main(argv=None) -> int:
-    """Entry point of ``python -m recon predict``: expected failures are one line, exit status 2."""
-    return run_command(_main, argv)
-
-
-def _main(argv) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    resolve_device(args.device, "--device")
-    res = predict(args.image, args.runs, args.out, mask=args.mask, background=args.background,
-                  resize=args.resize, method=args.method, device=args.device, tolerance=args.tolerance)
-    print(f"predict: {res['n_points']} points ({res['method']}) -> {res['ply']}, figure {res['png']}")
-    return 0

@@ -39,16 +39,19 @@ import logging
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from datagen import shards
-from datagen.errors import ArgumentParser, InputError, int_in, run_command
+from datagen.errors import ArgumentParser, InputError, int_in
 from datagen.shards import STAGE2_COLUMNS, ShardError
 from datagen.files import check_folder, check_writable, folder_lock, remove_temporaries
+from datagen.version import package_version
 
-from . import encoding, geometry
+from .cli import add_device_option, run_cli
 from .data import MODEL_COLUMNS, ModelRows
 from .geometry import MAX_U
+from .infer import partial_views, predict_coords, resolve_device
+from .plain import to_plain
+from .train import load_run
 
 log = logging.getLogger(__name__)
 
@@ -58,18 +61,9 @@ assert set(_READ) <= set(MODEL_COLUMNS)
 
 
 def load_net(run_dir, device):
-    """A trained 2D-3D net in eval mode and its metadata: :func:`recon.infer.load_run` (an
-    InputError naming a missing run folder, a CheckpointError naming a bad checkpoint).
-
-    The model maps encoded RGB (B, 3, H, W) float32 to raw object coordinates
-    (B, 3, H, W).
-    """
-    from .infer import load_run  # imported on use: training code is not needed to read data
-
-    model, meta = load_run(run_dir, device)
-    if meta.get("kind") != "coord":
-        raise InputError(run_dir, f"holds a {meta.get('kind')!r} net, not a 2D-3D (coord) net")
-    return model, meta
+    """The 2D-3D net of a run folder in eval mode and its meta (:func:`recon.train.load_run`
+    with ``kind="coord"``)."""
+    return load_run(run_dir, device, kind="coord")
 
 
 class GapMeter:
@@ -127,19 +121,6 @@ def _difference(a: dict | None, b: dict | None) -> dict | None:
     return out
 
 
-def _plain(x):
-    """Metadata as plain YAML-safe data (unknown objects become strings)."""
-    if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, (str, int, float, bool)) or x is None:
-        return x
-    if isinstance(x, np.generic):
-        return x.item()
-    return str(x)
-
-
 def _views_of(mode: str, n_views: int) -> list[int]:
     if mode == "all":
         return list(range(n_views))
@@ -176,27 +157,6 @@ class _Writer:
         self.buf = {k: [] for k in self.buf}
 
 
-def _predict(model, rgb_u8: np.ndarray, device) -> torch.Tensor:
-    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 predicted coords on ``device``."""
-    x = torch.from_numpy(np.ascontiguousarray(rgb_u8)).permute(0, 3, 1, 2).to(device)
-    with torch.no_grad():
-        y = model(encoding.encode_rgb(x))
-    if y.shape != (x.shape[0], 3) + tuple(x.shape[2:]):
-        raise ValueError(f"the 2D-3D net returned {tuple(y.shape)}, expected {(x.shape[0], 3) + tuple(x.shape[2:])}")
-    return y.float()
-
-
-def _partial_views(coords, rgb_u8, mask, K, E, U, device):
-    """Predicted coords (B, 3, H, W) + uint8 RGB (B, H, W, 3) + mask (B, H, W) -> numpy
-    part_depth (B, 8, H, W) float32, part_texture (B, 8, H, W, 3) uint8."""
-    H, W = mask.shape[1:]
-    rgb = torch.from_numpy(np.ascontiguousarray(rgb_u8)).permute(0, 3, 1, 2).to(device)
-    m = torch.from_numpy(np.ascontiguousarray(mask, dtype=bool)).to(device)
-    pts, cols, valid = geometry.joint_texture_shape_mapping(coords, rgb, m)
-    depth, tex, _ = geometry.joint_projection(pts, cols, K, E, H, W, U=U, valid=valid)
-    return depth.cpu().numpy(), tex.cpu().numpy()
-
-
 def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_size: int = 16,
                 rows_per_shard: int = 32, train_views: str = "all", eval_views: str = "one",
                 measure_good_on_train: bool = True, overwrite: bool = False, progress: bool = False) -> dict:
@@ -207,7 +167,8 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
         good_run, bad_run: run folders of the good (G) and bad (B) 2D-3D nets, loaded
             with :func:`load_net`. B makes the train rows, G the val/test rows.
         out: output folder (created; must not hold a stage-2 folder unless ``overwrite``).
-        U: sub-pixel buffer size of the joint projection. device: torch device.
+        U: sub-pixel buffer size of the joint projection. device: torch device
+            (:func:`recon.infer.resolve_device`).
         batch_size: input views per network call. rows_per_shard: stage-2 rows per shard.
         train_views, eval_views: ``"all"`` input views or ``"one"`` (view 0) for the
             train split and for the other splits.
@@ -220,12 +181,7 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
         the figures described in the module docstring.
     """
     data, out = Path(data), Path(out)
-    check_folder(data, what="data folder")
-    if not (data / shards.MANIFEST).is_file():
-        raise InputError(data, f"holds no {shards.MANIFEST} (not a dataset folder)")
-    check_writable(out)
-    if out.resolve() == data.resolve():
-        raise InputError(out, "the output folder must differ from the source folder")
+    _check_folders(data, out, overwrite)
     if int(U) != U or not 1 <= U <= MAX_U:
         raise InputError("--U", f"must be an integer in 1..{MAX_U}, got {U}")
     for name, v in (("--batch-size", batch_size), ("--rows-per-shard", rows_per_shard)):
@@ -233,12 +189,13 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
             raise InputError(name, f"must be a positive integer, got {v}")
     if not overwrite and (list(out.glob("shard-*.h5*")) or (out / shards.MANIFEST).exists()):
         raise InputError(out, "already holds a dataset (pass overwrite=True / --overwrite)")
-    from .infer import resolve_device
-
     device = resolve_device(device)
     for name, mode in (("--train-views", train_views), ("--eval-views", eval_views)):
         if mode not in ("all", "one"):
             raise InputError(name, f"must be 'all' or 'one', got {mode!r}")
+    settings = {"U": int(U), "batch_size": int(batch_size), "rows_per_shard": int(rows_per_shard),
+                "train_views": train_views, "eval_views": eval_views,
+                "measure_good_on_train": bool(measure_good_on_train), "device": str(device)}
 
     src = ModelRows(data, split=None)
     nets, metas = {}, {}
@@ -255,75 +212,104 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
         remove_temporaries(out)
         for p in list(out.glob("shard-*.h5*")) + [out / shards.MANIFEST]:
             p.unlink(missing_ok=True)
-        return _write_stage2(src, nets, metas, data, good_run, bad_run, out, U, device, batch_size,
-                             rows_per_shard, train_views, eval_views, measure_good_on_train, progress)
+        return _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device, progress)
 
 
-def _write_stage2(src, nets, metas, data, good_run, bad_run, out, U, device, batch_size, rows_per_shard,
-                  train_views, eval_views, measure_good_on_train, progress) -> dict:
+def _check_folders(data: Path, out: Path, overwrite: bool) -> None:
+    check_folder(data, what="data folder")
+    if not (data / shards.MANIFEST).is_file():
+        raise InputError(data, f"holds no {shards.MANIFEST} (not a dataset folder)")
+    check_writable(out)
+    if out.resolve() == data.resolve():
+        raise InputError(out, "the output folder must differ from the source folder")
+
+
+def _is_train(split) -> bool:
+    """Rows of the train split, and rows of an unreadable shard (split None): tried as train
+    rows, they end up as failures when their shard cannot be read."""
+    return split in ("train", None)
+
+
+class _Passes:
+    """The nets on batches of input views: the partial views, the gap figures and the rows.
+
+    A batch's train views go through the bad net, the others through the good net, and with
+    ``measure_good_on_train`` the train views also through the good net (figures only).
+    """
+
+    def __init__(self, nets: dict, K, E, settings: dict, device, writer: _Writer):
+        self.nets, self.K, self.E, self.device, self.writer = nets, K, E, device, writer
+        self.U = settings["U"]
+        self.measure_good_on_train = settings["measure_good_on_train"]
+        self.meters: dict[str, GapMeter] = {}
+        self.counts: dict[str, int] = {}
+
+    def views_per_item(self, split) -> int:
+        """Net passes an input view of ``split`` takes (the progress bar counts them)."""
+        return 2 if _is_train(split) and self.measure_good_on_train else 1
+
+    def run(self, batch: list[dict]) -> int:
+        """Process ``batch`` (items of :func:`_view_item`); return the number of passes done."""
+        rgb = np.stack([b["rgb"] for b in batch])
+        mask = np.stack([b["mask"] for b in batch])
+        train = [_is_train(b["split"]) for b in batch]
+        roles = ["bad" if t else "good" for t in train]
+        passes = sorted(set(roles)) + (["good_on_train"] if self.measure_good_on_train and any(train) else [])
+        done = 0
+        for p in passes:
+            sel = [j for j, t in enumerate(train) if t] if p == "good_on_train" else \
+                [j for j, r in enumerate(roles) if r == p]
+            net = self.nets["good" if p == "good_on_train" else p]
+            coords = predict_coords(net, rgb[sel], self.device)
+            pd, pt = partial_views(coords, rgb[sel], mask[sel], self.K, self.E, self.U, self.device)
+            c = coords.transpose(0, 3, 1, 2)
+            for jj, j in enumerate(sel):
+                self._add(p, batch[j], pd[jj:jj + 1], pt[jj], c[jj:jj + 1])
+            done += len(sel)
+        return done
+
+    def _add(self, p: str, b: dict, pd, pt, c) -> None:
+        split = b["split"] or "train"
+        name = f"{split}_good" if p in ("good", "good_on_train") else f"{split}_bad"
+        gt_coord = b["coord"].astype(np.float32).transpose(2, 0, 1)[None]
+        self.meters.setdefault(name, GapMeter()).add(pd, b["view_depth"][None], c, gt_coord, b["coord_mask"][None])
+        if p == "good_on_train":
+            return
+        self.writer.add(key=b["key"], category=b["category"], split=split, view=b["view"],
+                        source_row=b["row"], part_depth=pd[0], part_texture=pt,
+                        view_depth=b["view_depth"], view_texture=b["view_texture"])
+        self.counts[split] = self.counts.get(split, 0) + 1
+
+
+def _view_item(r: dict, v: int) -> dict:
+    """Input view ``v`` of source row ``r`` (a :meth:`ModelRows.read` dict) with its targets."""
+    return {"rgb": r["rgb"][v], "mask": r["mask"][v], "coord": r["coord"][v], "coord_mask": r["coord_mask"][v],
+            "view_depth": r["view_depth"], "view_texture": r["view_texture"], "key": r["key"],
+            "category": r["category"], "split": r["split"], "view": v, "row": r["row"]}
+
+
+def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device, progress) -> dict:
     """The work of :func:`make_stage2` once every input is checked and ``out`` is locked."""
-    K = src.K
-    E = src.view_extrinsic
-    n_views = src.n_views
-    res = src.index.attrs.get("resolution")
+    from tqdm import tqdm
 
-    # work: (position in src, view, split, role); unreadable-shard rows (split None) are tried
-    # as train rows and end up as failures when their shard cannot be read.
+    # work: (position in src, split, input views)
     jobs = []
     for i in range(len(src)):
         split = src.index.splits[int(src.rows[i])]
-        tv = _views_of(train_views if split in ("train", None) else eval_views, n_views)
-        jobs.append((i, split, tv))
-    total = sum(len(v) * (2 if s in ("train", None) and measure_good_on_train else 1) for _, s, v in jobs)
-
-    attrs = {"K": K, "view_extrinsic": E, "U": int(U), "kind": "stage2",
+        mode = settings["train_views"] if _is_train(split) else settings["eval_views"]
+        jobs.append((i, split, _views_of(mode, src.n_views)))
+    attrs = {"K": src.K, "view_extrinsic": src.view_extrinsic, "U": settings["U"], "kind": "stage2",
              "stage2_schema_version": STAGE2_SCHEMA_VERSION}
+    res = src.index.attrs.get("resolution")
     if res is not None:
         attrs["resolution"] = res
-    writer = _Writer(out, rows_per_shard, attrs)
-    meters: dict[str, GapMeter] = {}
+    writer = _Writer(out, settings["rows_per_shard"], attrs)
+    passes = _Passes(nets, src.K, src.view_extrinsic, settings, device, writer)
     failures = []
-    counts: dict[str, int] = {}
-
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, disable=not progress, desc="stage2", unit="view")
-    pending: list[dict] = []
-
-    def run_batch(batch):
-        rgb = np.stack([b["rgb"] for b in batch])
-        mask = np.stack([b["mask"] for b in batch])
-        gt_coord = np.stack([b["coord"] for b in batch]).astype(np.float32).transpose(0, 3, 1, 2)
-        cmask = np.stack([b["coord_mask"] for b in batch])
-        vd = np.stack([b["view_depth"] for b in batch])
-        train = [b["split"] in ("train", None) for b in batch]
-        roles = ["bad" if t else "good" for t in train]
-        passes = sorted(set(roles)) + (["good_on_train"] if measure_good_on_train and any(train) else [])
-        for p in passes:
-            if p == "good_on_train":
-                sel = [j for j, t in enumerate(train) if t]
-                net = nets["good"]
-            else:
-                sel = [j for j, r in enumerate(roles) if r == p]
-                net = nets[p]
-            coords = _predict(net, rgb[sel], device)
-            pd, pt = _partial_views(coords, rgb[sel], mask[sel], K, E, U, device)
-            c = coords.cpu().numpy()
-            for jj, j in enumerate(sel):
-                b = batch[j]
-                split = b["split"] or "train"
-                name = f"{split}_good" if p in ("good", "good_on_train") else f"{split}_bad"
-                meters.setdefault(name, GapMeter()).add(pd[jj:jj + 1], vd[j:j + 1], c[jj:jj + 1],
-                                                        gt_coord[j:j + 1], cmask[j:j + 1])
-                if p == "good_on_train":
-                    continue
-                writer.add(key=b["key"], category=b["category"], split=split, view=b["view"],
-                           source_row=b["row"], part_depth=pd[jj], part_texture=pt[jj],
-                           view_depth=b["view_depth"], view_texture=b["view_texture"])
-                counts[split] = counts.get(split, 0) + 1
-            bar.update(len(sel))
-
+    bar = tqdm(total=sum(len(v) * passes.views_per_item(s) for _, s, v in jobs), disable=not progress,
+               desc="stage2", unit="view")
     try:
+        pending: list[dict] = []
         for i, split, views in jobs:
             try:
                 r = src.read(i, _READ)
@@ -331,26 +317,54 @@ def _write_stage2(src, nets, metas, data, good_run, bad_run, out, U, device, bat
                 g = int(src.rows[i])
                 log.warning("stage2: skipping source row %d: %s", g, e)
                 failures.append({"row": g, "key": src.index.keys[g], "reason": str(e)})
-                bar.update(len(views) * (2 if split in ("train", None) and measure_good_on_train else 1))
+                bar.update(len(views) * passes.views_per_item(split))
                 continue
             for v in views:
-                pending.append({"rgb": r["rgb"][v], "mask": r["mask"][v], "coord": r["coord"][v],
-                                "coord_mask": r["coord_mask"][v], "view_depth": r["view_depth"],
-                                "view_texture": r["view_texture"], "key": r["key"], "category": r["category"],
-                                "split": r["split"], "view": v, "row": r["row"]})
-                if len(pending) >= batch_size:
-                    run_batch(pending)
+                pending.append(_view_item(r, v))
+                if len(pending) >= settings["batch_size"]:
+                    bar.update(passes.run(pending))
                     pending = []
         if pending:
-            run_batch(pending)
+            bar.update(passes.run(pending))
         writer.flush()
     finally:
         bar.close()
 
-    figures = {k: m.figures() for k, m in sorted(meters.items())}
+    manifest = {
+        "schema_version": shards.SCHEMA_VERSION,
+        "stage2_schema_version": STAGE2_SCHEMA_VERSION,
+        "kind": "stage2",
+        "package_version": package_version(),
+        "source": {
+            "data": str(data.resolve()),
+            "data_manifest_sha256": shards.sha256_file(data / shards.MANIFEST),
+            "good_run": str(Path(good_run).resolve()),
+            "bad_run": str(Path(bad_run).resolve()),
+            "good_meta": to_plain(metas["good"], unknown="str"),
+            "bad_meta": to_plain(metas["bad"], unknown="str"),
+        },
+        "config": settings,
+        "layout": ("train split: one row per (model, input view) from the bad net; other splits: "
+                   "one row per model (views per eval_views) from the good net"),
+        "columns": {k: v[1] for k, v in STAGE2_COLUMNS.items()},
+        "categories": to_plain(src.index.manifest.get("categories", []), unknown="str"),
+        "conventions": "docs/DESIGN.md",
+        "rows": passes.counts,
+        "gap": _gap({k: m.figures() for k, m in sorted(passes.meters.items())}),
+        "shards": writer.entries,
+        "failures": failures,
+    }
+    shards.write_manifest(out, manifest)
+    log.info("stage2: wrote %d rows in %d shards to %s", sum(passes.counts.values()), len(writer.entries), out)
+    return manifest
+
+
+def _gap(figures: dict) -> dict:
+    """The manifest's ``gap``: the figures per (split, net), their definitions, and the gaps
+    with and without the scheme."""
     eval_split = "test" if "test_good" in figures else ("val" if "val_good" in figures else None)
     ref = figures.get(f"{eval_split}_good") if eval_split else None
-    gap = {
+    return {
         "definition": {
             "depth_mae": "mean |part_depth - view_depth| over pixels non-empty in both (object units)",
             "coverage": "fraction of non-empty view_depth pixels that are non-empty in part_depth",
@@ -363,80 +377,14 @@ def _write_stage2(src, nets, metas, data, good_run, bad_run, out, U, device, bat
         "with_scheme": _difference(ref, figures.get("train_bad")),
         "without_scheme": _difference(ref, figures.get("train_good")),
     }
-    src_manifest = src.index.manifest
-    manifest = {
-        "schema_version": shards.SCHEMA_VERSION,
-        "stage2_schema_version": STAGE2_SCHEMA_VERSION,
-        "kind": "stage2",
-        "package_version": _package_version(),
-        "source": {
-            "data": str(data.resolve()),
-            "data_manifest_sha256": shards.sha256_file(data / shards.MANIFEST),
-            "good_run": str(Path(good_run).resolve()),
-            "bad_run": str(Path(bad_run).resolve()),
-            "good_meta": _plain(metas["good"]),
-            "bad_meta": _plain(metas["bad"]),
-        },
-        "config": {"U": int(U), "batch_size": int(batch_size), "rows_per_shard": int(rows_per_shard),
-                   "train_views": train_views, "eval_views": eval_views,
-                   "measure_good_on_train": bool(measure_good_on_train), "device": str(device)},
-        "layout": ("train split: one row per (model, input view) from the bad net; other splits: "
-                   "one row per model (views per eval_views) from the good net"),
-        "columns": {k: v[1] for k, v in STAGE2_COLUMNS.items()},
-        "categories": _plain(src_manifest.get("categories", [])),
-        "conventions": "docs/DESIGN.md",
-        "rows": counts,
-        "gap": gap,
-        "shards": writer.entries,
-        "failures": failures,
-    }
-    shards.write_manifest(out, manifest)
-    log.info("stage2: wrote %d rows in %d shards to %s", sum(counts.values()), len(writer.entries), out)
-    return manifest
-
-
-def _package_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("densepc")
-    except Exception:
-        return "unknown"
-
-
-def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="python -m recon stage2", description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", required=True, help="model build folder (manifest.yaml + shards)")
-    p.add_argument("--good", required=True, help="run folder of the good 2D-3D net (val/test rows)")
-    p.add_argument("--bad", required=True, help="run folder of the bad 2D-3D net (train rows)")
-    p.add_argument("--out", required=True, help="stage-2 output folder")
-    p.add_argument("--U", type=int_in(1, MAX_U), default=5,
-                   help="sub-pixel buffer size of the joint projection (default 5)")
-    p.add_argument("--batch-size", type=int_in(1, 4096), default=16, help="input views per network call (default 16)")
-    p.add_argument("--rows-per-shard", type=int_in(1, 100_000), default=32, help="stage-2 rows per shard (default 32)")
-    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
-                   help="torch device (default cuda when available, else cpu)")
-    p.add_argument("--train-views", choices=("all", "one"), default="all",
-                   help="input views per train model (default all)")
-    p.add_argument("--eval-views", choices=("all", "one"), default="one",
-                   help="input views per val/test model (default one: view 0)")
-    p.add_argument("--no-good-on-train", action="store_true",
-                   help="skip measuring the good net on train (the gap without the scheme)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
-    return p
 
 
 def main(argv=None) -> int:
     """Entry point of ``python -m recon stage2``: expected failures are one line, exit status 2."""
-    return run_command(_main, argv)
+    return run_cli(build_parser, _run, argv)
 
 
-def _main(argv) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    from .infer import resolve_device
-
-    resolve_device(args.device, "--device")
+def _run(args) -> int:
     m = make_stage2(args.data, args.good, args.bad, args.out, U=args.U, device=args.device,
                     batch_size=args.batch_size, rows_per_shard=args.rows_per_shard,
                     train_views=args.train_views, eval_views=args.eval_views,
@@ -449,3 +397,24 @@ def _main(argv) -> int:
     if m["failures"]:
         print(f"  {len(m['failures'])} source rows failed (see manifest)")
     return 0
+
+
+def build_parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m recon stage2", description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", required=True, help="model build folder (manifest.yaml + shards)")
+    p.add_argument("--good", required=True, help="run folder of the good 2D-3D net (val/test rows)")
+    p.add_argument("--bad", required=True, help="run folder of the bad 2D-3D net (train rows)")
+    p.add_argument("--out", required=True, help="stage-2 output folder")
+    p.add_argument("--U", type=int_in(1, MAX_U), default=5,
+                   help="sub-pixel buffer size of the joint projection (default 5)")
+    p.add_argument("--batch-size", type=int_in(1, 4096), default=16, help="input views per network call (default 16)")
+    p.add_argument("--rows-per-shard", type=int_in(1, 100_000), default=32, help="stage-2 rows per shard (default 32)")
+    add_device_option(p, default="auto")
+    p.add_argument("--train-views", choices=("all", "one"), default="all",
+                   help="input views per train model (default all)")
+    p.add_argument("--eval-views", choices=("all", "one"), default="one",
+                   help="input views per val/test model (default one: view 0)")
+    p.add_argument("--no-good-on-train", action="store_true",
+                   help="skip measuring the good net on train (the gap without the scheme)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
+    return p

@@ -23,7 +23,12 @@ and the number of batches done.
 Launched through ``torchrun`` (``WORLD_SIZE > 1``) it runs DistributedDataParallel:
 each rank takes every ``WORLD_SIZE``-th item of the epoch's permutation (as
 ``DistributedSampler`` does), ``--batch-size`` is the global batch, rank 0
-writes all files. Mid-epoch resume under DDP restores rank 0's RNG stream only.
+writes all files. It computes what one process does with the same global batch:
+batch norm uses the statistics of the global batch (``nn.SyncBatchNorm`` on CUDA,
+:class:`GlobalBatchNorm2d` on CPU), and the masked losses divide by the object
+pixel count of the global batch (:func:`loss_fn` ``norm``); only dropout differs
+(each rank draws its own masks). A checkpoint stores every rank's RNG states, so a
+DDP run resumed mid-epoch ends as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -261,8 +266,12 @@ class EpochSampler(Sampler[int]):
         return math.ceil(self.n / self.world) - self.start
 
 
+def _clamped_count(count: torch.Tensor) -> torch.Tensor:
+    return count.clamp_min(1.0)
+
+
 def loss_fn(kind: str, pred: torch.Tensor, batch: dict, coord_loss: str = "masked",
-            background_weight: float = 0.1) -> torch.Tensor:
+            background_weight: float = 0.1, norm=_clamped_count) -> torch.Tensor:
     """Training loss (a scalar).
 
     coord: ``pred`` and ``batch["coord"]`` (B, 3, H, W) raw xyz, ``batch["mask"]``
@@ -272,19 +281,24 @@ def loss_fn(kind: str, pred: torch.Tensor, batch: dict, coord_loss: str = "maske
     with a mask head (``pred`` has one channel more than the target): mean |error|
     of the value channels over the target's object pixels plus mean |error| of the
     mask channel against +1 (object) / -1 (empty) over all pixels.
+
+    ``norm`` maps a pixel count of the batch to the divisor of its mean (default: the
+    count, at least 1). Under DDP it is this rank's share of the global batch's count
+    (:meth:`_Dist.count_share`), so that the gradients DDP averages are those of the
+    global batch's loss.
     """
     if kind == "coord":
         err = (pred - batch["coord"]).abs()
         if coord_loss == "plain":
             return err.mean()
         m = batch["mask"].unsqueeze(1).expand_as(err).to(err.dtype)
-        obj = (err * m).sum() / m.sum().clamp_min(1.0)
-        bg = (err * (1 - m)).sum() / (1 - m).sum().clamp_min(1.0)
+        obj = (err * m).sum() / norm(m.sum())
+        bg = (err * (1 - m)).sum() / norm((1 - m).sum())
         return obj + background_weight * bg
     target = batch["target"]
     if pred.shape[2] == target.shape[2] + 1:
         obj = (target[:, :, -1:] > VALID_THRESHOLD).to(pred.dtype)       # depth is the last target channel
-        value = ((pred[:, :, :-1] - target).abs() * obj).sum() / (obj.sum() * target.shape[2]).clamp_min(1.0)
+        value = ((pred[:, :, :-1] - target).abs() * obj).sum() / norm(obj.sum() * target.shape[2])
         mask = (pred[:, :, -1:] - (2 * obj - 1)).abs().mean()
         return value + mask
     if pred.shape != target.shape:
@@ -392,6 +406,27 @@ class _Dist:
         dist.all_reduce(t)
         return t.tolist()
 
+    def count_share(self, count: torch.Tensor) -> torch.Tensor:
+        """This rank's share of a count summed over all ranks (at least 1 in all): the divisor
+        that makes the mean of the ranks' losses the loss of the global batch."""
+        if self.world == 1:
+            return _clamped_count(count)
+        import torch.distributed as dist
+
+        total = count.detach().to(torch.float64).clone()
+        dist.all_reduce(total)
+        return (total.clamp_min(1.0) / self.world).to(count.dtype if count.is_floating_point() else torch.float32)
+
+    def gather_objects(self, obj) -> list:
+        """``obj`` of every rank, in rank order."""
+        if self.world == 1:
+            return [obj]
+        import torch.distributed as dist
+
+        out = [None] * self.world
+        dist.all_gather_object(out, obj)
+        return out
+
     def barrier(self) -> None:
         if self.world > 1:
             import torch.distributed as dist
@@ -481,6 +516,67 @@ def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None
         detail = ", ".join(f"{k}: {old.get(k, stored.get(k))!r} -> {now.get(k, kind)!r}" for k in bad)
         raise InputError(path, f"was made with other settings ({detail}); "
                                "use the same settings to resume or --no-resume to start over")
+
+
+class GlobalBatchNorm2d(nn.BatchNorm2d):
+    """BatchNorm2d whose training statistics are those of the batch of all ranks (a
+    ``SyncBatchNorm`` for any device and backend, gloo included): the per-channel sums are
+    all-reduced with autograd (``torch.distributed.nn.functional.all_reduce``), so the
+    gradients are those of the global batch too. Same parameters and buffers as BatchNorm2d."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        import torch.distributed as dist
+
+        if not self.training or not dist.is_initialized() or dist.get_world_size() == 1:
+            return super().forward(x)
+        from torch.distributed.nn.functional import all_reduce
+
+        c = x.shape[1]
+        count = all_reduce(torch.tensor([x.numel() / c], dtype=x.dtype, device=x.device))
+        mean = all_reduce(x.sum(dim=(0, 2, 3))) / count
+        centred = x - mean[None, :, None, None]
+        var = all_reduce((centred * centred).sum(dim=(0, 2, 3))) / count  # biased, as BatchNorm normalises
+        if self.track_running_stats:
+            with torch.no_grad():
+                self.num_batches_tracked += 1
+                f = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
+                unbiased = var * (count / (count - 1).clamp_min(1.0))
+                self.running_mean.mul_(1 - f).add_(mean.detach(), alpha=f)
+                self.running_var.mul_(1 - f).add_(unbiased.detach(), alpha=f)
+        y = centred * torch.rsqrt(var + self.eps)[None, :, None, None]
+        if self.affine:
+            y = y * self.weight[None, :, None, None] + self.bias[None, :, None, None]
+        return y
+
+
+def sync_batch_norm(model: nn.Module, device: torch.device) -> nn.Module:
+    """Make ``model``'s BatchNorm2d layers use the global batch's statistics under DDP
+    (in place, keeping the parameter and buffer objects, so an optimizer built before stays
+    valid): ``nn.SyncBatchNorm`` on CUDA, :class:`GlobalBatchNorm2d` elsewhere."""
+    if device.type == "cuda":
+        return nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    for parent in model.modules():
+        for name, child in list(parent.named_children()):
+            if type(child) is nn.BatchNorm2d:
+                new = GlobalBatchNorm2d(child.num_features, child.eps, child.momentum, child.affine,
+                                        child.track_running_stats)
+                for key, value in list(child._parameters.items()) + list(child._buffers.items()):
+                    setattr(new, key, value)
+                new.train(child.training)
+                setattr(parent, name, new)
+    return model
+
+
+def _rank_rng(tensors: dict, meta: dict, rank: int) -> tuple[dict, dict]:
+    """The RNG states of ``rank`` in a training checkpoint (rank 0's when it holds no others:
+    a checkpoint of a single-process run, or of an earlier version)."""
+    ranks = meta.get("rng_ranks") or []
+    if rank == 0 or rank > len(ranks):
+        if rank:
+            log.warning("the checkpoint holds no RNG states of rank %d: it continues rank 0's stream", rank)
+        return tensors, meta["rng"]
+    prefix = f"rank{rank}."
+    return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}, ranks[rank - 1]
 
 
 def train(kind: str, data, out: str | os.PathLike, config: TrainConfig | None = None) -> dict:
@@ -592,31 +688,40 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist, hold: c
 
     net = model
     if dist.world > 1:
+        sync_batch_norm(model, device)
         net = nn.parallel.DistributedDataParallel(
             model, device_ids=[device.index] if device.type == "cuda" else None)
 
     sampler = EpochSampler(len(train_set), cfg.seed, True, dist.rank, dist.world)
     pin = device.type == "cuda"
     loader_gen = torch.Generator()
+    # persistent workers: each checks a shard's checksums once per run, not once per epoch
+    # (bench/train_throughput.py); the sampler, in this process, still orders every epoch
+    keep = cfg.workers > 0
     loader = DataLoader(train_set, batch_size=per_rank, sampler=sampler, num_workers=cfg.workers,
-                        pin_memory=pin, generator=loader_gen, drop_last=False)
+                        pin_memory=pin, generator=loader_gen, drop_last=False, persistent_workers=keep)
     batches_per_epoch = math.ceil(math.ceil(len(train_set) / dist.world) / per_rank)
     test_loader = None
     if test_set is not None and cfg.evaluate:
         test_loader = DataLoader(test_set, batch_size=per_rank, num_workers=cfg.workers, pin_memory=pin,
-                                 sampler=EpochSampler(len(test_set), cfg.seed, False, dist.rank, dist.world))
+                                 sampler=EpochSampler(len(test_set), cfg.seed, False, dist.rank, dist.world),
+                                 persistent_workers=keep)
 
     def save_last(ep: int, bdone: int) -> None:
+        rngs = dist.gather_objects(ck.rng_state())  # (a collective: every rank calls save_last)
         if not dist.main:
             return
         opt_t, opt_m = ck.optimizer_to_tensors(opt.state_dict(), "optim.")
-        rng_t, rng_m = ck.rng_state()
+        rng_t, rng_m = rngs[0]
+        for r, (t_r, _) in enumerate(rngs[1:], 1):
+            rng_t = {**rng_t, **{f"rank{r}.{k}": v for k, v in t_r.items()}}
         tensors = {**ck.state_dict_to_tensors(model.state_dict(), "model."), **opt_t, **rng_t}
         meta = {"kind": kind, "net": spec, "resolution": list(resolution), "epoch": ep, "batch": bdone, "step": step,
                 "elapsed": elapsed + (time.perf_counter() - t0), "accum": acc, "loss_rows": len(rows),
                 "optimizer": {**opt_m, "lr": cfg.lr, "betas": list(cfg.betas)},
                 "scheduler": ck.scheduler_state(sched), "scaler": scaler.state_dict() if scaler else None,
-                "rng": rng_m, "config": dataclasses.asdict(cfg) | {"betas": list(cfg.betas)},
+                "rng": rng_m, "rng_ranks": [m_r for _, m_r in rngs[1:]],
+                "config": dataclasses.asdict(cfg) | {"betas": list(cfg.betas)},
                 "world_size": dist.world}
         ck.save_checkpoint(last_path, tensors, meta)
 
@@ -636,7 +741,7 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist, hold: c
         if batch_done == 0:
             seed_everything(_mix(cfg.seed, epoch, dist.rank))
         else:
-            ck.set_rng_state(state_t, state_m["rng"])
+            ck.set_rng_state(*_rank_rng(state_t, state_m, dist.rank))
         sampler.set_epoch(epoch, batch_done * per_rank)
         loader_gen.manual_seed(_mix(cfg.seed, epoch, 1 + dist.rank))
         lr_now = opt.param_groups[0]["lr"]
@@ -650,7 +755,7 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist, hold: c
             batch = _to_device(batch, device)
             with torch.autocast(device_type=device.type, dtype=amp_dtype, enabled=use_amp):
                 pred = net(net_input(kind, batch))
-            loss = loss_fn(kind, pred.float(), batch, cfg.coord_loss, cfg.background_weight)
+            loss = loss_fn(kind, pred.float(), batch, cfg.coord_loss, cfg.background_weight, dist.count_share)
             opt.zero_grad(set_to_none=True)
             if scaler is not None:
                 scaler.scale(loss).backward()
@@ -721,18 +826,40 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist, hold: c
             "model": str(model_path) if model_path else None}
 
 
-def load_run(run_dir: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[nn.Module, dict]:
+def check_run(run) -> Path:
+    """The ``model.ckpt`` path of run folder ``run`` (or ``run`` itself if it is a ``.ckpt`` file).
+
+    Raises :class:`InputError` naming the folder when it or its ``model.ckpt`` is missing.
+    """
+    path = Path(run)
+    if path.is_file():
+        return path
+    if not path.exists():
+        raise InputError(path, "no such run folder")
+    if not path.is_dir():
+        raise InputError(path, "is neither a run folder nor a checkpoint file")
+    ckpt = path / "model.ckpt"
+    if not ckpt.is_file():
+        raise InputError(path, "run folder has no model.ckpt (is the training finished?)")
+    return ckpt
+
+
+def load_run(run_dir: str | os.PathLike, device: str | torch.device = "cpu",
+             kind: str | None = None) -> tuple[nn.Module, dict]:
     """The trained net of a run folder (its ``model.ckpt``; or a ``.ckpt`` file
     written by :func:`train`) in eval mode on ``device``, and the checkpoint meta
-    (``kind``, ``net`` (build_net arguments), ``epoch``, ``step``, ``config``, ...)."""
-    path = Path(run_dir)
-    if path.is_dir():
-        path = path / "model.ckpt"
-        if not path.is_file():
-            raise FileNotFoundError(f"load_run: {path} does not exist (is the run finished?)")
+    (``kind``, ``net`` (build_net arguments), ``epoch``, ``step``, ``config``, ...).
+
+    Raises :class:`InputError` naming the run when it is missing (:func:`check_run`) or,
+    with ``kind``, holds another kind of net; :class:`~recon.checkpoint.CheckpointError`
+    for a checkpoint that cannot be used.
+    """
+    path = check_run(run_dir)
     tensors, meta = ck.load_checkpoint(path)
     if meta.get("kind") not in KINDS or not isinstance(meta.get("net"), dict):
         raise ck.CheckpointError(f"{path}: not a trained-net checkpoint (no kind/net in its meta)")
+    if kind is not None and meta["kind"] != kind:
+        raise InputError(run_dir, f"holds a {meta['kind']!r} net, expected {kind!r}")
     _check_net_spec(meta["net"], path)
     try:
         model = build_net(meta["kind"], **meta["net"])

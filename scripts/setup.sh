@@ -30,4 +30,13 @@ if [ "$variant" != "llvm_ad_rgb" ]; then
         echo "Install libLLVM >= 16 (Debian: apt-get install libllvm19) to speed rendering up." >&2
     fi
 fi
+# HDF5's own command-line tools (h5dump): a test reads a shard with them, without h5py's filters.
+if ! command -v h5dump >/dev/null 2>&1; then
+    if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+        (apt-get install -y -q hdf5-tools >/dev/null 2>&1 || (apt-get update -q >/dev/null 2>&1 && apt-get install -y -q hdf5-tools >/dev/null 2>&1)) \
+            || echo "could not install hdf5-tools: the h5dump test will be skipped" >&2
+    else
+        echo "h5dump is not installed (Debian: apt-get install hdf5-tools): the h5dump test will be skipped" >&2
+    fi
+fi
 echo "setup done: Mitsuba variant $variant" >&2

@@ -214,6 +214,7 @@ def make_pix3d(root, image_size=(24, 16)) -> dict:
         img_rel, mask_rel = f"img/{cat}/{stem}.png", f"mask/{cat}/{stem}.png"
         model_rel = f"model/{cat}/{name}/model.obj"
         write_texture(root / img_rel, seed=i, size=max(w, h))
+        Image.open(root / img_rel).crop((0, 0, w, h)).save(root / img_rel)  # the photo is w x h, as its mask
         m = np.zeros((h, w), dtype=np.uint8)
         m[h // 4: 3 * h // 4, w // 4: 3 * w // 4] = 255
         (root / mask_rel).parent.mkdir(parents=True, exist_ok=True)

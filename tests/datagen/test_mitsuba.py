@@ -262,7 +262,7 @@ def expected_head_on(albedo_srgb) -> np.ndarray:
 @pytest.mark.parametrize("make", [textured_quad, vertex_color_quad, material_quad])
 def test_colours_render_where_lit_head_on(variant, make):
     res = 64
-    rgb, mask = mr.MitsubaScene(make(), resolution=res).render_rgb(head_on()[None], spp=128)
+    rgb, mask = mr.MitsubaScene(make(), resolution=res).render_rgb(head_on()[None], spp=144)
     means = cell_means(rgb[0], res)
     for cell, c in QUAD_COLORS_SRGB.items():
         got = means[cell]
@@ -301,6 +301,40 @@ def test_same_seed_same_image(variant):
     # the bare convenience renders the same thing
     bare = mr.render_rgb_bare(tm_mesh(sphere(0.3), colors=[(0.8, 0.5, 0.2)]), E, resolution=48, spp=4, seed=7)
     assert np.array_equal(bare[0], a[0])
+
+
+@pytest.mark.parametrize("sampler", [s for s in mr.SAMPLERS if s != "independent"])
+def test_every_sampler_is_deterministic_and_differs_from_independent(sampler):
+    mesh = tm_mesh(sphere(0.3), colors=[(0.8, 0.5, 0.2)])
+    E = camera.random_views(2, seed=1)
+    a = mr.render_rgb_bare(mesh, E, resolution=32, spp=16, seed=7, sampler=sampler)
+    b = mr.render_rgb_bare(mesh, E, resolution=32, spp=16, seed=7, sampler=sampler)
+    ind = mr.render_rgb_bare(mesh, E, resolution=32, spp=16, seed=7, sampler="independent")
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], ind[0])
+    # the same silhouette, up to the coverage estimate of edge pixels
+    assert (a[1] & ind[1]).sum() / (a[1] | ind[1]).sum() > 0.95
+    # the same image, within the noise of 16 samples
+    assert abs(float(a[0].mean()) - float(ind[0].mean())) < 2.0
+
+
+def test_sampler_spp_is_mitsubas_rounding():
+    import mitsuba as mi
+
+    mr.select_variant()
+    for sampler in mr.SAMPLERS:
+        got = [mi.load_dict({"type": sampler, "sample_count": n}).sample_count() for n in range(1, 130)]
+        assert got == [mr.sampler_spp(sampler, n) for n in range(1, 130)], sampler
+
+
+def test_render_config_refuses_a_rounded_sample_count():
+    from datagen.render import RenderConfig
+
+    assert RenderConfig(sampler="multijitter", spp=16).spp == 16
+    with pytest.raises(ValueError, match="spp 20 with the ldsampler sampler would render 64"):
+        RenderConfig(sampler="ldsampler", spp=20)
+    with pytest.raises(ValueError, match="unknown sampler 'sobol'"):
+        RenderConfig(sampler="sobol")
 
 
 def test_bad_inputs_raise_clear_errors():

@@ -21,7 +21,7 @@ def chair():
 @pytest.fixture(scope="module")
 def chair_render(chair):
     # default maps (256 px, 100k points, U = 50, dense GT), checked on every pixel
-    cfg = RenderConfig(views=4, spp=32, check_stride=1)
+    cfg = RenderConfig(views=4, spp=36, check_stride=1)
     return render_model(chair, cfg, seed=3)
 
 
@@ -29,7 +29,7 @@ def test_default_check_sample_estimates_the_full_check(chair, chair_render):
     """The default check casts through 1 / 16 of the pixels; its see-through figures are
     within 0.005 of the figures of every pixel."""
     _, full = chair_render
-    _, sample = render_model(chair, RenderConfig(views=4, spp=32), seed=3)
+    _, sample = render_model(chair, RenderConfig(views=4, spp=36), seed=3)
     assert sample["raycast_check_stride"] == RenderConfig().check_stride > 1
     assert full["raycast_check_stride"] == 1
     for name in ("view_depth_vs_raycast", "coord_depth_vs_raycast"):
@@ -91,7 +91,7 @@ def test_raycast_option_gives_exact_maps(chair):
 def test_textured_mesh(tmp_path):
     path = meshfixtures.write_textured_obj(tmp_path)
     mesh = prepare_mesh(path)
-    row, stats = render_model(mesh, RenderConfig(views=4, spp=32, resolution=128), seed=0)
+    row, stats = render_model(mesh, RenderConfig(views=4, spp=36, resolution=128), seed=0)
     assert stats["silhouette_iou"] >= 0.98
     assert stats["view_depth_vs_raycast"]["off_fraction"] <= 0.02
     # the ground-truth texture carries the texture's colours, not one baked colour
@@ -152,3 +152,19 @@ def test_datagen_renders_without_torch(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "x" / "shard-00000.h5").exists()
+
+
+def test_render_defaults_are_said_once():
+    """The render command's defaults and the catalogue's default render block are RenderConfig's."""
+    from datagen.cli import build_parser
+    from datagen.sources import catalogue_entry, load_catalogue
+
+    args = build_parser().parse_args(["render", "procedural/chair/0", "--out", "x"])
+    cfg = RenderConfig()
+    assert (args.views, args.res, args.spp, args.sampler, args.points, args.U) == (
+        cfg.views, cfg.resolution, cfg.spp, cfg.sampler, cfg.points, cfg.gt.U)
+    defaults = load_catalogue()["defaults"]["render"]
+    assert {k: defaults[k] for k in ("views", "resolution", "spp", "sampler", "points", "U")} == {
+        "views": cfg.views, "resolution": cfg.resolution, "spp": cfg.spp, "sampler": cfg.sampler,
+        "points": cfg.points, "U": cfg.gt.U}
+    assert RenderConfig.from_dict(catalogue_entry("demo")["render"]).sampler == cfg.sampler

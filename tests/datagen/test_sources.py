@@ -353,6 +353,9 @@ def test_catalogue_refuses_python_tags(tmp_path):
         (lambda e: e["render"].update(elevation_range=[10, -10]), "render.elevation_range"),
         (lambda e: e["splits"].update(rule="random"), "splits.rule"),
         (lambda e: e.update(strict_materials="yes"), "strict_materials must be true or false"),
+        (lambda e: e["render"].update(sampler="sobol"), "render: unknown sampler 'sobol'; choose one of independent"),
+        (lambda e: e["render"].update(sampler="stratified", spp=20), "render: spp 20 with the stratified sampler "
+                                                                     "would render 25 samples per pixel"),
     ],
 )
 def test_catalogue_invalid_entries(tmp_path, edit, message):

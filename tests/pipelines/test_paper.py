@@ -158,7 +158,7 @@ def test_dry_run_plan(sources, tmp_path, capsys):
     assert plan["datasets"]["A/data"]["seconds_per_model"] > 0
     # the per-category table of the plan, e.g. the unseen beds: 3 test models
     assert re.search(r"^\s+bed\s+unseen\s+0\s+0\s+3$", text, re.M)
-    assert "Pix3D" in text and "renders of the Pix3D models" in text
+    assert "Pix3D" in text and "real photographs" in text and "1,024" in text
     assert "tiny smoke settings" in text
 
 

@@ -1,13 +1,16 @@
 """Checkpoint format: exact round trips, and refusal (without running code) of foreign,
 truncated and tampered files."""
 
+import json
 import os
 import pickle
 import random
 
 import numpy as np
 import pytest
+import safetensors.torch
 import torch
+from safetensors import safe_open
 
 from recon import checkpoint as ck
 from recon.nets import build_net
@@ -48,17 +51,55 @@ def test_round_trip_all_dtypes(tmp_path):
     assert [f.name for f in tmp_path.iterdir()] == ["a.ckpt"]  # no temporary left
 
 
-def test_layout(tmp_path):
-    p = ck.save_checkpoint(tmp_path / "b.ckpt", {"x": torch.arange(4, dtype=torch.int32)}, {})
+def _header(raw: bytes) -> tuple[int, dict]:
+    hlen = int.from_bytes(raw[:8], "little")
+    return hlen, json.loads(raw[8:8 + hlen])
+
+
+def test_layout_is_safetensors(tmp_path):
+    meta = {"epoch": 2, "betas": (0.5, 0.999)}
+    p = ck.save_checkpoint(tmp_path / "b.ckpt", {"x": torch.arange(4, dtype=torch.int32),
+                                                 "y": torch.ones(2, 3, dtype=torch.bfloat16)}, meta)
     raw = p.read_bytes()
-    assert raw[:8] == ck.MAGIC
-    hlen = int.from_bytes(raw[8:16], "little")
-    import hashlib
-    import json
-    header = json.loads(raw[16:16 + hlen])
-    assert header["tensors"]["x"] == {"dtype": "int32", "shape": [4], "offset": 0, "nbytes": 16}
-    assert raw[16 + hlen:16 + hlen + 16] == np.arange(4, dtype="<i4").tobytes()
-    assert raw[-32:] == hashlib.sha256(raw[:-32]).digest()
+    hlen, header = _header(raw)
+    assert (header["x"]["dtype"], header["x"]["shape"]) == ("I32", [4])
+    a, b = header["x"]["data_offsets"]
+    assert b - a == 16 and 8 + hlen + max(e["data_offsets"][1] for k, e in header.items() if k != "__metadata__") \
+        == len(raw)
+    assert raw[8 + hlen + a:8 + hlen + b] == np.arange(4, dtype="<i4").tobytes()
+    info = header["__metadata__"]
+    assert info["format"] == ck.FORMAT
+    assert len(info["sha256"]) == 64 and int(info["sha256"], 16) >= 0
+    # any safetensors reader sees the tensors and our meta
+    with safe_open(p, framework="pt") as f:
+        assert sorted(f.keys()) == ["x", "y"]
+        assert torch.equal(f.get_tensor("y"), torch.ones(2, 3, dtype=torch.bfloat16))
+        assert json.loads(f.metadata()["meta"]) == {"epoch": 2, "betas": {"__tuple__": [0.5, 0.999]}}
+    assert safetensors.torch.load_file(p)["x"].tolist() == [0, 1, 2, 3]
+
+
+def test_shared_storage_is_saved_as_copies(tmp_path):
+    base = torch.arange(6.0)
+    ts = {"a": base, "b": base.view(2, 3), "c": base[3:]}
+    got, _ = ck.load_checkpoint(ck.save_checkpoint(tmp_path / "s.ckpt", ts, {}))
+    assert all(torch.equal(got[k], ts[k]) for k in ts)
+
+
+def test_old_format_is_refused_with_advice(tmp_path):
+    old = tmp_path / "last.ckpt"
+    old.write_bytes(b"DPCCKPT1" + (10).to_bytes(8, "little") + b'{"format":1}' + b"\0" * 32)
+    with pytest.raises(ck.CheckpointError, match=r"last\.ckpt: a checkpoint of the first densepc format.*train"):
+        ck.load_checkpoint(old)
+
+
+def test_foreign_safetensors_file_is_refused(tmp_path):
+    p = tmp_path / "other.safetensors"
+    safetensors.torch.save_file({"w": torch.zeros(3)}, p, metadata={"format": "pt"})
+    with pytest.raises(ck.CheckpointError, match="other.safetensors: not a checkpoint of this format.*'pt'"):
+        ck.load_checkpoint(p)
+    safetensors.torch.save_file({"w": torch.zeros(3)}, p)
+    with pytest.raises(ck.CheckpointError, match="other.safetensors: bad header"):
+        ck.load_checkpoint(p)
 
 
 def test_model_round_trip_reproduces_outputs(tmp_path):
@@ -150,13 +191,13 @@ def test_pickle_is_refused_and_runs_nothing(tmp_path):
     marker = tmp_path / "pwned"
     evil = tmp_path / "evil.ckpt"
     evil.write_bytes(pickle.dumps({"model": _Marker(str(marker))}))
-    with pytest.raises(ck.CheckpointError, match="evil.ckpt.*magic"):
+    with pytest.raises(ck.CheckpointError, match=r"evil\.ckpt: not a checkpoint of this format.*pickle"):
         ck.load_checkpoint(evil)
     assert not marker.exists()
     # the same payload behind our magic bytes is still never unpickled
     evil2 = tmp_path / "evil2.ckpt"
     payload = pickle.dumps(_Marker(str(marker)))
-    evil2.write_bytes(ck.MAGIC + len(payload).to_bytes(8, "little") + payload + b"\0" * 32)
+    evil2.write_bytes(len(payload).to_bytes(8, "little") + payload + b"\0" * 32)
     with pytest.raises(ck.CheckpointError, match="bad header"):
         ck.load_checkpoint(evil2)
     assert not marker.exists()
@@ -183,8 +224,8 @@ def test_foreign_and_missing(tmp_path):
 def test_truncated(tmp_path):
     p = ck.save_checkpoint(tmp_path / "t.ckpt", {"w": torch.randn(100)}, {"epoch": 3})
     raw = p.read_bytes()
-    hlen = int.from_bytes(raw[8:16], "little")
-    for cut in (3, 8, 12, 16, 16 + hlen // 2, 16 + hlen + 5, len(raw) - 33, len(raw) - 1):
+    hlen = int.from_bytes(raw[:8], "little")
+    for cut in (3, 7, 8, 12, 8 + hlen // 2, 8 + hlen, 8 + hlen + 5, len(raw) - 1):
         q = tmp_path / f"cut{cut}.ckpt"
         q.write_bytes(raw[:cut])
         with pytest.raises(ck.CheckpointError, match=rf"cut{cut}\.ckpt.*(truncated|bad header)"):
@@ -196,24 +237,34 @@ def test_truncated(tmp_path):
 
 
 def test_tampered(tmp_path):
-    p = ck.save_checkpoint(tmp_path / "x.ckpt", {"w": torch.zeros(64)}, {"epoch": 3})
-    raw = bytearray(p.read_bytes())
-    hlen = int.from_bytes(raw[8:16], "little")
-    for name, pos in (("data", 16 + hlen + 10), ("digest", len(raw) - 1)):
+    p = ck.save_checkpoint(tmp_path / "x.ckpt", {"w": torch.zeros(64), "v": torch.ones(64)}, {"epoch": 3})
+    raw = bytes(p.read_bytes())
+    hlen, header = _header(raw)
+    for pos in (8 + hlen + 10, len(raw) - 1):
         bad = bytearray(raw)
         bad[pos] ^= 0x01
-        q = tmp_path / f"{name}.ckpt"
+        q = tmp_path / f"data{pos}.ckpt"
         q.write_bytes(bytes(bad))
+        with pytest.raises(ck.CheckpointError, match=rf"data{pos}\.ckpt: checksum mismatch"):
+            ck.load_checkpoint(q)
+
+    def rewrite(name, edit):
+        text = raw[8:8 + hlen].decode()
+        new = edit(text)
+        assert new != text and len(new) == len(text)  # the same length: only the digest can tell
+        q = tmp_path / name
+        q.write_bytes(raw[:8] + new.encode() + raw[8 + hlen:])
         with pytest.raises(ck.CheckpointError, match="checksum mismatch"):
             ck.load_checkpoint(q)
-    # a header edit that keeps valid JSON of the same length: caught by the digest
-    text = bytes(raw[16:16 + hlen]).replace(b'"epoch":3', b'"epoch":9')
-    assert text != bytes(raw[16:16 + hlen])
-    bad = raw[:16] + text + raw[16 + hlen:]
-    q = tmp_path / "header.ckpt"
-    q.write_bytes(bytes(bad))
-    with pytest.raises(ck.CheckpointError, match="checksum mismatch"):
-        ck.load_checkpoint(q)
+
+    # an edited meta value; a changed dtype; the two tensors' data swapped
+    rewrite("meta.ckpt", lambda t: t.replace('\\"epoch\\":3', '\\"epoch\\":9'))
+    rewrite("dtype.ckpt", lambda t: t.replace('"F32"', '"I32"', 1))
+    (a0, a1), (b0, b1) = header["v"]["data_offsets"], header["w"]["data_offsets"]
+    rewrite("swap.ckpt", lambda t: t.replace(f"[{a0},{a1}]", "[A]").replace(f"[{b0},{b1}]", f"[{a0},{a1}]")
+            .replace("[A]", f"[{b0},{b1}]"))
+    # a digest of the right shape but for other content
+    rewrite("digest.ckpt", lambda t: t.replace(header["__metadata__"]["sha256"], "0" * 64))
 
 
 def test_bad_inputs_to_save(tmp_path):

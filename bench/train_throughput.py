@@ -1,0 +1,186 @@
+"""Training input throughput: images per second the shard reader feeds the coord (2D-3D) and
+the completion (MDCN) training steps through ``DataLoader(num_workers=k)`` at 256 px, against
+the same loop over the same items held in memory, in the same run.
+
+Data: a small procedural model build at the default render settings (256 px, 8 input views;
+``--per-category`` models of each of the 13 seen categories, built with the package's build),
+or ``--data``. The completion items come from a stage-2 folder written beside it with
+``part_*`` = the model's ground-truth views (the stage-2 row layout, as
+``pipelines/paper.py`` measures stage-2 bytes), so that no nets need training first.
+
+For each kind, each of ``--workers`` and each source (shards through ``recon.data``, or the
+decoded items in memory): shuffled epochs through one DataLoader with persistent workers
+(as ``recon.train`` makes it), timed apart: the first epoch (worker start, shards opened,
+each worker checking the checksums of the datasets it reads) and the later ones (steady
+state), of
+
+* ``loader``: the batches alone, every item (what the input side can deliver to a fast GPU);
+* ``step``: a training step of the ``cpu-small`` net on every batch (forward, loss,
+  backward, Adam; ``recon.train``'s net and loss) on this machine's CPU, over the first
+  ``--step-batches`` batches' worth of items (a CPU step at 256 px takes seconds).
+
+Prints images per second of each (an MDCN item is 8 views = 8 images) and last
+``ratio=<shards / in-memory>`` of the coord training step at 2 workers, later epochs
+(target >= 0.8).
+"""
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Subset
+
+from datagen import shards
+from datagen.build import build
+from datagen.sources import catalogue_entry
+from recon import train as tr
+from recon.data import CoordDataset, ModelRows, Stage2Dataset
+from recon.nets import build_net
+
+
+class InMemory(Dataset):
+    """The items of a dataset, decoded once and held in memory."""
+
+    def __init__(self, ds):
+        self.items = [ds[i] for i in range(len(ds))]
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
+
+
+def _build(out: Path, per_category: int) -> None:
+    entry = catalogue_entry("procedural")
+    entry["source"] = {**entry["source"], "per_category": per_category, "per_category_unseen": 0}
+    entry["render"] = {**entry.get("render", {}), "points": 10_000, "shard_size": 4}
+    build("bench-train-throughput", out, entry=entry, jobs=2, progress=False)
+
+
+def _stage2_from(data: Path, out: Path, rows_per_shard: int = 4) -> None:
+    """A stage-2 folder with one row per model: part_* and view_* both the model's fixed views."""
+    src = ModelRows(data)
+    out.mkdir()
+    entries = []
+    for s0 in range(0, len(src), rows_per_shard):
+        rows = [src.read(i, ("view_depth", "view_texture")) for i in range(s0, min(s0 + rows_per_shard, len(src)))]
+        cols = {"key": [r["key"] for r in rows], "category": [r["category"] for r in rows],
+                "split": ["train"] * len(rows), "view": np.zeros(len(rows), np.int32),
+                "source_row": np.asarray([r["row"] for r in rows], np.int64),
+                "part_depth": np.stack([r["view_depth"] for r in rows]),
+                "part_texture": np.stack([r["view_texture"] for r in rows]),
+                "view_depth": np.stack([r["view_depth"] for r in rows]),
+                "view_texture": np.stack([r["view_texture"] for r in rows])}
+        attrs = {"K": src.K, "view_extrinsic": src.view_extrinsic, "kind": "stage2"}
+        entries.append(shards.write_shard(out / shards.shard_name(len(entries)), cols, attrs))
+    shards.write_manifest(out, {"schema_version": shards.SCHEMA_VERSION, "kind": "stage2", "shards": entries,
+                                "compression": dict(shards.COMPRESSION)})
+
+
+def _step_fn(kind: str, item: dict, batch_size: int):
+    res, views = tr._item_shape(kind, item)
+    cfg = tr.resolve_config(kind, tr.TrainConfig(preset="cpu-small", batch_size=batch_size), res)
+    torch.manual_seed(0)
+    net = build_net(kind, **tr.net_spec(kind, cfg, views))
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=cfg.betas)
+
+    def step(batch):
+        loss = tr.loss_fn(kind, net(tr.net_input(kind, batch)), batch)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    return step
+
+
+def _epoch(loader, step=None) -> tuple[int, float]:
+    items = 0
+    t = time.perf_counter()
+    for batch in loader:
+        if step is not None:
+            step(batch)
+        items += len(batch["key"])
+    return items, time.perf_counter() - t
+
+
+def _compare(sources: dict, batch_size: int, workers: int, epochs: int, step=None) -> dict:
+    """name -> [(items, seconds) per epoch]: shuffled epochs through one DataLoader per source,
+    the sources' epochs interleaved (so that a change of the machine's load hits both alike)."""
+    loaders = {name: DataLoader(ds, batch_size=batch_size, shuffle=True, num_workers=workers, drop_last=True,
+                                generator=torch.Generator().manual_seed(0), persistent_workers=workers > 0)
+               for name, ds in sources.items()}
+    out: dict = {name: [] for name in sources}
+    for _ in range(epochs):
+        for name, loader in loaders.items():
+            out[name].append(_epoch(loader, step))
+    return out
+
+
+def run(kind: str, ds, batch_size: int, workers: list[int], epochs: int, images_per_item: int,
+        step_batches: int, step_workers: list[int]) -> dict:
+    mem = InMemory(ds)
+    step = _step_fn(kind, ds[0], batch_size)
+    step(next(iter(DataLoader(mem, batch_size=batch_size))))  # warm up the net
+    few = list(range(min(len(ds), step_batches * batch_size)))
+    out = {}
+    for mode, ks in (("loader", workers), ("step", step_workers)):
+        for k in ks:
+            sources = {"shards": ds, "memory": mem} if mode == "loader" else \
+                {"shards": Subset(ds, few), "memory": Subset(mem, few)}
+            rates = {}
+            for name, res in _compare(sources, batch_size, k, epochs, step if mode == "step" else None).items():
+                first = res[0][0] * images_per_item / res[0][1]
+                later = sum(n for n, _ in res[1:]) * images_per_item / max(sum(t for _, t in res[1:]), 1e-9)
+                rates[name] = (first, later)
+            out[(k, mode)] = rates
+            (f0, f1), (m0, m1) = rates["shards"], rates["memory"]
+            print(f"{kind:<6} workers={k} {mode:<6} first epoch: shards {f0:7.1f} in memory {m0:7.1f} img/s "
+                  f"({f0 / m0:.3f})   later epochs: shards {f1:7.1f} in memory {m1:7.1f} img/s ({f1 / m1:.3f})",
+                  flush=True)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", default=None, help="an existing 256 px model build (else a small one is built)")
+    ap.add_argument("--per-category", type=int, default=1)
+    ap.add_argument("--workers", type=int, nargs="+", default=[0, 2])
+    ap.add_argument("--epochs", type=int, default=3, help="epochs per figure (the first timed apart)")
+    ap.add_argument("--step-batches", type=int, default=3, help="batches per epoch of the training-step runs")
+    ap.add_argument("--step-workers", type=int, nargs="+", default=[2])
+    ap.add_argument("--threads", type=int, default=0, help="torch threads of the training step (0: torch's default)")
+    args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    tmp = Path(tempfile.mkdtemp())
+    try:
+        data = Path(args.data) if args.data else tmp / "data"
+        if not args.data:
+            t = time.perf_counter()
+            _build(data, args.per_category)
+            print(f"built {data} in {time.perf_counter() - t:.0f} s")
+        _stage2_from(data, tmp / "stage2")
+        coord = CoordDataset(data, split=None, views="all")
+        mdcn = Stage2Dataset(tmp / "stage2", split=None, kind="mdcn")
+        res = coord.index.attrs.get("resolution")
+        print(f"{len(coord)} coord items, {len(mdcn)} MDCN items ({res} px); torch threads {torch.get_num_threads()}; "
+              f"{args.epochs} epochs per figure; {os.cpu_count()} cores")
+        bs = {k: tr.PRESETS["cpu-small"]["batch_size"][k] for k in ("coord", "mdcn")}
+        coord_rates = run("coord", coord, bs["coord"], args.workers, args.epochs, 1, args.step_batches,
+                          args.step_workers)
+        run("mdcn", mdcn, bs["mdcn"], args.workers, args.epochs, 8, args.step_batches, args.step_workers)
+        k = 2 if 2 in args.step_workers else max(args.step_workers)
+        r = coord_rates[(k, "step")]
+        print(f"coord training step, {k} workers, later epochs: ratio={r['shards'][1] / r['memory'][1]:.3f}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

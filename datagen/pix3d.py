@@ -1,0 +1,429 @@
+"""Pix3D photographs as input views: pose conversion, photo preparation, aligned ground truth.
+
+Pix3D's conventions (its ``pix3d.json`` fields and its Blender rendering demo)
+----------------------------------------------------------------------------
+* ``rot_mat`` (3 x 3) and ``trans_mat`` (3) place the model in the camera's
+  world: ``w = R v + t``, ``v`` the vertex as written in ``model.obj``. Blender's
+  OBJ import records its axis change (forward -Z, up Y) in the object's
+  ``matrix_world`` only, and the demo then overwrites ``matrix_world`` with
+  ``T R``: the axis change does not apply (:data:`BLENDER_OBJ_IMPORT_AXES` is
+  what it would have been; the tests show that applying it misplaces the model).
+* The camera sits at the world origin with Euler rotation (0, pi, 0): it looks
+  along world +z, its image right is world -x and its image up world +y. In
+  OpenCV axes (x right, y down, z forward): ``x_cam = diag(-1, -1, 1) w``.
+* ``focal_length`` is in mm on a sensor 32 mm wide fitted to the image width:
+  ``f = focal_length / 32 * W`` pixels, square pixels, principal point at the
+  image centre ``(W / 2, H / 2)`` (pixel ``u`` covers ``[u, u + 1)``).
+
+So the photo's camera, in the model file's own frame, is ``K = [[f, 0, W/2], [0,
+f, H/2], [0, 0, 1]]`` and ``E = [D R | D t]`` with ``D = diag(-1, -1, 1)``
+(:func:`photo_intrinsics`, :func:`photo_extrinsic`). Our object frame is the
+normalised one (``v' = (v - centre) / diagonal``, docs/DESIGN.md): the same
+camera there is ``[D R | D (R centre + t) / diagonal]`` (depths in object units;
+:func:`to_object_frame`).
+
+Photo preparation (:func:`prepare_photo`, shared with ``recon predict``)
+-----------------------------------------------------------------------
+The photo is cropped to its mask's bounding box grown by ``margin`` of its
+longer side on every side, padded to a square (outside the photo: black, mask
+empty), and resized to the dataset's resolution (bicubic, antialiased); the mask
+is resampled by the project's pixel-centre rule (an output pixel is object when
+the photo pixel under its centre is: :func:`sample_mask`), the rule the
+ground-truth silhouettes follow. Pixels outside the mask are black, as the renders'
+background, unless the real background is kept. The crop is a similarity of
+the image plane, so the camera stays a pinhole: ``K' = S K`` with ``S`` the
+crop's scale and offset (:meth:`Crop.intrinsics`).
+
+Aligned ground truth (:func:`photo_row`)
+----------------------------------------
+The object-coordinate image and depth of the photo's own view are made as those
+of every input view (:func:`datagen.groundtruth.project_maps`: the dense point
+projection, the edge pixels decided by the ray through their centres), with the
+prepared photo's ``K'`` and ``E``; the photo's mask plays the part of the render's
+alpha (it only adds edge pixels to cast through). The 8 fixed views, the stored
+points and their ray-cast check are :func:`datagen.render.render_model`'s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import camera
+from .errors import InputError
+
+#: Width of the sensor Pix3D's focal lengths refer to, in mm.
+SENSOR_WIDTH_MM = 32.0
+#: OpenCV camera axes from the world axes of Pix3D's Blender camera (rotation (0, pi, 0)).
+CAMERA_AXES = np.diag([-1.0, -1.0, 1.0])
+#: Blender's OBJ import axis change (forward -Z, up Y): ``blender = A @ obj``. Pix3D's poses do
+#: NOT include it (see the module docstring); kept to show what the wrong convention gives.
+BLENDER_OBJ_IMPORT_AXES = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+#: Margin around the mask's bounding box, as a fraction of its longer side, on every side.
+DEFAULT_MARGIN = 0.1
+#: Largest |R R^T - I| of an accepted rotation.
+ORTHONORMAL_TOLERANCE = 1e-3
+#: The object's nearest bounding-box corner must be at least this far in front of the camera
+#: (object units of the normalised frame).
+MIN_DEPTH = 1e-3
+#: Background of a prepared photo: ``black`` (composited with the mask, as the renders) or ``keep``.
+BACKGROUNDS = ("black", "keep")
+#: GT point counts of the two Pix3D protocols: the paper's 1,024 and the supplementary's 40,000
+#: (``points`` holds the catalogue's ``render.points``; ``points_1024`` the other).
+SMALL_GT_POINTS = 1024
+
+
+# --------------------------------------------------------------------------- poses
+
+
+def photo_intrinsics(focal_length_mm: float, width: int, height: int) -> np.ndarray:
+    """(3, 3) intrinsics of a Pix3D photo: ``f = focal_length / 32 * W``, principal point at the centre."""
+    f = float(focal_length_mm) / SENSOR_WIDTH_MM * float(width)
+    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
+
+
+def photo_extrinsic(rot_mat, trans_mat) -> np.ndarray:
+    """(4, 4) OpenCV world-to-camera matrix of a Pix3D pose, in the model file's own frame."""
+    E = np.eye(4)
+    E[:3, :3] = CAMERA_AXES @ np.asarray(rot_mat, dtype=np.float64).reshape(3, 3)
+    E[:3, 3] = CAMERA_AXES @ np.asarray(trans_mat, dtype=np.float64).reshape(3)
+    return E
+
+
+def to_object_frame(E_file: np.ndarray, centre, diagonal: float) -> np.ndarray:
+    """The camera ``E_file`` (model file's frame) in the normalised object frame
+    ``v' = (v - centre) / diagonal``: ``[R | (R centre + t) / diagonal]``."""
+    E = np.array(E_file, dtype=np.float64)
+    E[:3, 3] = (E[:3, :3] @ np.asarray(centre, dtype=np.float64) + E[:3, 3]) / float(diagonal)
+    return E
+
+
+def from_object_frame(E_obj: np.ndarray, centre, diagonal: float) -> np.ndarray:
+    """Inverse of :func:`to_object_frame`."""
+    E = np.array(E_obj, dtype=np.float64)
+    E[:3, 3] = E[:3, 3] * float(diagonal) - E[:3, :3] @ np.asarray(centre, dtype=np.float64)
+    return E
+
+
+def pose_fields(rotation: np.ndarray, translation: np.ndarray, K: np.ndarray, width: int) -> dict:
+    """Pix3D's ``rot_mat``, ``trans_mat`` and ``focal_length`` of an OpenCV camera in the model
+    file's frame (inverse of :func:`photo_extrinsic` and :func:`photo_intrinsics`)."""
+    return {"rot_mat": (CAMERA_AXES @ np.asarray(rotation, np.float64)).tolist(),
+            "trans_mat": (CAMERA_AXES @ np.asarray(translation, np.float64)).tolist(),
+            "focal_length": float(K[0, 0]) * SENSOR_WIDTH_MM / float(width)}
+
+
+def _numbers(value, shape) -> np.ndarray | None:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if a.shape != shape or a.dtype == object:
+        return None
+    return a
+
+
+def pose_problem(rec) -> str | None:
+    """Why a Pix3D record's pose cannot place its model in its photo (one line), or None."""
+    R = _numbers(rec.get("rot_mat"), (3, 3))
+    t = _numbers(rec.get("trans_mat"), (3,))
+    f = rec.get("focal_length")
+    if R is None:
+        return "rot_mat must be a 3 x 3 list of numbers"
+    if t is None:
+        return "trans_mat must be a list of 3 numbers"
+    if isinstance(f, bool) or not isinstance(f, (int, float)):
+        return "focal_length must be a number (mm)"
+    if not (np.isfinite(R).all() and np.isfinite(t).all() and math.isfinite(f)):
+        return "the pose has non-finite values (rot_mat, trans_mat or focal_length)"
+    if f <= 0:
+        return f"focal_length must be positive, got {f}"
+    err = float(np.abs(R @ R.T - np.eye(3)).max())
+    if err > ORTHONORMAL_TOLERANCE:
+        return f"rot_mat is not orthonormal (max |R R^T - I| = {err:.2e})"
+    if np.linalg.det(R) < 0:
+        return "rot_mat is a reflection (determinant -1), not a rotation"
+    if t[2] <= 0:
+        return f"the object is behind the camera (trans_mat z = {t[2]:g} <= 0)"
+    size = rec.get("img_size")
+    if size is not None and not (isinstance(size, (list, tuple)) and len(size) == 2
+                                 and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in size)):
+        return f"img_size must be [width, height] in pixels, got {size!r}"
+    return None
+
+
+# --------------------------------------------------------------------------- photos
+
+
+@dataclass(frozen=True)
+class Crop:
+    """A square crop of a photo: pixels ``[x0, x0 + side) x [y0, y0 + side)`` resized to ``size``."""
+
+    x0: int
+    y0: int
+    side: int
+    size: int
+
+    @property
+    def scale(self) -> float:
+        return self.size / self.side
+
+    def matrix(self) -> np.ndarray:
+        """(3, 3) map of photo pixel coordinates to prepared-image pixel coordinates."""
+        s = self.scale
+        return np.array([[s, 0.0, -s * self.x0], [0.0, s, -s * self.y0], [0.0, 0.0, 1.0]])
+
+    def intrinsics(self, K: np.ndarray) -> np.ndarray:
+        """Intrinsics of the prepared image of a photo with intrinsics ``K``."""
+        return self.matrix() @ np.asarray(K, dtype=np.float64)
+
+
+def crop_box(mask: np.ndarray, size: int, margin: float = DEFAULT_MARGIN) -> Crop:
+    """The square crop around a mask's bounding box grown by ``margin`` of its longer side each way."""
+    m = np.asarray(mask, dtype=bool)
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if not rows.size:
+        raise ValueError("the mask is empty")
+    if not margin >= 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
+    y_lo, y_hi, x_lo, x_hi = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    side = max(1, int(math.ceil(max(x_hi - x_lo, y_hi - y_lo) * (1.0 + 2.0 * float(margin)))))
+    x0 = int(math.floor((x_lo + x_hi - side) / 2.0 + 0.5))
+    y0 = int(math.floor((y_lo + y_hi - side) / 2.0 + 0.5))
+    return Crop(x0, y0, side, int(size))
+
+
+def _cut(a: np.ndarray, crop: Crop) -> np.ndarray:
+    """``a[y0:y0+side, x0:x0+side]`` with zeros where the square leaves the array."""
+    H, W = a.shape[:2]
+    out = np.zeros((crop.side, crop.side) + a.shape[2:], dtype=a.dtype)
+    ya, yb = max(crop.y0, 0), min(crop.y0 + crop.side, H)
+    xa, xb = max(crop.x0, 0), min(crop.x0 + crop.side, W)
+    if ya < yb and xa < xb:
+        out[ya - crop.y0:yb - crop.y0, xa - crop.x0:xb - crop.x0] = a[ya:yb, xa:xb]
+    return out
+
+
+def sample_mask(mask: np.ndarray, crop: Crop) -> np.ndarray:
+    """The mask of the prepared image by the pixel-centre rule of docs/DESIGN.md: an output pixel
+    is object when the photo pixel under its centre is (empty outside the photo)."""
+    H, W = mask.shape
+    centres = (np.arange(crop.size) + 0.5) / crop.scale
+    ix = np.floor(crop.x0 + centres).astype(np.int64)
+    iy = np.floor(crop.y0 + centres).astype(np.int64)
+    okx, oky = (ix >= 0) & (ix < W), (iy >= 0) & (iy < H)
+    out = mask[np.clip(iy, 0, H - 1)[:, None], np.clip(ix, 0, W - 1)[None, :]]
+    return out & oky[:, None] & okx[None, :]
+
+
+def prepare_photo(rgb: np.ndarray, mask: np.ndarray, size: int, margin: float = DEFAULT_MARGIN,
+                  background: str = "black") -> tuple[np.ndarray, np.ndarray, Crop]:
+    """A photo as a net input: crop to the mask's box with ``margin``, pad to a square, resize to ``size``.
+
+    Args:
+        rgb: (H, W, 3) uint8. mask: (H, W) bool, True on the object.
+        size: output width = height in pixels.
+        background: ``black`` (pixels outside the mask are black, as the renders'
+            background: composited before resizing, and the resized mask's outside set
+            to black) or ``keep`` (the photo's own background).
+
+    Returns:
+        rgb (size, size, 3) uint8, mask (size, size) bool and the :class:`Crop` (whose
+        :meth:`Crop.intrinsics` carries the photo's camera to the prepared image).
+    """
+    from PIL import Image
+
+    rgb = np.asarray(rgb)
+    mask = np.asarray(mask, dtype=bool)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    if mask.shape != rgb.shape[:2]:
+        raise ValueError(f"mask {mask.shape} does not match the image {rgb.shape[:2]}")
+    if background not in BACKGROUNDS:
+        raise ValueError(f"background must be one of {BACKGROUNDS}, got {background!r}")
+    crop = crop_box(mask, size, margin)
+    if background == "black":
+        rgb = np.where(mask[..., None], rgb, 0).astype(np.uint8)
+    out = np.asarray(Image.fromarray(_cut(rgb, crop)).resize((size, size), Image.BICUBIC))
+    m = sample_mask(mask, crop)
+    if background == "black":
+        out = np.where(m[..., None], out, 0)
+    return np.ascontiguousarray(out, dtype=np.uint8), m, crop
+
+
+def read_photo(image, mask_path, img_size=None) -> tuple[np.ndarray, np.ndarray]:
+    """A Pix3D photo and its mask (grey level > 127 = object); InputError naming the file otherwise."""
+    from .limits import open_image
+
+    with open_image(image, "image") as im:
+        rgb = np.asarray(im.convert("RGB")).copy()
+    with open_image(mask_path, "mask image") as im:
+        m = np.asarray(im.convert("L")) > 127
+    h, w = rgb.shape[:2]
+    if m.shape != (h, w):
+        raise InputError(mask_path, f"the mask is {m.shape[1]}x{m.shape[0]} pixels, its photo {image} is {w}x{h}")
+    if img_size is not None and tuple(img_size) != (w, h):
+        raise InputError(image, f"is {w}x{h} pixels, pix3d.json's img_size says {img_size[0]}x{img_size[1]}")
+    if not m.any():
+        raise InputError(mask_path, "the mask is empty")
+    return rgb, m
+
+
+# --------------------------------------------------------------------------- rows
+
+
+def load_model(path, root=None, strict_materials: bool = False):
+    """``(normalised Mesh, centre, diagonal)`` of a model file: ``v' = (v - centre) / diagonal``."""
+    from . import mesh as meshlib
+
+    raw = meshlib.validate_mesh(meshlib.load_mesh(path, root=root, strict_materials=strict_materials))
+    lo, hi = raw.bounds()
+    centre = (lo + hi) * 0.5
+    diagonal = float(np.linalg.norm(hi - lo))
+    return meshlib.normalise(raw), centre, diagonal
+
+
+def photo_shapes() -> dict:
+    """Shapes of the datasets a photo row has beyond an ordinary row (for empty shards)."""
+    return {"in_intrinsic": ((1, 3, 3), np.float32), "points_1024": ((SMALL_GT_POINTS, 6), np.float32),
+            "photo_mask_iou": ((), np.float32), "photo_box": ((3,), np.int32), "photo_size": ((2,), np.int32)}
+
+
+def photo_camera(ref, centre, diagonal, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """(K, E) of a Pix3D ref's photo: K in photo pixels, E in the normalised object frame."""
+    K = photo_intrinsics(ref.get("focal_length"), width, height)
+    E = to_object_frame(photo_extrinsic(ref.get("rot_mat"), ref.get("trans_mat")), centre, diagonal)
+    return K, E
+
+
+def _check_in_front(E: np.ndarray, mesh, where) -> None:
+    lo, hi = mesh.bounds()
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    z = corners @ E[2, :3] + E[2, 3]
+    if z.min() < MIN_DEPTH:
+        raise InputError(where, f"the pose puts the model (partly) behind the camera (nearest depth {z.min():.3g})")
+
+
+def photo_row(ref, config, seed: int, strict_materials: bool = False, margin: float = DEFAULT_MARGIN,
+              background: str = "black"):
+    """One shard row of a Pix3D ref whose input view is its photograph.
+
+    Returns ``(row, stats, mesh)``: the row of :func:`datagen.render.render_model` with one
+    input view, the prepared photo (``rgb``, ``mask``), its camera (``in_extrinsic``, and
+    ``in_intrinsic`` (1, 3, 3): the prepared image's K), the aligned ``coord`` and
+    ``coord_mask``, plus ``points_1024``, ``photo_mask_iou`` (IoU of ``coord_mask`` with
+    the photo's mask), ``photo_box`` (x0, y0, side of the crop in photo pixels) and
+    ``photo_size`` (W, H). Raises InputError / MeshError naming the file at fault.
+    """
+    from dataclasses import replace
+
+    from . import mesh as meshlib
+    from .groundtruth import agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
+    from .mitsuba_render import MitsubaScene
+    from .render import render_model
+
+    res = int(config.resolution)
+    rgb_photo, mask_photo = read_photo(ref.get("image"), ref.get("mask"), ref.get("img_size"))
+    H, W = mask_photo.shape
+    mesh, centre, diagonal = load_model(ref.path, ref.root, strict_materials)
+    K_photo, E = photo_camera(ref, centre, diagonal, W, H)
+    _check_in_front(E, mesh, ref.get("image"))
+    rgb, mask, crop = prepare_photo(rgb_photo, mask_photo, res, margin, background)
+    K = crop.intrinsics(K_photo)
+    gt = config.gt
+    ss = np.random.SeedSequence(seed)
+    s_model, s_dense, s_small = (int(s.generate_state(1)[0]) for s in ss.spawn(3))
+
+    t0 = time.perf_counter()
+    with MitsubaScene(mesh, resolution=res) as scene:
+        row, stats = render_model(mesh, replace(config, views=0), s_model, scene=scene)
+        # the photo's view: the dense sample sized for this camera's pixel footprint at the object
+        depth_c = float(E[2, 3])
+        area = surface_area(mesh)
+        if gt.method == "paper":
+            xyz, col = row["points"][:, :3].astype(np.float64), row["points"][:, 3:]
+            nrm = None
+        else:
+            n = projection_sample_size(area, res, gt)
+            n = int(np.clip(n * ((camera.CAMERA_DISTANCE / camera.intrinsics(res)[0, 0]) / (depth_c / K[0, 0])) ** 2,
+                            gt.min_points, gt.max_points))
+            xyz, col, nrm = meshlib.sample_surface(mesh, n, s_dense)
+            nrm = nrm if gt.plane_correction else None
+
+        Ev = E[None]
+
+        def cast(v, y, x):
+            z, hit, _, _ = scene.cast_pixels(Ev, v, y, x, K=K)
+            return z, hit
+
+        use_cast = gt.method == "dense" and gt.edge_rays
+        edge_stats: dict = {}
+        depth, _, _ = project_maps(xyz, col, K, Ev, res, res, gt.U, gt.method != "paper" and gt.filter,
+                                   gt.tolerance, gt.votes, gt.iterations, nrm, gt.max_correction,
+                                   gt.centre_tolerance if gt.method != "paper" else None, texture_views=0,
+                                   cast=cast if use_cast else None, hint_mask=mask[None] if use_cast else None,
+                                   hint_views=np.ones(1, bool) if use_cast else None,
+                                   edge_tolerance=gt.edge_tolerance, stats=edge_stats)
+        st = 1 if gt.method == "raycast" else int(config.check_stride)
+        vv, yy, xx = np.mgrid[0:1, 0:res:st, 0:res:st]
+        rc_z, rc_hit, rc_pos, _ = scene.cast_pixels(Ev, vv.ravel(), yy.ravel(), xx.ravel(), K=K)
+        shape = vv.shape
+        rc_z, rc_hit, rc_pos = rc_z.reshape(shape), rc_hit.reshape(shape), rc_pos.reshape(shape + (3,))
+        if gt.method == "raycast":
+            depth = np.where(rc_hit, rc_z, 0).astype(np.float32)
+    coord, coord_mask = coords_from_depth(depth, K, Ev)
+    sub = (slice(None), slice(None, None, st), slice(None, None, st))
+    cm = coord_mask[sub]
+    both = cm & rc_hit
+    err = np.linalg.norm(coord[sub] - rc_pos, axis=-1)[both]
+    inter, union = (cm & rc_hit).sum(), (cm | rc_hit).sum()
+    photo_iou = float((coord_mask[0] & mask).sum() / max((coord_mask[0] | mask).sum(), 1))
+    stats["photo"] = {
+        "check_stride": st,
+        "coord_depth_vs_raycast": agreement(depth[sub], rc_z, rc_hit),
+        "silhouette_iou": float(inter / max(union, 1)),
+        "coord_vs_raycast": {"mean_error": float(err.mean()) if err.size else float("nan"),
+                             "fraction_over_0.02": float((err > 0.02).mean()) if err.size else float("nan")},
+        "photo_mask_iou": photo_iou,
+        "edge_rays": edge_stats,
+        "seconds": round(time.perf_counter() - t0, 4),
+    }
+    # the build's per-model figures of the input view are the photo view's
+    stats["coord_depth_vs_raycast"] = stats["photo"]["coord_depth_vs_raycast"]
+    stats["silhouette_iou"] = stats["photo"]["silhouette_iou"]
+    stats["coord_vs_raycast"] = stats["photo"]["coord_vs_raycast"]
+    small_pos, small_col, _ = meshlib.sample_surface(mesh, SMALL_GT_POINTS, s_small)
+    row.update({
+        "rgb": rgb[None], "mask": mask[None], "in_extrinsic": Ev.astype(np.float32),
+        "in_intrinsic": K[None].astype(np.float32),
+        "coord": coord.astype(np.float16), "coord_mask": coord_mask,
+        "points_1024": np.concatenate([small_pos, small_col], axis=1).astype(np.float32),
+        "photo_mask_iou": np.float32(photo_iou),
+        "photo_box": np.array([crop.x0, crop.y0, crop.side], np.int32),
+        "photo_size": np.array([W, H], np.int32),
+    })
+    return row, stats, mesh
+
+
+def source_settings(source: dict) -> dict | None:
+    """The photo settings of a catalogue entry's ``source`` (None unless it is Pix3D)."""
+    if (source or {}).get("type") != "pix3d":
+        return None
+    margin = source.get("margin", DEFAULT_MARGIN)
+    background = source.get("background", "black")
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 0 <= margin <= 2:
+        raise ValueError(f"source.margin must be a number in [0, 2], got {margin!r}")
+    if background not in BACKGROUNDS:
+        raise ValueError(f"source.background must be one of {BACKGROUNDS}, got {background!r}")
+    return {"margin": float(margin), "background": background}
+
+
+__all__ = [
+    "BACKGROUNDS", "BLENDER_OBJ_IMPORT_AXES", "CAMERA_AXES", "Crop", "DEFAULT_MARGIN", "SENSOR_WIDTH_MM",
+    "crop_box", "from_object_frame", "load_model", "photo_camera", "photo_extrinsic", "photo_intrinsics",
+    "photo_row", "photo_shapes", "pose_fields", "pose_problem", "prepare_photo", "read_photo",
+    "source_settings", "to_object_frame",
+]

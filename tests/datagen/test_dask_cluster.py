@@ -1,0 +1,85 @@
+"""A build on an external Dask cluster: a ``dask scheduler`` and two ``dask worker`` processes
+(local ports), one worker killed with SIGKILL (its nanny and worker process both) in the middle
+of the build; the dataset equals the local build's, arrays and attributes, and the surviving
+worker was recycled between batches of shards (its process id changed)."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from datagen import shards
+from datagen.build import build
+from tests.datagen.test_build import assert_same_dataset
+
+distributed = pytest.importorskip("distributed")
+DASK = Path(sys.executable).with_name("dask")
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start(args, log: Path) -> subprocess.Popen:
+    return subprocess.Popen([str(DASK), *args], stdout=open(log, "w"), stderr=subprocess.STDOUT,
+                            start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
+def _stop(p: subprocess.Popen) -> None:
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGTERM)
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+@pytest.mark.skipif(not DASK.exists(), reason=f"{DASK} (the dask command of this environment) is missing")
+def test_external_cluster_with_a_killed_worker_gives_the_local_dataset(tmp_path, catalogue, reference):
+    from distributed import Client
+
+    address = f"tcp://127.0.0.1:{_port()}"
+    procs = [_start(["scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+                    tmp_path / "scheduler.log")]
+    try:
+        for i in range(2):
+            procs.append(_start(["worker", address, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1",
+                                 "--name", f"w{i}", "--memory-limit", "0"], tmp_path / f"worker{i}.log"))
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=60)
+            before = client.run(os.getpid)
+        out = tmp_path / "dask"
+        planned = len(shards.read_manifest(reference)["shards"])
+        killed: dict = {}
+
+        def kill_one_worker():  # when the first shard is published, the worker w1 goes (nanny and all)
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not list(out.glob("shard-*.h5")):
+                time.sleep(0.02)
+            killed["shards_then"] = len(list(out.glob("shard-*.h5")))
+            os.killpg(procs[2].pid, signal.SIGKILL)
+            procs[2].wait()
+
+        watcher = threading.Thread(target=kill_one_worker, daemon=True)
+        watcher.start()
+        m = build("tiny", out, catalogue=catalogue, backend="dask", scheduler=address, progress=False, recycle=1)
+        watcher.join(timeout=60)
+        assert 1 <= killed.get("shards_then", 0) < planned, killed  # killed in the middle of the build
+        assert m["complete"] and m["compression"] == shards.COMPRESSION
+        assert_same_dataset(reference, out)
+        with Client(address, timeout=60) as client:
+            after = client.run(os.getpid)
+        assert len(after) == 1  # the killed worker stays gone
+        assert not set(after.values()) & set(before.values())  # the survivor was restarted (recycled)
+    finally:
+        for p in reversed(procs):
+            _stop(p)
