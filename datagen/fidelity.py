@@ -108,7 +108,7 @@ def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_poin
     res = int(row["mask"].shape[-1])
     n_in = len(row["in_extrinsic"])
     depth, hit, pos = reference(tm, K, np.concatenate([row["in_extrinsic"], view_extrinsic]), res)  # one BVH
-    in_depth, in_hit, in_pos = depth[:n_in], hit[:n_in], pos[:n_in]
+    in_hit, in_pos = hit[:n_in], pos[:n_in]
     fx_depth, fx_hit = depth[n_in:], hit[n_in:]
 
     mask = np.asarray(row["mask"], bool)

@@ -6,6 +6,7 @@ Each command lives in its own module with a ``main(argv) -> int``.
 from __future__ import annotations
 
 import sys
+from functools import partial
 
 from datagen.errors import dispatch
 
@@ -17,9 +18,8 @@ COMMANDS = {
 }
 
 
-def main(argv=None) -> int:
-    """Run ``<command> ...`` (see :func:`datagen.errors.dispatch`)."""
-    return dispatch(__package__, COMMANDS, argv)
+#: ``main(argv=None) -> int``: run ``<command> ...`` (see :func:`datagen.errors.dispatch`).
+main = partial(dispatch, __package__, COMMANDS)
 
 
 if __name__ == "__main__":

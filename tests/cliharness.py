@@ -37,3 +37,21 @@ def assert_refused(proc: subprocess.CompletedProcess, culprit: str, left=()) -> 
     for p in left:
         assert not Path(p).exists(), f"{p} was left behind"
     return errors[0]
+
+
+def refusal_tests(case_names):
+    """The two tests every refusal table shares, for a module-scoped ``results`` fixture that
+    returns ``(tmp, cases, procs, ...)`` with ``cases[name] = (args, culprit, left, ...)``:
+    each case is refused with one line, and the table covers every named case."""
+    import pytest
+
+    @pytest.mark.parametrize("name", case_names)
+    def test_refused_with_one_line(results, name):
+        _, cases, procs = results[:3]
+        args, culprit, left = cases[name][:3]
+        assert_refused(procs[name], culprit, left)
+
+    def test_table_covers_every_case(results):
+        assert sorted(results[1]) == sorted(case_names)
+
+    return test_refused_with_one_line, test_table_covers_every_case

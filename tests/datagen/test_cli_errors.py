@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.cliharness import assert_refused, run
+from tests.cliharness import refusal_tests, run
 from tests.shardfixtures import make_fake_build
 
 PIX3D_CATALOGUE = """datasets:
@@ -132,15 +132,7 @@ CASE_NAMES = [
 ]
 
 
-@pytest.mark.parametrize("name", CASE_NAMES)
-def test_refused_with_one_line(results, name):
-    tmp, cases, procs = results
-    args, culprit, left = cases[name]
-    assert_refused(procs[name], culprit, left)
-
-
-def test_table_covers_every_case(results):
-    assert sorted(results[1]) == sorted(CASE_NAMES)
+test_refused_with_one_line, test_table_covers_every_case = refusal_tests(CASE_NAMES)
 
 
 def test_force_kept_the_foreign_folder(results):

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from datagen.files import folder_lock
-from tests.cliharness import assert_refused, run
+from tests.cliharness import assert_refused, refusal_tests, run
 
 
 def _pipeline_folder(folder: Path, foreign: str | None = None) -> Path:
@@ -94,15 +94,7 @@ CASE_NAMES = [
 ]
 
 
-@pytest.mark.parametrize("name", CASE_NAMES)
-def test_refused_with_one_line(results, name):
-    tmp, cases, procs = results
-    args, culprit, left = cases[name][:3]
-    assert_refused(procs[name], culprit, left)
-
-
-def test_table_covers_every_case(results):
-    assert sorted(results[1]) == sorted(CASE_NAMES)
+test_refused_with_one_line, test_table_covers_every_case = refusal_tests(CASE_NAMES)
 
 
 def test_fresh_kept_every_file_of_a_refused_folder(results):

@@ -25,7 +25,7 @@ from PIL import Image  # noqa: E402
 from datagen.files import folder_lock  # noqa: E402
 from recon import checkpoint as ck  # noqa: E402
 from recon.nets import build_net  # noqa: E402
-from tests.cliharness import assert_refused, run  # noqa: E402
+from tests.cliharness import assert_refused, refusal_tests, run  # noqa: E402
 from tests.shardfixtures import make_fake_build  # noqa: E402
 
 RES = 32
@@ -204,15 +204,7 @@ def results(tmp_path_factory):
     return _run_cases(tmp_path_factory, CASE_NAMES)
 
 
-@pytest.mark.parametrize("name", CASE_NAMES)
-def test_refused_with_one_line(results, name):
-    tmp, cases, procs, _ = results
-    args, culprit, left = cases[name]
-    assert_refused(procs[name], culprit, left)
-
-
-def test_table_covers_every_case(results):
-    assert sorted(results[1]) == sorted(CASE_NAMES)
+test_refused_with_one_line, test_table_covers_every_case = refusal_tests(CASE_NAMES)
 
 
 def test_refused_resumes_left_their_folders_as_they_were(results):
