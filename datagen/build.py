@@ -273,15 +273,16 @@ def run_shard(task: ShardTask) -> dict:
     rows, kept, failures, stats = render_rows(task.refs, cfg, task.build_seed, strict_materials=task.strict_materials,
                                               photo=task.photo)
     degraded = [(printable(r.key), printable(row["degraded"])) for r, row in zip(kept, rows) if row["degraded"]]
-    cols = shards.stack_rows(rows, [printable(r.key) for r in kept], [printable(r.category) for r in kept],
-                             [r.split for r in kept],
-                             {**empty_shapes(cfg), **(photo_shapes() if task.photo is not None else {})})
     attrs = shard_attrs(cfg, task.variant)
     attrs["plan_hash"] = task.plan_hash
     attrs["planned_keys"] = json.dumps([printable(r.key) for r in task.refs])
     attrs["failures"] = json.dumps(failures)
     attrs["degraded"] = json.dumps(degraded)
-    info = shards.write_shard(Path(task.out) / shards.shard_name(task.index), cols, attrs, replace=False)
+    with shards.ShardWriter(task.out, len(task.refs), attrs, first_index=task.index, replace=False,
+                            empty_shapes={**empty_shapes(cfg), **(photo_shapes() if task.photo is not None else {})}) as w:
+        for r, row in zip(kept, rows):
+            w.add(printable(r.key), printable(r.category), r.split, **row)
+    info = w.entries[0]
     info.update(index=task.index, failures=failures, degraded=degraded, seconds=time.perf_counter() - t0,
                 agreement=_summarise(stats), models=len(task.refs))
     return info

@@ -505,6 +505,56 @@ def shard_index(manifest: dict) -> list[tuple[str, int]]:
     return [(s["file"], int(s["rows"])) for s in manifest["shards"]]
 
 
+class ShardWriter:
+    """Rows in, shards out: a context manager that writes ``shard-NNNNN.h5`` files of a folder.
+
+    ``add(key, category, split, **arrays)`` buffers one row (arrays without the row axis);
+    every ``rows_per_shard`` rows, and when the ``with`` block ends without an exception, the
+    buffered rows become the next shard (:func:`write_shard`: atomic, checksummed; numbered
+    from ``first_index``). ``dtypes`` (name -> dtype, in the order the datasets are written)
+    casts the stacked columns; ``empty_shapes`` (see :func:`stack_rows`) makes a block that
+    added no row still write one shard of zero rows. ``attrs`` may be changed until a shard
+    is written. ``entries`` lists what :func:`write_shard` returned for each shard. Used by
+    the model builds (one shard per task) and by ``recon stage2``.
+    """
+
+    def __init__(self, folder, rows_per_shard: int, attrs: dict | None = None, *, dtypes: dict | None = None,
+                 empty_shapes: dict | None = None, first_index: int = 0, replace: bool = True):
+        self.folder, self.rows_per_shard = Path(folder), max(int(rows_per_shard), 1)
+        self.attrs = dict(attrs or {})
+        self.dtypes, self.empty_shapes = dtypes, empty_shapes
+        self.first_index, self.replace = int(first_index), replace
+        self.entries: list[dict] = []
+        self._rows: list[dict] = []
+        self._names: tuple[list, list, list] = ([], [], [])
+
+    def add(self, key: str, category: str, split: str, **arrays) -> None:
+        for column, value in zip(self._names, (key, category, split)):
+            column.append(value)
+        self._rows.append(arrays)
+        if len(self._rows) >= self.rows_per_shard:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered rows as the next shard (nothing when there are none)."""
+        if self._rows or (self.empty_shapes is not None and not self.entries):
+            cols = stack_rows(self._rows, *self._names, self.empty_shapes)
+            if self.dtypes:
+                order = ["key", "category", "split", *self.dtypes]
+                cols = {k: cols[k] if k not in self.dtypes else np.asarray(cols[k]).astype(self.dtypes[k])
+                        for k in order + [k for k in cols if k not in order] if k in cols}
+            path = self.folder / shard_name(self.first_index + len(self.entries))
+            self.entries.append(write_shard(path, cols, self.attrs, replace=self.replace))
+        self._rows, self._names = [], ([], [], [])
+
+    def __enter__(self) -> "ShardWriter":
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.flush()
+
+
 def stack_rows(rows: list[dict], keys: list[str], categories: list[str], splits: list[str],
                empty_shapes: dict | None = None) -> dict[str, np.ndarray]:
     """Columns of a shard from per-model row dicts (arrays without the N axis).

@@ -129,34 +129,6 @@ def _views_of(mode: str, n_views: int) -> list[int]:
     raise ValueError(f"views must be 'all' or 'one', got {mode!r}")
 
 
-class _Writer:
-    """Buffers stage-2 rows and writes a shard every ``rows_per_shard`` rows."""
-
-    def __init__(self, out: Path, rows_per_shard: int, attrs: dict):
-        self.out, self.n, self.attrs = out, rows_per_shard, attrs
-        self.buf: dict[str, list] = {c: [] for c in ("key", "category", "split", *STAGE2_COLUMNS)}
-        self.entries: list[dict] = []
-
-    def add(self, **row) -> None:
-        for k, v in row.items():
-            self.buf[k].append(v)
-        if len(self.buf["key"]) >= self.n:
-            self.flush()
-
-    def flush(self) -> None:
-        if not self.buf["key"]:
-            return
-        cols = {}
-        for k, v in self.buf.items():
-            if k in ("key", "category", "split"):
-                cols[k] = list(v)
-            else:
-                cols[k] = np.stack(v).astype(STAGE2_COLUMNS[k][0])
-        path = self.out / shards.shard_name(len(self.entries))
-        self.entries.append(shards.write_shard(path, cols, self.attrs))
-        self.buf = {k: [] for k in self.buf}
-
-
 def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_size: int = 16,
                 rows_per_shard: int = 32, train_views: str = "all", eval_views: str = "one",
                 measure_good_on_train: bool = True, overwrite: bool = False, progress: bool = False) -> dict:
@@ -237,7 +209,7 @@ class _Passes:
     ``measure_good_on_train`` the train views also through the good net (figures only).
     """
 
-    def __init__(self, nets: dict, K, E, settings: dict, device, writer: _Writer):
+    def __init__(self, nets: dict, K, E, settings: dict, device, writer: shards.ShardWriter):
         self.nets, self.K, self.E, self.device, self.writer = nets, K, E, device, writer
         self.U = settings["U"]
         self.measure_good_on_train = settings["measure_good_on_train"]
@@ -275,7 +247,7 @@ class _Passes:
         self.meters.setdefault(name, GapMeter()).add(pd, b["view_depth"][None], c, gt_coord, b["coord_mask"][None])
         if p == "good_on_train":
             return
-        self.writer.add(key=b["key"], category=b["category"], split=split, view=b["view"],
+        self.writer.add(b["key"], b["category"], split, view=b["view"],
                         source_row=b["row"], part_depth=pd[0], part_texture=pt,
                         view_depth=b["view_depth"], view_texture=b["view_texture"])
         self.counts[split] = self.counts.get(split, 0) + 1
@@ -303,7 +275,8 @@ def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, devi
     res = src.index.attrs.get("resolution")
     if res is not None:
         attrs["resolution"] = res
-    writer = _Writer(out, settings["rows_per_shard"], attrs)
+    writer = shards.ShardWriter(out, settings["rows_per_shard"], attrs,
+                                dtypes={k: dtype for k, (dtype, _) in STAGE2_COLUMNS.items()})
     passes = _Passes(nets, src.K, src.view_extrinsic, settings, device, writer)
     failures = []
     bar = tqdm(total=sum(len(v) * passes.views_per_item(s) for _, s, v in jobs), disable=not progress,
