@@ -300,3 +300,49 @@ def test_missing_materials_degraded_or_strict(tmp_path):
     cat_path.write_text(yaml.safe_dump(data))
     with pytest.raises(CatalogueError, match="strict_materials"):
         build("strict", tmp_path / "x", catalogue=cat_path, progress=False)
+
+
+def test_worker_threads_share_the_cores_among_local_workers(monkeypatch):
+    from datagen.build import THREADS_ENV, BuildError, available_cores, set_worker_threads, worker_threads
+
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    assert worker_threads(1, None) == available_cores()
+    assert worker_threads(2, None) == max(1, available_cores() // 2)
+    assert worker_threads(4096, None) == 1
+    assert worker_threads(2, "tcp://host:8786") is None  # a scheduler's workers keep their pools' default
+    monkeypatch.setenv(THREADS_ENV, "3")
+    assert worker_threads(2, None) == 3 and worker_threads(2, "tcp://host:8786") == 3
+    monkeypatch.setenv(THREADS_ENV, "zero")
+    with pytest.raises(BuildError, match=f"{THREADS_ENV}='zero': expected a positive integer"):
+        worker_threads(2, None)
+
+    import drjit as dr
+    import numba
+
+    from datagen.mitsuba_render import select_variant
+
+    select_variant()
+    before = (dr.thread_count(), numba.get_num_threads())
+    try:
+        set_worker_threads(1)
+        assert (dr.thread_count(), numba.get_num_threads()) == (1, 1)
+    finally:
+        dr.set_thread_count(before[0])
+        numba.set_num_threads(before[1])
+
+
+def test_the_sampler_is_part_of_the_plan():
+    """A render block without a sampler meant the independent sampler before multijitter became the
+    default: its plan hash changes, so a resume never mixes the two kinds of images."""
+    import hashlib
+    import json
+
+    from datagen import shards
+    from datagen.build import _plan_hash
+
+    old = {"views": 2, "spp": 4}
+    blob = json.dumps({"render": old, "seed": 0, "keys": ["k"], "schema": shards.SCHEMA_VERSION}, sort_keys=True)
+    earlier = hashlib.sha256(blob.encode()).hexdigest()[:16]  # the hash earlier versions gave this plan
+    assert _plan_hash(old, 0, ["k"]) != earlier
+    hashes = {_plan_hash({**old, "sampler": s}, 0, ["k"]) for s in ("independent", "multijitter", "stratified")}
+    assert len(hashes) == 3
