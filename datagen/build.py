@@ -124,9 +124,8 @@ def _plan_hash(render: dict, build_seed: int, keys: list[str], strict_materials:
     plan = {"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION}
     if strict_materials:  # (only when set, so that the shards of earlier builds keep their hash)
         plan["strict_materials"] = True
-    sampler = render.get("sampler", RenderConfig.sampler)
-    if sampler != "independent":  # the sampler of earlier builds; a default that changes changes the plan
-        plan["sampler"] = sampler
+    # the effective sampler: a render block without one meant another sampler in earlier versions
+    plan["sampler"] = render.get("sampler", RenderConfig.sampler)
     if photo is not None:
         plan["photo"] = photo
     blob = json.dumps(plan, sort_keys=True)
