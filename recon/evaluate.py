@@ -52,15 +52,18 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser, int_in
+from dataclasses import dataclass
+
+from datagen.errors import ArgumentParser
 from datagen.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
+from datagen.options import from_args, option
 
 from . import metrics
-from .cli import add_device_option, run_cli
-from .geometry import MAX_U
+from .cli import device_option, parser_of, run_cli, u_option
 from .fusion import FusionConfig
 from .infer import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle
 from .plain import to_plain
+from .progress import Progress, check_every, progress_option
 from .tables import markdown_table
 
 log = logging.getLogger(__name__)
@@ -279,11 +282,46 @@ def _ablation_markdown(abl: dict, icp: bool, thresholds) -> list[str]:
 # the evaluation
 
 
-def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test", limit: int | None = None,
-             icp: bool = True, view: int = 0, device="cpu", batch_size: int = 8,
-             fusion: FusionConfig | None = None, scale_fusion: bool = True, filter_ablation: bool = False,
-             U: int = 5, thresholds=metrics.FSCORE_THRESHOLDS, progress: bool = True,
-             icp_iterations: int = 1000, icp_sample: int = 6000) -> dict:
+@dataclass(kw_only=True)
+class EvaluateOptions:
+    """The options of ``python -m recon evaluate``: arguments of :func:`evaluate`, whose defaults
+    they give."""
+
+    data: str = option(help="model build folder (manifest.yaml + shards)")
+    runs: list[str] = option(default_factory=list, nargs="*",
+                             help="run folders (coord, mdcn, mtdcn; kinds read from them)")
+    out: str = option(help="report folder (metrics.md, metrics.csv, metrics.json)")
+    oracle: bool = option(False, help="also fuse the ground-truth views (no runs needed)")
+    filter_ablation: bool = option(False, help="table of what each fusion filter does on the ground-truth views")
+    split: str = option("test", help="split to evaluate, or 'all'")
+    limit: int | None = option(None, range=(1, None), unit="models", default_text="all",
+                               help="evaluate only the first N models")
+    icp: bool = option(True, flag="--no-icp", negate=True,
+                       help="also report the ICP-aligned figures")
+    icp_iterations: int = option(1000, range=(1, 100_000), unit="iterations",
+                                 help="ICP iteration cap (1000: the authors' evaluation)")
+    icp_sample: int = option(6000, range=(1, 10**7), unit="points", help="points per cloud used by ICP")
+    view: int = option(0, range=(0, 1023), help="input view of each model")
+    device: str = device_option("cpu")
+    batch_size: int = option(8, range=(1, 4096), unit="models", help="models per network call")
+    U: int = u_option()
+    scale_fusion: bool = option(True, flag="--no-fusion-scaling", negate=True,
+                                help="rescale the fusion filters' sizes from 256 x 256 to the data resolution "
+                                     "(off: the paper's sizes at any resolution)")
+    progress: bool = option(True, flag="--quiet", negate=True,
+                            help="show the progress and log at INFO (off: warnings only)")
+    progress_every: float = progress_option()
+
+
+_D = EvaluateOptions
+
+
+def evaluate(data, runs=(), out=None, oracle: bool = _D.oracle, split: str = _D.split, limit: int | None = _D.limit,
+             icp: bool = _D.icp, view: int = _D.view, device=_D.device, batch_size: int = _D.batch_size,
+             fusion: FusionConfig | None = None, scale_fusion: bool = _D.scale_fusion,
+             filter_ablation: bool = _D.filter_ablation, U: int = _D.U, thresholds=metrics.FSCORE_THRESHOLDS,
+             progress: bool = _D.progress, icp_iterations: int = _D.icp_iterations,
+             icp_sample: int = _D.icp_sample, progress_every: float = _D.progress_every) -> dict:
     """Evaluate runs (and/or the oracle) on the models of ``split`` of build folder ``data``.
 
     Args:
@@ -303,7 +341,8 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
         filter_ablation: also fuse the ground-truth views with each filter combination
             of :data:`ABLATION`.
         U: sub-pixel buffer of the joint projection. thresholds: F-score thresholds.
-        progress: show a tqdm bar.
+        progress: show the progress (:class:`recon.progress.Progress`: a tqdm bar on a
+            terminal, else a log line every ``progress_every`` seconds).
 
     Returns:
         The report (the content of metrics.json): ``data``, ``runs``, ``settings``,
@@ -315,6 +354,7 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
     data, runs = _check_options(data, runs, out, oracle, filter_ablation, limit=limit, batch_size=batch_size, U=U,
                                 icp_iterations=icp_iterations, icp_sample=icp_sample, view=view)
     fusion = FusionConfig() if fusion is None else fusion
+    progress_every = check_every(progress_every)
     thresholds = tuple(float(t) for t in thresholds)
     rows, n = _model_rows(data, split, limit, view)
     kw = dict(device=device, fusion=fusion, U=U, K=rows.K, extrinsics=rows.view_extrinsic,
@@ -331,7 +371,8 @@ def evaluate(data, runs=(), out=None, oracle: bool = False, split: str = "test",
                    coord_error=bool(runs) and rows.index.column_shape("coord") is not None
                    and "points_1024" in gt_points,
                    ablation=ablation, ablation_views=(rows.K, rows.view_extrinsic, scale_fusion))
-    width, timing = _score_models(rows, n, tally.columns(oracle), batch_size, rec, tally, oracle, progress)
+    width, timing = _score_models(rows, n, tally.columns(oracle), batch_size, rec, tally, oracle,
+                                  (progress, progress_every))
     report = {
         "data": str(data.resolve()),
         "runs": {k: str(Path(v).resolve()) for k, v in rec.runs.items()},
@@ -395,16 +436,15 @@ def _gt_points(index) -> dict:
 
 
 def _score_models(rows, n: int, cols: list[str], batch_size: int, rec: Reconstructor, tally: _Tally,
-                  oracle: bool, progress: bool) -> tuple[int | None, dict]:
+                  oracle: bool, progress: tuple[bool, float]) -> tuple[int | None, dict]:
     """Reconstruct the first ``n`` models of ``rows`` in batches and score them into ``tally``;
-    return the views' width (None without models) and the report's ``timing``."""
-    from tqdm import tqdm
-
+    return the views' width (None without models) and the report's ``timing``. ``progress``:
+    (shown, seconds between two lines) of :class:`recon.progress.Progress`."""
     view = tally.view
     width = None
     t_start = time.perf_counter()
     t_nets = 0.0
-    bar = tqdm(total=n, desc="evaluate", unit="model", disable=not progress)
+    bar = Progress("evaluate", n, "model", enabled=progress[0], every=progress[1])
     for start in range(0, n, max(1, int(batch_size))):
         items = [rows.read(i, cols) for i in range(start, min(n, start + batch_size))]
         width = items[0]["rgb"].shape[2]
@@ -555,17 +595,14 @@ def write_report(report: dict, records: list[dict], out, names: list[str] | None
 
 def main(argv=None) -> int:
     """Entry point of ``python -m recon evaluate``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv)
+    return run_cli(build_parser, _run, argv, quiet=lambda args: not args.progress)
 
 
 def _run(args) -> int:
-    report = evaluate(args.data, args.runs, args.out, oracle=args.oracle, split=args.split,
-                      limit=args.limit, icp=not args.no_icp, view=args.view, device=args.device,
-                      batch_size=args.batch_size, scale_fusion=not args.no_fusion_scaling,
-                      filter_ablation=args.filter_ablation, U=args.U, progress=not args.quiet,
-                      icp_iterations=args.icp_iterations, icp_sample=args.icp_sample)
+    opts = from_args(EvaluateOptions, args)
+    report = evaluate(**dataclasses.asdict(opts))
     print(f"evaluate: {report['n_models']} models, methods {', '.join(report['methods']) or 'none'}"
-          + (" + filter ablation" if args.filter_ablation else "") + f" -> {args.out}")
+          + (" + filter ablation" if opts.filter_ablation else "") + f" -> {opts.out}")
     for g, grp in report["groups"].items():
         print(f"  {g:7s} CD x100 (mean over categories): " + ", ".join(
             f"{m} {_fmt(grp['mean'][m]['cd'])}" for m in report["methods"]))
@@ -573,25 +610,4 @@ def _run(args) -> int:
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="python -m recon evaluate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", required=True, help="model build folder (manifest.yaml + shards)")
-    p.add_argument("--runs", nargs="*", default=[], help="run folders (coord, mdcn, mtdcn; kinds read from them)")
-    p.add_argument("--out", required=True, help="report folder (metrics.md, metrics.csv, metrics.json)")
-    p.add_argument("--oracle", action="store_true", help="also fuse the ground-truth views (no runs needed)")
-    p.add_argument("--filter-ablation", action="store_true",
-                   help="table of what each fusion filter does on the ground-truth views")
-    p.add_argument("--split", default="test", help="split to evaluate, or 'all' (default test)")
-    p.add_argument("--limit", type=int_in(1), help="evaluate only the first N models")
-    p.add_argument("--no-icp", action="store_true", help="skip the ICP-aligned figures")
-    p.add_argument("--icp-iterations", type=int_in(1, 100_000), default=1000,
-                   help="ICP iteration cap (default 1000, the authors' evaluation)")
-    p.add_argument("--icp-sample", type=int_in(1, 10**7), default=6000,
-                   help="points per cloud used by ICP (default 6000)")
-    p.add_argument("--view", type=int_in(0, 1023), default=0, help="input view of each model (default 0)")
-    add_device_option(p)
-    p.add_argument("--batch-size", type=int_in(1, 4096), default=8, help="models per network call (default 8)")
-    p.add_argument("--U", type=int_in(1, MAX_U), default=5, help="sub-pixel buffer of the joint projection (default 5)")
-    p.add_argument("--no-fusion-scaling", action="store_true",
-                   help="use the paper's 256 x 256 filter sizes at any resolution")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
-    return p
+    return parser_of(EvaluateOptions, "python -m recon evaluate", __doc__)

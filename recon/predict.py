@@ -24,19 +24,23 @@ completed depth and texture views) in one figure.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser, int_in
+from datagen.errors import ArgumentParser
 from datagen.export import write_ply
 from datagen.files import atomic_path, check_writable
 from datagen.limits import open_image
 from datagen.pix3d import DEFAULT_MARGIN, prepare_photo
 from datagen.preview import colorize_coord, colorize_depth, grid, white_background
 
-from .cli import add_device_option, run_cli
+from datagen.options import from_args, option
+
+from .cli import device_option, parser_of, run_cli
 from .infer import InputError, Reconstructor, render_cloud, render_views
 
 log = logging.getLogger(__name__)
@@ -178,9 +182,32 @@ def figure(result: dict, rgb: np.ndarray, cloud: np.ndarray, method: str, tile: 
     return grid(rows, tile=tile)
 
 
-def predict(image, runs, out, mask=None, background: str = "auto", resize: bool = False, method: str = "auto",
-            device="cpu", tolerance: int = 16, reconstructor: Reconstructor | None = None,
-            margin: float = DEFAULT_MARGIN) -> dict:
+@dataclass(kw_only=True)
+class PredictOptions:
+    """The options of ``python -m recon predict``: arguments of :func:`predict`, whose defaults they give."""
+
+    image: str = option(positional=True, help="input image (PNG or JPEG, RGB or RGBA)")
+    runs: list[str] = option(nargs="+", help="run folders: coord, and optionally mdcn and mtdcn")
+    out: str = option(help="output point cloud (.ply); a .png figure is written beside it")
+    mask: str | None = option(None, help="object mask image (non-zero = object)")
+    background: str = option("auto", choices=("auto", "white", "black"),
+                             help="plain-background colour for the mask when there is no --mask or alpha")
+    tolerance: int = option(16, range=(0, 255), unit="grey levels", help="background colour tolerance")
+    resize: bool = option(False, help="crop the image to the object (its mask's box with --margin), pad it to a "
+                                      "square and resize it to the nets' resolution (done anyway when --mask "
+                                      "is given)")
+    margin: float = option(DEFAULT_MARGIN, range=(0, None), unit="fraction of the box's longer side",
+                           help="margin around the mask's box")
+    method: str = option("auto", choices=("auto",) + AUTO_ORDER, help="which cloud to write")
+    device: str = device_option("cpu")
+
+
+_D = PredictOptions
+
+
+def predict(image, runs, out, mask=_D.mask, background: str = _D.background, resize: bool = _D.resize,
+            method: str = _D.method, device=_D.device, tolerance: int = _D.tolerance,
+            reconstructor: Reconstructor | None = None, margin: float = _D.margin) -> dict:
     """Reconstruct one image file and write ``out`` (PLY) and ``out`` with suffix ``.png``.
 
     Args:
@@ -228,28 +255,10 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    res = predict(args.image, args.runs, args.out, mask=args.mask, background=args.background,
-                  resize=args.resize, method=args.method, device=args.device, tolerance=args.tolerance,
-                  margin=args.margin)
+    res = predict(**dataclasses.asdict(from_args(PredictOptions, args)))
     print(f"predict: {res['n_points']} points ({res['method']}) -> {res['ply']}, figure {res['png']}")
     return 0
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="python -m recon predict", description=__doc__.split("\n\n")[0])
-    p.add_argument("image", help="input image (PNG or JPEG, RGB or RGBA)")
-    p.add_argument("--runs", nargs="+", required=True, help="run folders: coord, and optionally mdcn and mtdcn")
-    p.add_argument("--out", required=True, help="output point cloud (.ply); a .png figure is written beside it")
-    p.add_argument("--mask", help="object mask image (non-zero = object)")
-    p.add_argument("--background", choices=("auto", "white", "black"), default="auto",
-                   help="plain-background colour for the mask when there is no --mask or alpha (default auto)")
-    p.add_argument("--tolerance", type=int_in(0, 255), default=16,
-                   help="background colour tolerance 0..255 (default 16)")
-    p.add_argument("--resize", action="store_true",
-                   help="crop the image to the object (its mask's box with --margin), pad it to a square and "
-                        "resize it to the nets' resolution (done anyway when --mask is given)")
-    p.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
-                   help=f"margin around the mask's box, a fraction of its longer side (default {DEFAULT_MARGIN})")
-    p.add_argument("--method", choices=("auto",) + AUTO_ORDER, default="auto", help="which cloud to write")
-    add_device_option(p)
-    return p
+    return parser_of(PredictOptions, "python -m recon predict", __doc__)

@@ -40,17 +40,22 @@ from pathlib import Path
 
 import numpy as np
 
+import dataclasses
+from dataclasses import dataclass
+
 from datagen import shards
-from datagen.errors import ArgumentParser, InputError, int_in
+from datagen.errors import ArgumentParser, InputError
+from datagen.options import from_args, option
 from datagen.shards import STAGE2_COLUMNS, ShardError
 from datagen.files import check_folder, check_writable, folder_lock, remove_temporaries
 from datagen.version import package_version
 
-from .cli import add_device_option, run_cli
+from .cli import device_option, parser_of, run_cli, u_option
 from .data import MODEL_COLUMNS, ModelRows
 from .geometry import MAX_U
 from .infer import partial_views, predict_coords, resolve_device
 from .plain import to_plain
+from .progress import Progress, check_every, progress_option
 from .train import load_run
 
 log = logging.getLogger(__name__)
@@ -129,9 +134,39 @@ def _views_of(mode: str, n_views: int) -> list[int]:
     raise ValueError(f"views must be 'all' or 'one', got {mode!r}")
 
 
-def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_size: int = 16,
-                rows_per_shard: int = 32, train_views: str = "all", eval_views: str = "one",
-                measure_good_on_train: bool = True, overwrite: bool = False, progress: bool = False) -> dict:
+VIEW_MODES = ("all", "one")
+
+
+@dataclass(kw_only=True)
+class Stage2Options:
+    """The options of ``python -m recon stage2``: the arguments of :func:`make_stage2`, whose
+    defaults they give (but ``device``: ``auto`` here, and ``progress``, on)."""
+
+    data: str = option(help="model build folder (manifest.yaml + shards)")
+    good_run: str = option(flag="--good", help="run folder of the good 2D-3D net (val/test rows)")
+    bad_run: str = option(flag="--bad", help="run folder of the bad 2D-3D net (train rows)")
+    out: str = option(help="stage-2 output folder")
+    U: int = u_option()
+    batch_size: int = option(16, range=(1, 4096), unit="input views", help="input views per network call")
+    rows_per_shard: int = option(32, range=(1, 100_000), unit="rows", help="stage-2 rows per shard")
+    device: str = device_option("auto")
+    train_views: str = option("all", choices=VIEW_MODES, help="input views per train model (one: view 0)")
+    eval_views: str = option("one", choices=VIEW_MODES, help="input views per val/test model (one: view 0)")
+    measure_good_on_train: bool = option(True, flag="--no-good-on-train", negate=True,
+                                         help="also run the good net on the train inputs to measure the gap "
+                                              "without the scheme")
+    overwrite: bool = option(False, help="replace an existing dataset in --out")
+    progress_every: float = progress_option()
+
+
+_D = Stage2Options
+
+
+def make_stage2(data, good_run, bad_run, out, U: int = _D.U, device="cpu", batch_size: int = _D.batch_size,
+                rows_per_shard: int = _D.rows_per_shard, train_views: str = _D.train_views,
+                eval_views: str = _D.eval_views, measure_good_on_train: bool = _D.measure_good_on_train,
+                overwrite: bool = _D.overwrite, progress: bool = False,
+                progress_every: float = _D.progress_every) -> dict:
     """Write a stage-2 folder from a model build and two 2D-3D runs; return its manifest.
 
     Args:
@@ -146,7 +181,8 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
             train split and for the other splits.
         measure_good_on_train: also run G on the train inputs to measure the gap
             without the scheme (figures only; nothing written).
-        progress: show a tqdm bar.
+        progress: show the progress (:class:`recon.progress.Progress`: a tqdm bar on a
+            terminal, else a log line every ``progress_every`` seconds).
 
     Returns:
         The manifest (plain data) also written to ``out/manifest.yaml``; ``gap`` holds
@@ -162,8 +198,9 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
     if not overwrite and (list(out.glob("shard-*.h5*")) or (out / shards.MANIFEST).exists()):
         raise InputError(out, "already holds a dataset (pass overwrite=True / --overwrite)")
     device = resolve_device(device)
+    progress_every = check_every(progress_every)
     for name, mode in (("--train-views", train_views), ("--eval-views", eval_views)):
-        if mode not in ("all", "one"):
+        if mode not in VIEW_MODES:
             raise InputError(name, f"must be 'all' or 'one', got {mode!r}")
     settings = {"U": int(U), "batch_size": int(batch_size), "rows_per_shard": int(rows_per_shard),
                 "train_views": train_views, "eval_views": eval_views,
@@ -184,7 +221,8 @@ def make_stage2(data, good_run, bad_run, out, U: int = 5, device="cpu", batch_si
         remove_temporaries(out)
         for p in list(out.glob("shard-*.h5*")) + [out / shards.MANIFEST]:
             p.unlink(missing_ok=True)
-        return _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device, progress)
+        return _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device,
+                             (progress, progress_every))
 
 
 def _check_folders(data: Path, out: Path, overwrite: bool) -> None:
@@ -261,9 +299,8 @@ def _view_item(r: dict, v: int) -> dict:
 
 
 def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device, progress) -> dict:
-    """The work of :func:`make_stage2` once every input is checked and ``out`` is locked."""
-    from tqdm import tqdm
-
+    """The work of :func:`make_stage2` once every input is checked and ``out`` is locked
+    (``progress``: (on, seconds between two lines))."""
     # work: (position in src, split, input views)
     jobs = []
     for i in range(len(src)):
@@ -279,8 +316,8 @@ def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, devi
                                 dtypes={k: dtype for k, (dtype, _) in STAGE2_COLUMNS.items()})
     passes = _Passes(nets, src.K, src.view_extrinsic, settings, device, writer)
     failures = []
-    bar = tqdm(total=sum(len(v) * passes.views_per_item(s) for _, s, v in jobs), disable=not progress,
-               desc="stage2", unit="view")
+    bar = Progress("stage2", sum(len(v) * passes.views_per_item(s) for _, s, v in jobs), "view",
+                   enabled=progress[0], every=progress[1])
     try:
         pending: list[dict] = []
         for i, split, views in jobs:
@@ -358,12 +395,9 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-    m = make_stage2(args.data, args.good, args.bad, args.out, U=args.U, device=args.device,
-                    batch_size=args.batch_size, rows_per_shard=args.rows_per_shard,
-                    train_views=args.train_views, eval_views=args.eval_views,
-                    measure_good_on_train=not args.no_good_on_train, overwrite=args.overwrite,
-                    progress=True)
-    print(f"stage2: {sum(m['rows'].values())} rows, {len(m['shards'])} shards -> {args.out}")
+    opts = from_args(Stage2Options, args)
+    m = make_stage2(**dataclasses.asdict(opts), progress=True)
+    print(f"stage2: {sum(m['rows'].values())} rows, {len(m['shards'])} shards -> {opts.out}")
     for k, v in m["gap"]["figures"].items():
         print(f"  {k:12s} " + "  ".join(f"{n}={v[n]:.4f}" if v[n] is not None else f"{n}=-" for n in
                                         ("depth_mae", "coverage", "spurious", "coord_l1")))
@@ -373,21 +407,4 @@ def _run(args) -> int:
 
 
 def build_parser() -> ArgumentParser:
-    p = ArgumentParser(prog="python -m recon stage2", description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", required=True, help="model build folder (manifest.yaml + shards)")
-    p.add_argument("--good", required=True, help="run folder of the good 2D-3D net (val/test rows)")
-    p.add_argument("--bad", required=True, help="run folder of the bad 2D-3D net (train rows)")
-    p.add_argument("--out", required=True, help="stage-2 output folder")
-    p.add_argument("--U", type=int_in(1, MAX_U), default=5,
-                   help="sub-pixel buffer size of the joint projection (default 5)")
-    p.add_argument("--batch-size", type=int_in(1, 4096), default=16, help="input views per network call (default 16)")
-    p.add_argument("--rows-per-shard", type=int_in(1, 100_000), default=32, help="stage-2 rows per shard (default 32)")
-    add_device_option(p, default="auto")
-    p.add_argument("--train-views", choices=("all", "one"), default="all",
-                   help="input views per train model (default all)")
-    p.add_argument("--eval-views", choices=("all", "one"), default="one",
-                   help="input views per val/test model (default one: view 0)")
-    p.add_argument("--no-good-on-train", action="store_true",
-                   help="skip measuring the good net on train (the gap without the scheme)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
-    return p
+    return parser_of(Stage2Options, "python -m recon stage2", __doc__)

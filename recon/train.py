@@ -33,7 +33,6 @@ DDP run resumed mid-epoch ends as an uninterrupted one.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import dataclasses
@@ -43,9 +42,8 @@ import logging
 import math
 import os
 import random
-import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -53,11 +51,13 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from datagen.errors import ArgumentParser, InputError, float_in, int_in, run_command
+from datagen.errors import ArgumentParser, InputError, run_command
 from datagen.files import atomic_json, atomic_path, check_folder, check_writable, folder_lock, remove_temporaries
+from datagen.options import add_options, flag_of, from_args, marked, option
 from recon import checkpoint as ck
 from recon.encoding import VALID_THRESHOLD
 from recon.nets import NET_KINDS, NET_SIZES, build_net, check_size
+from recon.progress import ProgressLog, check_every, on_terminal, progress_option
 
 log = logging.getLogger(__name__)
 
@@ -75,10 +75,6 @@ PRESETS: dict[str, dict] = {
                   "batch_size": {"coord": 16, "mdcn": 4, "mtdcn": 4}},
 }
 
-#: config fields that must agree between a run and its resumption
-_RESUME_KEYS = ("preset", "net_size", "epochs", "decay_epochs", "lr", "batch_size", "betas",
-                "views", "seed", "coord_loss", "background_weight", "amp", "amp_dtype", "mask_head")
-
 #: meta of a ``last.ckpt`` that a resumed run reads
 _STATE_KEYS = ("kind", "config", "epoch", "batch", "step", "elapsed", "accum", "loss_rows", "optimizer",
                "scheduler", "rng")
@@ -86,63 +82,74 @@ _STATE_KEYS = ("kind", "config", "epoch", "batch", "step", "elapsed", "accum", "
 _CSV_FIELDS = ["scope", "epoch", "step", "lr", "train_loss", "test_loss", "test_masked_l1", "seconds"]
 
 
+#: the ``marks`` of the settings a run and its resumption must agree on
+_RESUME = ("resume_check",)
+#: ranges of the numeric options
+_COUNT = (1, 10**6)
+_EVERY = (0, 10**9)
+
+
 @dataclass
 class TrainConfig:
-    """Training settings; ``None`` fields are filled from the preset by :func:`resolve_config`."""
+    """Training settings, each also an option of ``python -m recon train`` (``--batch-size`` for
+    ``batch_size``; see :mod:`datagen.options`); ``None`` fields are filled from the preset by
+    :func:`resolve_config`. The fields marked ``resume_check`` must agree between a run and its resumption."""
 
-    preset: str = "cpu-small"
-    """``paper`` (the paper's nets and schedule) or ``cpu-small`` (small nets, short schedule)."""
-    net_size: dict | None = None
-    """``build_net`` size arguments (n_down, base, max_channels, dropout_inner); None: the preset's,
-    with ``n_down`` fitted to the data resolution for ``cpu-small``."""
-    epochs: int | None = None
-    """Length of the schedule in epochs."""
-    decay_epochs: int | None = None
-    """The learning rate decays linearly towards zero over the last ``decay_epochs`` epochs
-    (None: the preset's share of ``epochs``, half in both presets)."""
-    lr: float | None = None
-    """Initial Adam learning rate."""
-    batch_size: int | None = None
-    """Global batch size (items: images for coord, 8-view sets for mdcn/mtdcn)."""
-    betas: tuple[float, float] = (0.5, 0.999)
-    """Adam betas (the paper's)."""
-    views: str = "all"
-    """coord: ``all`` input views of each object are items, or ``one`` (the first) per object."""
-    seed: int = 0
-    """Seeds weights, shuffling, dropout and the datasets."""
-    device: str = "auto"
-    """``auto`` (CUDA when available), ``cpu`` or ``cuda``."""
-    amp: bool = False
-    """Mixed precision with ``torch.autocast`` on CUDA (ignored on CPU)."""
-    amp_dtype: str = "bfloat16"
-    """Autocast dtype: ``bfloat16`` or ``float16`` (with a GradScaler)."""
-    workers: int = 0
-    """DataLoader worker processes."""
-    threads: int = 0
-    """torch CPU threads while training (0: leave torch's setting). On a CPU shared
-    with other jobs 1 thread can be many times faster for small nets."""
-    resume: bool = True
-    """Continue from ``checkpoints/last.ckpt`` when it exists."""
-    log_every: int = 0
-    """Write a ``scope=step`` row to loss.csv every N steps (0: epoch rows only)."""
-    save_every: int = 0
-    """Also write ``last.ckpt`` every N steps (0: at epoch ends only)."""
-    max_steps: int | None = None
-    """Stop for good after this many optimizer steps (the schedule still spans ``epochs``)."""
-    max_epochs: int | None = None
-    """Stop (without writing model.ckpt) once this many epochs are done; rerun to continue."""
-    coord_loss: str = "masked"
-    """coord net: ``masked`` (L1 on object pixels + ``background_weight`` x L1 elsewhere) or ``plain`` L1."""
-    background_weight: float = 0.1
-    """Weight of the background term of the masked coord loss."""
-    mask_head: bool = False
-    """mdcn / mtdcn: give the net a mask channel (``build_net(mask_head=True)``): depth and
-    texture are then learnt on object pixels only and the mask channel decides which
-    pixels are object (off: the paper's nets, where empty pixels are a depth value)."""
-    evaluate: bool = True
-    """Compute the loss on the ``test`` split (when there is one) after every epoch."""
-    quiet: bool = False
-    """No progress bar (it is also off when stderr is not a terminal)."""
+    preset: str = option("cpu-small", choices=sorted(PRESETS), marks=_RESUME,
+                         help="net size and schedule: paper (the paper's nets and schedule) or cpu-small "
+                              "(small nets, short schedule)")
+    net_size: dict | None = option(None, cli=False, marks=_RESUME,
+                                   help="build_net size arguments (n_down, base, max_channels, dropout_inner); "
+                                        "None: the preset's, with n_down fitted to the data resolution for "
+                                        "cpu-small (the command line sets n_down and base)")
+    epochs: int | None = option(None, range=_COUNT, unit="epochs", default_text="the preset's", marks=_RESUME,
+                                help="length of the schedule")
+    decay_epochs: int | None = option(None, range=(0, 10**6), unit="epochs", marks=_RESUME,
+                                      default_text="the preset's share of --epochs, half in both presets",
+                                      help="the learning rate decays linearly towards zero over the last N epochs")
+    lr: float | None = option(None, range=(0, 10), above=True, default_text="the preset's", marks=_RESUME,
+                              help="initial Adam learning rate")
+    batch_size: int | None = option(None, range=(1, 4096), unit="items", default_text="the preset's",
+                                    marks=_RESUME,
+                                    help="global batch size (items: images for coord, 8-view sets for mdcn/mtdcn)")
+    betas: tuple[float, float] = option((0.5, 0.999), cli=False, marks=_RESUME, help="Adam betas (the paper's)")
+    views: str = option("all", choices=("all", "one"), marks=_RESUME,
+                        help="coord: all input views of each object are items, or one (the first) per object")
+    seed: int = option(0, range=(0, 2**63 - 1), marks=_RESUME,
+                       help="seeds weights, shuffling, dropout and the datasets")
+    device: str = option("auto", choices=("auto", "cpu", "cuda"), help="auto (CUDA when available), cpu or cuda")
+    amp: bool = option(False, marks=_RESUME, help="mixed precision with torch.autocast on CUDA (ignored on CPU)")
+    amp_dtype: str = option("bfloat16", choices=("bfloat16", "float16"), marks=_RESUME,
+                            help="autocast dtype (float16 with a GradScaler)")
+    workers: int = option(0, range=(0, 256), unit="processes", help="DataLoader worker processes")
+    threads: int = option(0, range=(0, 1024), unit="threads",
+                          help="torch CPU threads while training (0: leave torch's setting); on a CPU shared "
+                               "with other jobs 1 thread can be many times faster for small nets")
+    resume: bool = option(True, help="continue from checkpoints/last.ckpt when it exists")
+    log_every: int = option(0, range=_EVERY, unit="steps",
+                            help="write a scope=step row to loss.csv every N steps (0: epoch rows only)")
+    save_every: int = option(0, range=_EVERY, unit="steps",
+                             help="also write last.ckpt every N steps (0: at epoch ends only)")
+    max_steps: int | None = option(None, range=(1, 10**12), unit="steps", default_text="no limit",
+                                   help="stop for good after this many optimizer steps (the schedule still "
+                                        "spans --epochs)")
+    max_epochs: int | None = option(None, range=_COUNT, unit="epochs", default_text="no limit",
+                                    help="stop (without writing model.ckpt) once this many epochs are done; "
+                                         "rerun to continue")
+    coord_loss: str = option("masked", choices=("masked", "plain"), marks=_RESUME,
+                             help="coord net: masked (L1 on object pixels + --background-weight x L1 elsewhere) "
+                                  "or plain L1")
+    background_weight: float = option(0.1, range=(0, 1000), marks=_RESUME,
+                                      help="weight of the background term of the masked coord loss")
+    mask_head: bool = option(False, marks=_RESUME,
+                             help="mdcn / mtdcn: give the net a mask channel (build_net(mask_head=True)): depth "
+                                  "and texture are then learnt on object pixels only and the mask channel "
+                                  "decides which pixels are object (off: the paper's nets, where empty pixels "
+                                  "are a depth value)")
+    evaluate: bool = option(True, flag="--no-eval", negate=True,
+                            help="compute the loss on the test split (when there is one) after every epoch")
+    quiet: bool = option(False, help="no progress bar or progress lines (the command then logs warnings only)")
+    progress_every: float = progress_option()
 
 
 def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] | None = None) -> TrainConfig:
@@ -198,6 +205,7 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
     for name in ("max_steps", "max_epochs"):
         if getattr(c, name) is not None and getattr(c, name) < 1:
             raise InputError(_option(name), f"must be >= 1, got {getattr(c, name)}")
+    c.progress_every = check_every(c.progress_every)
     if resolution is not None:
         try:
             check_size(resolution[0], resolution[1], c.net_size["n_down"],
@@ -207,9 +215,9 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
     return c
 
 
-def _option(field: str) -> str:
+def _option(name: str) -> str:
     """The command-line option of a :class:`TrainConfig` field (``batch_size`` -> ``--batch-size``)."""
-    return "--" + field.replace("_", "-")
+    return flag_of(TrainConfig, name)
 
 
 def lr_factor(epoch: int, epochs: int, decay_epochs: int) -> float:
@@ -509,7 +517,7 @@ def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None
     now = dataclasses.asdict(cfg)
     now["betas"] = list(cfg.betas)
     old = stored.get("config", {})
-    bad = [k for k in _RESUME_KEYS if json.dumps(old.get(k)) != json.dumps(now.get(k))]
+    bad = [k for k in marked(TrainConfig, "resume_check") if json.dumps(old.get(k)) != json.dumps(now.get(k))]
     if stored.get("kind") != kind:
         bad.insert(0, "kind")
     if bad:
@@ -612,7 +620,45 @@ def train(kind: str, data, out: str | os.PathLike, config: TrainConfig | None = 
 
 
 def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist, hold: contextlib.ExitStack) -> dict:
-    device = dist.device
+    setup = _prepare(kind, data, out, config, dist)
+    state = _read_state(setup)
+    trainer = _Trainer(setup, state)
+    _write_run_folder(setup, trainer.pos.rows, state is not None, hold)
+    trainer.make_loaders()
+    return trainer.run()
+
+
+@dataclass
+class _Setup:
+    """What a run is made of, checked and resolved before anything is written."""
+
+    kind: str
+    cfg: TrainConfig
+    dist: _Dist
+    out: Path
+    train_set: Dataset
+    test_set: Dataset | None
+    data_desc: str
+    manifest_sha: str | None
+    resolution: tuple[int, int]
+    spec: dict
+    use_amp: bool
+
+    @property
+    def per_rank(self) -> int:
+        return self.cfg.batch_size // self.dist.world
+
+    @property
+    def last_path(self) -> Path:
+        return self.out / "checkpoints" / "last.ckpt"
+
+    @property
+    def csv_path(self) -> Path:
+        return self.out / "loss.csv"
+
+
+def _prepare(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> _Setup:
+    """Open the datasets, resolve ``config`` against them and check it."""
     if out.exists() and not out.is_dir():
         raise InputError(out, "is a file, not a run folder")
     train_set, test_set, data_desc, manifest_sha = _open_datasets(kind, data, config)
@@ -622,208 +668,295 @@ def _train(kind: str, data, out: Path, config: TrainConfig, dist: _Dist, hold: c
     cfg = resolve_config(kind, config, resolution)
     if cfg.batch_size % dist.world:
         raise ValueError(f"train: batch size {cfg.batch_size} is not divisible by WORLD_SIZE={dist.world}")
-    per_rank = cfg.batch_size // dist.world
-    spec = net_spec(kind, cfg, views)
-    use_amp = cfg.amp and device.type == "cuda"
+    use_amp = cfg.amp and dist.device.type == "cuda"
     if cfg.amp and not use_amp:
-        log.warning("--amp needs CUDA; training in float32 on %s", device)
-    amp_dtype = getattr(torch, cfg.amp_dtype)
+        log.warning("--amp needs CUDA; training in float32 on %s", dist.device)
+    return _Setup(kind, cfg, dist, out, train_set, test_set, data_desc, manifest_sha, resolution,
+                  net_spec(kind, cfg, views), use_amp)
 
-    ckpt_dir = out / "checkpoints"
-    last_path = ckpt_dir / "last.ckpt"
-    csv_path = out / "loss.csv"
-    resuming = cfg.resume and last_path.is_file()
-    state_t, state_m = ck.load_checkpoint(last_path) if resuming else ({}, {})
-    missing = [k for k in _STATE_KEYS if k not in state_m] if resuming else []
+
+def _read_state(s: _Setup) -> tuple[dict, dict] | None:
+    """``(tensors, meta)`` of the ``last.ckpt`` a run resumes from, checked to be a training state
+    made with the same settings; None for a fresh run."""
+    if not (s.cfg.resume and s.last_path.is_file()):
+        return None
+    state_t, state_m = ck.load_checkpoint(s.last_path)
+    missing = [k for k in _STATE_KEYS if k not in state_m]
     if missing:
-        raise ck.CheckpointError(f"{last_path}: not a training state (its meta lacks {', '.join(missing)}); "
+        raise ck.CheckpointError(f"{s.last_path}: not a training state (its meta lacks {', '.join(missing)}); "
                                  "pass --no-resume to start over")
-    if resuming:
-        stored = _stored_config(out / "config.json") if (out / "config.json").is_file() \
-            else {"kind": state_m.get("kind"), "config": state_m.get("config", {})}
-        _check_resume(stored, kind, cfg, out)
+    config_json = s.out / "config.json"
+    stored = _stored_config(config_json) if config_json.is_file() \
+        else {"kind": state_m.get("kind"), "config": state_m.get("config", {})}
+    _check_resume(stored, s.kind, s.cfg, s.out)
+    return state_t, state_m
 
-    seed_everything(cfg.seed)
-    model = build_net(kind, **spec).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=cfg.betas)
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda e: lr_factor(e, cfg.epochs, cfg.decay_epochs))
-    scaler = torch.amp.GradScaler("cuda") if use_amp and cfg.amp_dtype == "float16" else None
 
-    epoch, batch_done, step, elapsed = 0, 0, 0, 0.0
-    acc = {"epoch_sum": 0.0, "epoch_n": 0, "log_sum": 0.0, "log_n": 0}
-    rows: list[dict] = []
-    if resuming:
-        try:
-            model.load_state_dict(ck.tensors_to_state_dict(state_t, "model."))
-            opt.load_state_dict(ck.tensors_to_optimizer(state_t, state_m["optimizer"], "optim."))
-            sched.load_state_dict(state_m["scheduler"])
-            if scaler is not None and state_m.get("scaler"):
-                scaler.load_state_dict(state_m["scaler"])
-            epoch, batch_done, step = (int(state_m[k]) for k in ("epoch", "batch", "step"))
-            elapsed, acc = float(state_m["elapsed"]), dict(state_m["accum"])
-            if batch_done:  # a mid-epoch checkpoint restores its RNG states in the loop below
-                state_t["rng.torch"], state_m["rng"]["numpy"], state_m["rng"]["python"]  # noqa: B018
-            if not 0 <= epoch <= cfg.epochs or not 0 <= batch_done or step < 0:
-                raise ValueError(f"position epoch {epoch}, batch {batch_done}, step {step} is out of range")
-            rows = _read_rows(csv_path)[:int(state_m["loss_rows"])]
-        except (KeyError, TypeError, ValueError, IndexError, RuntimeError, AttributeError) as e:
-            raise ck.CheckpointError(f"{last_path}: cannot resume from it ({type(e).__name__}: {e}); "
-                                     "pass --no-resume to start over") from None
-        log.info("resuming %s from epoch %d, batch %d, step %d", out, epoch, batch_done, step)
-    if dist.main:  # every check is done: from here on the run folder is written (under its lock)
-        hold.enter_context(folder_lock(out, f"recon train {kind}"))
+def _write_run_folder(s: _Setup, rows: list[dict], resuming: bool, hold: contextlib.ExitStack) -> None:
+    """Every check is done: lock the run folder (held by ``hold``), clear what a killed or earlier
+    run left, write config.json and loss.csv (rank 0); all ranks wait for it."""
+    if s.dist.main:
+        out, ckpt_dir = s.out, s.last_path.parent
+        hold.enter_context(folder_lock(out, f"recon train {s.kind}"))
         ckpt_dir.mkdir(exist_ok=True)
         for folder in (out, ckpt_dir):  # temporaries of a killed run
             remove_temporaries(folder)
         for old in [*ckpt_dir.glob(".*.ckpt.tmp-*"), out / "loss.csv.tmp"]:  # names of earlier versions
             old.unlink(missing_ok=True)
         if not resuming:  # a fresh run: no files of an earlier run may stay behind
-            for stale in (last_path, out / "model.ckpt"):
+            for stale in (s.last_path, out / "model.ckpt"):
                 stale.unlink(missing_ok=True)
-        info = _config_dict(kind, cfg, data_desc, manifest_sha, spec, resolution)
+        info = _config_dict(s.kind, s.cfg, s.data_desc, s.manifest_sha, s.spec, s.resolution)
         atomic_json(out / "config.json", info, indent=2, sort_keys=False)
-        _write_rows(csv_path, rows)
-    dist.barrier()
+        _write_rows(s.csv_path, rows)
+    s.dist.barrier()
 
-    net = model
-    if dist.world > 1:
-        sync_batch_norm(model, device)
-        net = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None)
 
-    sampler = EpochSampler(len(train_set), cfg.seed, True, dist.rank, dist.world)
-    pin = device.type == "cuda"
-    loader_gen = torch.Generator()
-    # persistent workers: each checks a shard's checksums once per run, not once per epoch
-    # (bench/train_throughput.py); the sampler, in this process, still orders every epoch
-    keep = cfg.workers > 0
-    loader = DataLoader(train_set, batch_size=per_rank, sampler=sampler, num_workers=cfg.workers,
-                        pin_memory=pin, generator=loader_gen, drop_last=False, persistent_workers=keep)
-    batches_per_epoch = math.ceil(math.ceil(len(train_set) / dist.world) / per_rank)
-    test_loader = None
-    if test_set is not None and cfg.evaluate:
-        test_loader = DataLoader(test_set, batch_size=per_rank, num_workers=cfg.workers, pin_memory=pin,
-                                 sampler=EpochSampler(len(test_set), cfg.seed, False, dist.rank, dist.world),
-                                 persistent_workers=keep)
+@dataclass
+class _Position:
+    """Where a run is: what ``last.ckpt`` stores besides the weights, optimizer and RNG states."""
 
-    def save_last(ep: int, bdone: int) -> None:
-        rngs = dist.gather_objects(ck.rng_state())  # (a collective: every rank calls save_last)
-        if not dist.main:
+    epoch: int = 0
+    batch: int = 0                 # batches done in the current epoch
+    step: int = 0
+    elapsed: float = 0.0           # seconds of the earlier sessions of a resumed run
+    acc: dict = field(default_factory=lambda: {"epoch_sum": 0.0, "epoch_n": 0, "log_sum": 0.0, "log_n": 0})
+    rows: list[dict] = field(default_factory=list)  # of loss.csv
+
+
+class _Trainer:
+    """The net, its optimizer and the loop of a run (:func:`train`)."""
+
+    def __init__(self, s: _Setup, state: tuple[dict, dict] | None):
+        cfg = s.cfg
+        self.s, self.cfg, self.dist, self.device = s, cfg, s.dist, s.dist.device
+        seed_everything(cfg.seed)
+        self.model = build_net(s.kind, **s.spec).to(self.device)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, betas=cfg.betas)
+        self.sched = torch.optim.lr_scheduler.LambdaLR(
+            self.opt, lambda e: lr_factor(e, cfg.epochs, cfg.decay_epochs))
+        self.scaler = torch.amp.GradScaler("cuda") if s.use_amp and cfg.amp_dtype == "float16" else None
+        self.amp_dtype = getattr(torch, cfg.amp_dtype)
+        self.pos = _Position()
+        self.state_t, self.state_m = state if state is not None else ({}, {})
+        if state is not None:
+            self._restore()
+        self.last_eval: dict = {}
+        self.train_loss = None
+        ep_rows = [r for r in self.pos.rows if r["scope"] == "epoch"]
+        if ep_rows:
+            self.train_loss = float(ep_rows[-1]["train_loss"])
+
+    def _restore(self) -> None:
+        """Weights, optimizer, scheduler, scaler and position from the resumed ``last.ckpt``."""
+        state_t, state_m, p, last = self.state_t, self.state_m, self.pos, self.s.last_path
+        try:
+            self.model.load_state_dict(ck.tensors_to_state_dict(state_t, "model."))
+            self.opt.load_state_dict(ck.tensors_to_optimizer(state_t, state_m["optimizer"], "optim."))
+            self.sched.load_state_dict(state_m["scheduler"])
+            if self.scaler is not None and state_m.get("scaler"):
+                self.scaler.load_state_dict(state_m["scaler"])
+            p.epoch, p.batch, p.step = (int(state_m[k]) for k in ("epoch", "batch", "step"))
+            p.elapsed, p.acc = float(state_m["elapsed"]), dict(state_m["accum"])
+            if p.batch:  # a mid-epoch checkpoint restores its RNG states when its epoch starts
+                state_t["rng.torch"], state_m["rng"]["numpy"], state_m["rng"]["python"]  # noqa: B018
+            if not 0 <= p.epoch <= self.cfg.epochs or not 0 <= p.batch or p.step < 0:
+                raise ValueError(f"position epoch {p.epoch}, batch {p.batch}, step {p.step} is out of range")
+            p.rows = _read_rows(self.s.csv_path)[:int(state_m["loss_rows"])]
+        except (KeyError, TypeError, ValueError, IndexError, RuntimeError, AttributeError) as e:
+            raise ck.CheckpointError(f"{last}: cannot resume from it ({type(e).__name__}: {e}); "
+                                     "pass --no-resume to start over") from None
+        log.info("resuming %s from epoch %d, batch %d, step %d", self.s.out, p.epoch, p.batch, p.step)
+
+    def make_loaders(self) -> None:
+        """The DDP wrapper (several ranks), the epoch sampler and the data loaders."""
+        s, cfg, dist, device = self.s, self.cfg, self.dist, self.device
+        self.net = self.model
+        if dist.world > 1:
+            sync_batch_norm(self.model, device)
+            self.net = nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[device.index] if device.type == "cuda" else None)
+        self.sampler = EpochSampler(len(s.train_set), cfg.seed, True, dist.rank, dist.world)
+        pin = device.type == "cuda"
+        self.loader_gen = torch.Generator()
+        # persistent workers: each checks a shard's checksums once per run, not once per epoch
+        # (bench/train_throughput.py); the sampler, in this process, still orders every epoch
+        keep = cfg.workers > 0
+        self.loader = DataLoader(s.train_set, batch_size=s.per_rank, sampler=self.sampler,
+                                 num_workers=cfg.workers, pin_memory=pin, generator=self.loader_gen,
+                                 drop_last=False, persistent_workers=keep)
+        self.batches_per_epoch = math.ceil(math.ceil(len(s.train_set) / dist.world) / s.per_rank)
+        self.test_loader = None
+        if s.test_set is not None and cfg.evaluate:
+            self.test_loader = DataLoader(
+                s.test_set, batch_size=s.per_rank, num_workers=cfg.workers, pin_memory=pin,
+                sampler=EpochSampler(len(s.test_set), cfg.seed, False, dist.rank, dist.world),
+                persistent_workers=keep)
+
+    def save_last(self, ep: int, bdone: int) -> None:
+        """Write ``last.ckpt`` at epoch ``ep`` after ``bdone`` of its batches (a collective: every
+        rank calls it, rank 0 writes)."""
+        s, cfg, p = self.s, self.cfg, self.pos
+        rngs = self.dist.gather_objects(ck.rng_state())
+        if not self.dist.main:
             return
-        opt_t, opt_m = ck.optimizer_to_tensors(opt.state_dict(), "optim.")
+        opt_t, opt_m = ck.optimizer_to_tensors(self.opt.state_dict(), "optim.")
         rng_t, rng_m = rngs[0]
         for r, (t_r, _) in enumerate(rngs[1:], 1):
             rng_t = {**rng_t, **{f"rank{r}.{k}": v for k, v in t_r.items()}}
-        tensors = {**ck.state_dict_to_tensors(model.state_dict(), "model."), **opt_t, **rng_t}
-        meta = {"kind": kind, "net": spec, "resolution": list(resolution), "epoch": ep, "batch": bdone, "step": step,
-                "elapsed": elapsed + (time.perf_counter() - t0), "accum": acc, "loss_rows": len(rows),
+        tensors = {**ck.state_dict_to_tensors(self.model.state_dict(), "model."), **opt_t, **rng_t}
+        meta = {"kind": s.kind, "net": s.spec, "resolution": list(s.resolution), "epoch": ep, "batch": bdone,
+                "step": p.step, "elapsed": self.seconds(), "accum": p.acc, "loss_rows": len(p.rows),
                 "optimizer": {**opt_m, "lr": cfg.lr, "betas": list(cfg.betas)},
-                "scheduler": ck.scheduler_state(sched), "scaler": scaler.state_dict() if scaler else None,
+                "scheduler": ck.scheduler_state(self.sched),
+                "scaler": self.scaler.state_dict() if self.scaler else None,
                 "rng": rng_m, "rng_ranks": [m_r for _, m_r in rngs[1:]],
                 "config": dataclasses.asdict(cfg) | {"betas": list(cfg.betas)},
-                "world_size": dist.world}
-        ck.save_checkpoint(last_path, tensors, meta)
+                "world_size": self.dist.world}
+        ck.save_checkpoint(s.last_path, tensors, meta)
 
-    t0 = time.perf_counter()
-    show_bar = not cfg.quiet and dist.main and sys.stderr.isatty()
-    stopped_by_steps = cfg.max_steps is not None and step >= cfg.max_steps
-    last_eval: dict = {}
-    train_loss = None
-    if rows:
-        ep_rows = [r for r in rows if r["scope"] == "epoch"]
-        if ep_rows:
-            train_loss = float(ep_rows[-1]["train_loss"])
-    model.train()
-    while epoch < cfg.epochs and not stopped_by_steps:
-        if cfg.max_epochs is not None and epoch >= cfg.max_epochs:
-            break
-        if batch_done == 0:
-            seed_everything(_mix(cfg.seed, epoch, dist.rank))
+    def seconds(self) -> float:
+        """Training seconds so far, earlier sessions of a resumed run included."""
+        return self.pos.elapsed + (time.perf_counter() - self.t0)
+
+    def run(self) -> dict:
+        """Train until the schedule, ``max_steps`` or ``max_epochs`` ends; the summary of :func:`train`."""
+        cfg, p = self.cfg, self.pos
+        self.t0 = time.perf_counter()
+        self.show_bar = not cfg.quiet and self.dist.main and on_terminal()
+        self.lines = self._progress_lines()
+        stopped_by_steps = cfg.max_steps is not None and p.step >= cfg.max_steps
+        self.model.train()
+        while p.epoch < cfg.epochs and not stopped_by_steps:
+            if cfg.max_epochs is not None and p.epoch >= cfg.max_epochs:
+                break
+            stopped_by_steps = self._train_epoch()
+            if p.batch < self.batches_per_epoch:        # stopped by max_steps inside the epoch
+                self.save_last(p.epoch, p.batch)
+                break
+            self._end_epoch()
+        self.lines.close()
+        return self._finish(p.epoch >= cfg.epochs or stopped_by_steps)
+
+    def _progress_lines(self) -> ProgressLog:
+        """The progress lines of this session (rank 0, not quiet, no bar): steps to the end of the
+        schedule, of ``max_epochs`` or ``max_steps``, whichever comes first."""
+        cfg, p = self.cfg, self.pos
+        end_epoch = cfg.epochs if cfg.max_epochs is None else min(cfg.epochs, cfg.max_epochs)
+        total = p.step + max(0, (end_epoch - p.epoch) * self.batches_per_epoch - p.batch)
+        if cfg.max_steps is not None:
+            total = min(total, max(cfg.max_steps, p.step))
+        return ProgressLog(f"train {self.s.kind}", total, "step", cfg.progress_every, done=p.step,
+                           enabled=not cfg.quiet and self.dist.main and not self.show_bar)
+
+    def _train_epoch(self) -> bool:
+        """One epoch, or the rest of a resumed one; True when ``max_steps`` stopped it."""
+        cfg, dist, p = self.cfg, self.dist, self.pos
+        if p.batch == 0:
+            seed_everything(_mix(cfg.seed, p.epoch, dist.rank))
         else:
-            ck.set_rng_state(*_rank_rng(state_t, state_m, dist.rank))
-        sampler.set_epoch(epoch, batch_done * per_rank)
-        loader_gen.manual_seed(_mix(cfg.seed, epoch, 1 + dist.rank))
-        lr_now = opt.param_groups[0]["lr"]
+            ck.set_rng_state(*_rank_rng(self.state_t, self.state_m, dist.rank))
+        self.sampler.set_epoch(p.epoch, p.batch * self.s.per_rank)
+        self.loader_gen.manual_seed(_mix(cfg.seed, p.epoch, 1 + dist.rank))
+        self.lr_now = self.opt.param_groups[0]["lr"]
         bar = None
-        if show_bar:
+        if self.show_bar:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(loader) + batch_done, initial=batch_done, leave=False, dynamic_ncols=True,
-                       desc=f"{kind} epoch {epoch + 1}/{cfg.epochs}")
-        for batch in loader:
-            batch = _to_device(batch, device)
-            with torch.autocast(device_type=device.type, dtype=amp_dtype, enabled=use_amp):
-                pred = net(net_input(kind, batch))
-            loss = loss_fn(kind, pred.float(), batch, cfg.coord_loss, cfg.background_weight, dist.count_share)
-            opt.zero_grad(set_to_none=True)
-            if scaler is not None:
-                scaler.scale(loss).backward()
-                scaler.step(opt)
-                scaler.update()
-            else:
-                loss.backward()
-                opt.step()
-            lv = float(loss.detach())
-            if not math.isfinite(lv):
-                raise FloatingPointError(f"train: loss became {lv} at epoch {epoch + 1}, step {step + 1}")
-            step += 1
-            batch_done += 1
-            acc["epoch_sum"] += lv
-            acc["epoch_n"] += 1
-            acc["log_sum"] += lv
-            acc["log_n"] += 1
+            bar = tqdm(total=len(self.loader) + p.batch, initial=p.batch, leave=False, dynamic_ncols=True,
+                       desc=f"{self.s.kind} epoch {p.epoch + 1}/{cfg.epochs}")
+        stopped = False
+        for batch in self.loader:
+            lv = self._step(batch)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(loss=f"{lv:.4f}")
-            if cfg.log_every and step % cfg.log_every == 0:
-                mean = dist.all_sum([acc["log_sum"], acc["log_n"]])
-                rows.append({"scope": "step", "epoch": epoch + 1, "step": step, "lr": lr_now,
-                             "train_loss": mean[0] / max(mean[1], 1), "test_loss": "", "test_masked_l1": "",
-                             "seconds": round(elapsed + time.perf_counter() - t0, 3)})
-                acc["log_sum"], acc["log_n"] = 0.0, 0
-                if dist.main:
-                    _write_rows(csv_path, rows)
-                log.info("epoch %d step %d loss %.5f", epoch + 1, step, rows[-1]["train_loss"])
-            if cfg.save_every and step % cfg.save_every == 0:
-                save_last(epoch, batch_done)
-            if cfg.max_steps is not None and step >= cfg.max_steps:
-                stopped_by_steps = True
+            self.lines.update(1, f"epoch {p.epoch + 1}/{cfg.epochs}, batch {p.batch}/{self.batches_per_epoch}", lv)
+            if cfg.log_every and p.step % cfg.log_every == 0:
+                self._step_row()
+            if cfg.save_every and p.step % cfg.save_every == 0:
+                self.save_last(p.epoch, p.batch)
+            if cfg.max_steps is not None and p.step >= cfg.max_steps:
+                stopped = True
                 break
         if bar is not None:
             bar.close()
-        if batch_done < batches_per_epoch:        # stopped by max_steps inside the epoch
-            save_last(epoch, batch_done)
-            break
-        tot = dist.all_sum([acc["epoch_sum"], acc["epoch_n"]])
-        train_loss = tot[0] / max(tot[1], 1)
-        sched.step()
-        epoch += 1
-        batch_done = 0
-        last_eval = evaluate(kind, net, test_loader, cfg, device, dist) if test_loader is not None else {}
-        rows.append({"scope": "epoch", "epoch": epoch, "step": step, "lr": lr_now, "train_loss": train_loss,
-                     "test_loss": last_eval.get("test_loss", ""),
-                     "test_masked_l1": last_eval.get("test_masked_l1", ""),
-                     "seconds": round(elapsed + time.perf_counter() - t0, 3)})
-        acc = {"epoch_sum": 0.0, "epoch_n": 0, "log_sum": acc["log_sum"], "log_n": acc["log_n"]}
-        if dist.main:
-            _write_rows(csv_path, rows)
-        save_last(epoch, 0)
-        log.info("epoch %d/%d step %d lr %.3g train %.5f%s", epoch, cfg.epochs, step, lr_now, train_loss,
-                 "".join(f" {k} {v:.5f}" for k, v in last_eval.items()))
+        return stopped
 
-    finished = epoch >= cfg.epochs or stopped_by_steps
-    model_path = None
-    if finished and dist.main:
-        model_path = out / "model.ckpt"
-        ck.save_checkpoint(model_path, ck.state_dict_to_tensors(model.state_dict(), "model."),
-                           {"kind": kind, "net": spec, "resolution": list(resolution), "epoch": epoch, "step": step,
-                            "config": dataclasses.asdict(cfg) | {"betas": list(cfg.betas)},
-                            "data": data_desc, "data_manifest_sha256": manifest_sha})
-    dist.barrier()
-    return {"run": str(out), "kind": kind, "finished": finished, "epochs_done": epoch, "step": step,
-            "train_loss": train_loss, **last_eval, "seconds": elapsed + time.perf_counter() - t0,
-            "model": str(model_path) if model_path else None}
+    def _step(self, batch: dict) -> float:
+        """One optimizer step on ``batch``; its loss."""
+        cfg, p, kind = self.cfg, self.pos, self.s.kind
+        batch = _to_device(batch, self.device)
+        with torch.autocast(device_type=self.device.type, dtype=self.amp_dtype, enabled=self.s.use_amp):
+            pred = self.net(net_input(kind, batch))
+        loss = loss_fn(kind, pred.float(), batch, cfg.coord_loss, cfg.background_weight, self.dist.count_share)
+        self.opt.zero_grad(set_to_none=True)
+        if self.scaler is not None:
+            self.scaler.scale(loss).backward()
+            self.scaler.step(self.opt)
+            self.scaler.update()
+        else:
+            loss.backward()
+            self.opt.step()
+        lv = float(loss.detach())
+        if not math.isfinite(lv):
+            raise FloatingPointError(f"train: loss became {lv} at epoch {p.epoch + 1}, step {p.step + 1}")
+        p.step += 1
+        p.batch += 1
+        p.acc["epoch_sum"] += lv
+        p.acc["epoch_n"] += 1
+        p.acc["log_sum"] += lv
+        p.acc["log_n"] += 1
+        return lv
+
+    def _step_row(self) -> None:
+        """A ``scope=step`` row of loss.csv: the mean train loss since the previous one."""
+        p = self.pos
+        mean = self.dist.all_sum([p.acc["log_sum"], p.acc["log_n"]])
+        p.rows.append({"scope": "step", "epoch": p.epoch + 1, "step": p.step, "lr": self.lr_now,
+                       "train_loss": mean[0] / max(mean[1], 1), "test_loss": "", "test_masked_l1": "",
+                       "seconds": round(self.seconds(), 3)})
+        p.acc["log_sum"], p.acc["log_n"] = 0.0, 0
+        if self.dist.main:
+            _write_rows(self.s.csv_path, p.rows)
+        log.info("epoch %d step %d loss %.5f", p.epoch + 1, p.step, p.rows[-1]["train_loss"])
+
+    def _end_epoch(self) -> None:
+        """The end of an epoch: the scheduler's step, the test loss, the epoch row, ``last.ckpt``."""
+        cfg, dist, p = self.cfg, self.dist, self.pos
+        tot = dist.all_sum([p.acc["epoch_sum"], p.acc["epoch_n"]])
+        self.train_loss = tot[0] / max(tot[1], 1)
+        self.sched.step()
+        p.epoch += 1
+        p.batch = 0
+        self.last_eval = evaluate(self.s.kind, self.net, self.test_loader, cfg, self.device, dist) \
+            if self.test_loader is not None else {}
+        p.rows.append({"scope": "epoch", "epoch": p.epoch, "step": p.step, "lr": self.lr_now,
+                       "train_loss": self.train_loss, "test_loss": self.last_eval.get("test_loss", ""),
+                       "test_masked_l1": self.last_eval.get("test_masked_l1", ""),
+                       "seconds": round(self.seconds(), 3)})
+        p.acc = {"epoch_sum": 0.0, "epoch_n": 0, "log_sum": p.acc["log_sum"], "log_n": p.acc["log_n"]}
+        if dist.main:
+            _write_rows(self.s.csv_path, p.rows)
+        self.save_last(p.epoch, 0)
+        log.info("epoch %d/%d step %d lr %.3g train %.5f%s", p.epoch, cfg.epochs, p.step, self.lr_now,
+                 self.train_loss, "".join(f" {k} {v:.5f}" for k, v in self.last_eval.items()))
+
+    def _finish(self, finished: bool) -> dict:
+        """Write ``model.ckpt`` when the run is finished (rank 0); the summary of :func:`train`."""
+        s, p = self.s, self.pos
+        model_path = None
+        if finished and self.dist.main:
+            model_path = s.out / "model.ckpt"
+            ck.save_checkpoint(model_path, ck.state_dict_to_tensors(self.model.state_dict(), "model."),
+                               {"kind": s.kind, "net": s.spec, "resolution": list(s.resolution),
+                                "epoch": p.epoch, "step": p.step,
+                                "config": dataclasses.asdict(s.cfg) | {"betas": list(s.cfg.betas)},
+                                "data": s.data_desc, "data_manifest_sha256": s.manifest_sha})
+        self.dist.barrier()
+        return {"run": str(s.out), "kind": s.kind, "finished": finished, "epochs_done": p.epoch, "step": p.step,
+                "train_loss": self.train_loss, **self.last_eval, "seconds": self.seconds(),
+                "model": str(model_path) if model_path else None}
 
 
 def check_run(run) -> Path:
@@ -889,43 +1022,34 @@ def _check_net_spec(spec: dict, path) -> None:
             raise ck.CheckpointError(f"{path}: net meta {key!r} must be an integer in {lo}..{hi}, got {value!r}")
 
 
+@dataclass(kw_only=True)
+class TrainCommand:
+    """The options of ``python -m recon train`` besides the :class:`TrainConfig` ones."""
+
+    kind: str = option(positional=True, choices=KINDS,
+                       help="coord: the 2D-3D net; mdcn / mtdcn: the completion nets")
+    data: str = option(help="dataset folder (manifest.yaml + shards)")
+    out: str = option(help="run folder")
+    n_down: int | None = option(None, range=NET_SPEC_RANGES["n_down"], unit="layers", default_text="the preset's",
+                                help="override the net's number of down layers")
+    base: int | None = option(None, range=NET_SPEC_RANGES["base"], unit="channels", default_text="the preset's",
+                              help="override the net's first-level channels")
+
+    def net_size(self, preset: str) -> dict | None:
+        """``TrainConfig.net_size``: the preset's net with ``n_down`` / ``base`` replaced (None: neither given)."""
+        if self.n_down is None and self.base is None:
+            return None
+        size = dict(NET_SIZES[preset])
+        for key in ("n_down", "base"):
+            if getattr(self, key) is not None:
+                size[key] = getattr(self, key)
+        return size
+
+
 def _parser() -> ArgumentParser:
-    p = ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0],
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    count = int_in(1, 10**6)
-    every = int_in(0, 10**9)
-    p.add_argument("kind", choices=KINDS, help="coord: the 2D-3D net; mdcn / mtdcn: the completion nets")
-    p.add_argument("--data", required=True, help="dataset folder (manifest.yaml + shards)")
-    p.add_argument("--out", required=True, help="run folder")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="cpu-small", help="net size and schedule")
-    p.add_argument("--epochs", type=count, help="schedule length (default: the preset's)")
-    p.add_argument("--decay-epochs", type=int_in(0, 10**6),
-                   help="linear LR decay over the last N epochs (default: preset)")
-    p.add_argument("--max-epochs", type=count, help="stop after N epochs without finishing (rerun to continue)")
-    p.add_argument("--max-steps", type=int_in(1, 10**12), help="end training after N optimizer steps")
-    p.add_argument("--batch-size", type=int_in(1, 4096), help="global batch size (default: the preset's)")
-    p.add_argument("--lr", type=float_in(0, 10, above=True), help="initial learning rate (default: the preset's)")
-    p.add_argument("--n-down", type=int_in(*NET_SPEC_RANGES["n_down"]),
-                   help="override the net's number of down layers")
-    p.add_argument("--base", type=int_in(*NET_SPEC_RANGES["base"]), help="override the net's first-level channels")
-    p.add_argument("--views", choices=("all", "one"), default="all", help="coord: input views per object")
-    p.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0)
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
-    p.add_argument("--amp", action="store_true", help="mixed precision (CUDA)")
-    p.add_argument("--amp-dtype", choices=("bfloat16", "float16"), default="bfloat16")
-    p.add_argument("--workers", type=int_in(0, 256), default=0, help="DataLoader workers")
-    p.add_argument("--threads", type=int_in(0, 1024), default=0, help="torch CPU threads (0: torch's default)")
-    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
-                   help="continue from checkpoints/last.ckpt when present")
-    p.add_argument("--log-every", type=every, default=0, help="loss.csv row every N steps (0: epoch rows only)")
-    p.add_argument("--save-every", type=every, default=0, help="also write last.ckpt every N steps (0: never)")
-    p.add_argument("--coord-loss", choices=("masked", "plain"), default="masked")
-    p.add_argument("--background-weight", type=float_in(0, 1000), default=0.1,
-                   help="background weight of the masked loss")
-    p.add_argument("--mask-head", action="store_true",
-                   help="mdcn/mtdcn: a mask output channel; depth/texture learnt on object pixels only")
-    p.add_argument("--no-eval", action="store_true", help="do not evaluate the test split")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p = ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0])
+    add_options(p, TrainCommand)
+    add_options(p.add_argument_group("training settings (recon.train.TrainConfig)"), TrainConfig)
     return p
 
 
@@ -937,29 +1061,17 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+    command = from_args(TrainCommand, args)
+    cfg = from_args(TrainConfig, args)
+    cfg.net_size = command.net_size(cfg.preset)
+    logging.basicConfig(level=logging.WARNING if cfg.quiet else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    check_folder(args.data, what="data folder")
-    check_writable(args.out)
-    if args.device == "cuda":
+    check_folder(command.data, what="data folder")
+    check_writable(command.out)
+    if cfg.device == "cuda":
         from recon.infer import resolve_device
 
-        resolve_device(args.device, "--device")
-    size = None
-    if args.n_down is not None or args.base is not None:
-        size = dict(NET_SIZES[args.preset])
-        if args.n_down is not None:
-            size["n_down"] = args.n_down
-        if args.base is not None:
-            size["base"] = args.base
-    cfg = TrainConfig(preset=args.preset, net_size=size, epochs=args.epochs, decay_epochs=args.decay_epochs,
-                      lr=args.lr, batch_size=args.batch_size, views=args.views, seed=args.seed,
-                      device=args.device, amp=args.amp, amp_dtype=args.amp_dtype, workers=args.workers,
-                      threads=args.threads,
-                      resume=args.resume, log_every=args.log_every, save_every=args.save_every,
-                      max_steps=args.max_steps, max_epochs=args.max_epochs, coord_loss=args.coord_loss,
-                      mask_head=args.mask_head,
-                      background_weight=args.background_weight, evaluate=not args.no_eval, quiet=args.quiet)
-    res = train(args.kind, args.data, args.out, cfg)
+        resolve_device(cfg.device, "--device")
+    res = train(command.kind, command.data, command.out, cfg)
     print(json.dumps(res, indent=2))
     return 0

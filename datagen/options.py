@@ -1,0 +1,219 @@
+"""Command-line options declared once, on the fields of a dataclass.
+
+A field made with :func:`option` carries in its metadata everything its option
+needs: the help text, the unit, the range or the choices, the flag (by default
+``--`` and the field name with ``-`` for ``_``) and marks such as ``"resume"``
+(part of a resumed run's check). From that one declaration
+
+* :func:`add_options` adds the dataclass's options to an :class:`ArgumentParser`
+  (a range becomes :func:`datagen.errors.int_in` / :func:`datagen.errors.float_in`,
+  so that a bad value is one line naming the option, exit status 2 through
+  :func:`datagen.errors.run_command`); every option's help ends with its unit,
+  range and default;
+* :func:`from_args` builds the dataclass from the parsed namespace;
+* :func:`marked` lists the fields with a mark.
+
+Example::
+
+    @dataclass
+    class Settings:
+        batch_size: int = option(16, help="items per step", unit="items", range=(1, 4096),
+                                 marks=("resume",))
+        evaluate: bool = option(True, flag="--no-eval", negate=True, help="score the test split")
+
+    p = ArgumentParser(prog="tool")
+    add_options(p, Settings)
+    s = from_args(Settings, p.parse_args(["--batch-size", "8"]))   # Settings(batch_size=8, evaluate=True)
+    marked(Settings, "resume")                                      # ("batch_size",)
+
+Booleans: a field that defaults to False is a flag that sets it (``--overwrite``);
+with ``negate=True`` the flag sets it to False (``--no-eval`` for ``evaluate``);
+one that defaults to True without ``negate`` gets ``--name`` / ``--no-name``.
+Fields whose ``cli`` is False (or made with :func:`dataclasses.field`) are not
+options; :func:`option` with ``cli=False`` still documents and marks them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import types
+import typing
+from dataclasses import MISSING
+from typing import Any, Callable, Iterable
+
+from datagen.errors import ArgumentParser, float_in, int_in
+
+_KEY = "option"
+
+
+@dataclasses.dataclass(frozen=True)
+class Option:
+    """What :func:`option` records about a field (see the module docstring)."""
+
+    help: str
+    unit: str | None = None
+    range: tuple | None = None
+    above: bool = False
+    choices: tuple | None = None
+    flag: str | None = None
+    positional: bool = False
+    required: bool = False
+    nargs: str | int | None = None
+    metavar: str | None = None
+    default_text: str | None = None
+    negate: bool = False
+    type: Callable[[str], Any] | None = None
+    cli: bool = True
+    marks: frozenset = frozenset()
+
+
+def option(default=MISSING, *, help: str, unit: str | None = None, range: tuple | None = None,
+           above: bool = False, choices: Iterable | None = None, flag: str | None = None,
+           positional: bool = False, nargs: str | int | None = None, metavar: str | None = None,
+           default_text: str | None = None, negate: bool = False, type: Callable[[str], Any] | None = None,
+           cli: bool = True, marks: Iterable[str] = (), default_factory=MISSING) -> Any:
+    """A dataclass field that is a command-line option.
+
+    Args:
+        default, default_factory: as for :func:`dataclasses.field`; with neither the
+            option is required (or positional, with ``positional``).
+        help: what the field means (the ``--help`` text and its documentation).
+        unit: unit of the value (shown in ``--help``): ``"s"``, ``"items"``, ...
+        range: ``(lo, hi)`` of a number, either end None for open; the parser checks it.
+            ``above``: the value must be strictly greater than ``lo`` (floats).
+        choices: the allowed values.
+        flag: the option string (default ``--`` + the name with ``-`` for ``_``).
+        positional: a positional argument instead of a flag.
+        nargs, metavar: as for ``add_argument``.
+        default_text: how ``--help`` shows the default (e.g. ``"the preset's"`` for None).
+        negate: a boolean whose flag sets it to False.
+        type: the argparse ``type`` (default: from ``range`` and the field's type).
+        cli: False for a field that is no option (documented and marked only).
+        marks: names :func:`marked` finds the field by, e.g. ``("resume",)``.
+    """
+    opt = Option(help=help, unit=unit, range=None if range is None else tuple(range), above=above,
+                 choices=None if choices is None else tuple(choices), flag=flag, positional=positional,
+                 required=default is MISSING and default_factory is MISSING and not positional,
+                 nargs=nargs, metavar=metavar, default_text=default_text, negate=negate, type=type, cli=cli,
+                 marks=frozenset(marks))
+    return dataclasses.field(default=default, default_factory=default_factory, metadata={_KEY: opt})
+
+
+def declared(cls) -> list[tuple[dataclasses.Field, Option]]:
+    """``(field, Option)`` of every field of dataclass ``cls`` made with :func:`option`, in order."""
+    return [(f, f.metadata[_KEY]) for f in dataclasses.fields(cls) if _KEY in f.metadata]
+
+
+def marked(cls, mark: str) -> tuple[str, ...]:
+    """Names of the fields of ``cls`` that carry ``mark``, in declaration order."""
+    return tuple(f.name for f, o in declared(cls) if mark in o.marks)
+
+
+def flag_of(cls, name: str) -> str:
+    """The option string of field ``name`` of ``cls`` (``batch_size`` -> ``--batch-size``)."""
+    for f, o in declared(cls):
+        if f.name == name:
+            return _flag(f, o)
+    raise KeyError(f"{cls.__name__} declares no option {name!r}")
+
+
+def _flag(f: dataclasses.Field, o: Option) -> str:
+    return o.flag or "--" + f.name.replace("_", "-")
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not MISSING:
+        return f.default
+    if f.default_factory is not MISSING:
+        return f.default_factory()
+    return MISSING
+
+
+def _base_type(hint):
+    """``int`` of ``int | None``, ``str`` of ``list[str]``; the hint itself otherwise."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        return _base_type(args[0]) if len(args) == 1 else hint
+    if origin in (list, tuple):
+        args = typing.get_args(hint)
+        return args[0] if args else str
+    return hint
+
+
+def _span(o: Option) -> str:
+    lo, hi = o.range
+    return f"{'' if lo is None else ('> ' if o.above else '') + str(lo)}..{'' if hi is None else hi}"
+
+
+def _shown(value) -> str:
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if value is None:
+        return "none"
+    if isinstance(value, (list, tuple)):
+        return " ".join(map(str, value)) if value else "none"
+    return str(value)
+
+
+def help_text(f: dataclasses.Field, o: Option) -> str:
+    """The ``--help`` text of a field: its help, then ``[unit, range]`` and the default."""
+    text = o.help.rstrip(".")
+    extra = [x for x in (o.unit, _span(o) if o.range else None) if x]
+    if extra:
+        text += f" [{', '.join(extra)}]"
+    default = _default(f)
+    if o.required:
+        text += " (required)"
+    elif o.negate:
+        text += f" (default: {o.default_text or _shown(default)}; {_flag(f, o)} turns it off)"
+    elif not o.positional:
+        text += f" (default: {o.default_text or _shown(default)})"
+    return text.replace("%", "%%")
+
+
+def add_options(parser: ArgumentParser | argparse._ArgumentGroup, cls, skip: Iterable[str] = ()) -> None:
+    """Add an argument to ``parser`` for every option of dataclass ``cls`` (but those named in ``skip``)."""
+    hints = typing.get_type_hints(cls)
+    skip = set(skip)
+    for f, o in declared(cls):
+        if not o.cli or f.name in skip:
+            continue
+        kw: dict[str, Any] = {"help": help_text(f, o)}
+        base = _base_type(hints[f.name])
+        default = _default(f)
+        if base is bool and not o.positional:
+            if o.negate:
+                kw.update(action="store_false", default=True if default is MISSING else default)
+            elif default is True:
+                kw.update(action=argparse.BooleanOptionalAction, default=True)
+            else:
+                kw.update(action="store_true", default=False)
+        else:
+            kw["type"] = o.type or _parse_type(base, o)
+            for key in ("choices", "nargs", "metavar"):
+                if getattr(o, key) is not None:
+                    kw[key] = getattr(o, key)
+            if default is not MISSING:
+                kw["default"] = default
+        if o.positional:
+            parser.add_argument(f.name, **kw)
+        else:
+            parser.add_argument(_flag(f, o), dest=f.name, required=o.required, **kw)
+
+
+def _parse_type(base, o: Option):
+    """The argparse ``type`` of a field's base type: checked numbers, else the type itself."""
+    if base is int:
+        return int_in(*(o.range or (None, None)))
+    if base is float:
+        return float_in(*o.range, above=o.above) if o.range else float
+    return None if base is str else base
+
+
+def from_args(cls, args: argparse.Namespace, **values):
+    """An instance of ``cls`` from the parsed ``args`` (its options' values) and ``values``
+    (fields that are no options, or values to use instead)."""
+    got = {f.name: getattr(args, f.name) for f, o in declared(cls) if o.cli and hasattr(args, f.name)}
+    return cls(**{**got, **values})
