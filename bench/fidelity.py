@@ -3,7 +3,7 @@
 Each mesh file under DIR (OBJ, OFF, PLY, STL, GLB, GLTF) goes through
 ``python -m datagen render`` (in this process); its shard is read back and its
 maps are checked through the shard's own cameras against an Embree ray cast
-(``datagen.fidelity``): worst view of the RGB mask IoU, the coordinate mask IoU,
+(``datagen.groundtruth.fidelity``): worst view of the RGB mask IoU, the coordinate mask IoU,
 the mean coordinate error, the fixed-view depth median error and off fraction,
 and the stored points' distance to the surface. One line per mesh, then
 ``ratio=<share of the rendered meshes meeting every target>`` last.
@@ -34,8 +34,8 @@ import h5py
 import numpy as np
 import yaml
 
-from datagen import fidelity
 from datagen.build import mesh_for_ref, parse_model_spec
+from datagen.groundtruth import fidelity
 from datagen.render import RenderConfig
 
 COLUMNS = [("rgb_mask_iou", "rgbIoU", "{:.4f}"), ("coord_mask_iou", "crdIoU", "{:.4f}"),

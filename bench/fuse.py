@@ -3,7 +3,7 @@
 Run: ``python bench/fuse.py`` (about 15 s on 2 cores; ``--repeat N`` for more runs).
 
 Scene: 300,000 points on a sphere of radius 0.4 (plus 0.001 Gaussian noise
-along the normal) projected with ``datagen.projection.project_points`` (U = 50)
+along the normal) projected with ``datagen.groundtruth.project_points`` (U = 50)
 into the 8 fixed views at 256 x 256: ground-truth-like depth maps. The timed
 fusion is 8 views -> back-projection -> voting -> box crop -> radius filter.
 
@@ -33,7 +33,8 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from datagen import camera, projection
+from datagen import camera
+from datagen.groundtruth import projection
 from recon import fusion, metrics
 
 RADIUS = 0.4

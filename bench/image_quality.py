@@ -26,7 +26,7 @@ import numpy as np
 
 from datagen import camera
 from datagen.build import mesh_for_ref, parse_model_spec
-from datagen.mitsuba_render import SAMPLERS, MitsubaScene, sampler_spp, select_variant
+from datagen.mitsuba import SAMPLERS, MitsubaScene, sampler_spp, select_variant
 from datagen.render import model_seed
 
 DEFAULT_MODELS = [

@@ -2,7 +2,7 @@
 
 The baseline is the plainest exact per-pixel z-buffer: ``np.minimum.at`` of the
 float depth into an (8, 256, 256) buffer (depth only, no index). Ours is
-``datagen.projection.project_points`` with U = 50, which also returns the index
+``datagen.groundtruth.project_points`` with U = 50, which also returns the index
 of the winning point. Both are timed in the same run (best of ``--repeat``).
 Prints both times and, last, ``ratio=<ours / baseline>`` (target: at most 1.5).
 """
@@ -12,7 +12,8 @@ import time
 
 import numpy as np
 
-from datagen import camera, projection
+from datagen import camera
+from datagen.groundtruth import projection
 
 
 def baseline(points, K, E, H, W):

@@ -20,7 +20,7 @@ import yaml
 
 from datagen import camera
 from datagen.build import mesh_for_ref, parse_model_spec
-from datagen.mitsuba_render import render_rgb_bare, select_variant
+from datagen.mitsuba import render_rgb_bare, select_variant
 from datagen.render import RenderConfig
 
 

@@ -111,22 +111,17 @@ def synthetic_coord_items(n: int, res: int, seed: int) -> list[dict]:
     """``n`` ray-cast views of random textured ellipsoids (object frame, bbox
     diagonal <= 1), seen from random cameras at distance 2 with the project's
     intrinsics: items ``{"rgb" (3,H,W) in [-1,1], "coord" (3,H,W) raw xyz, "mask" (H,W)}``."""
-    from datagen.camera import intrinsics, look_at, random_view_positions
+    from datagen.camera import intrinsics, look_at, pixel_rays, random_view_positions
 
     rng = np.random.default_rng(seed)
     K = intrinsics(res)
     eyes = random_view_positions(n, seed=seed)
-    u, vv = np.meshgrid(np.arange(res) + 0.5, np.arange(res) + 0.5)
-    pix = np.stack([u, vv, np.ones_like(u)], -1).reshape(-1, 3)
     items = []
     for i in range(n):
         radii = rng.uniform(0.12, 0.35, 3)
         radii *= min(1.0, 0.5 / np.linalg.norm(radii))
         color = rng.uniform(0.2, 1.0, 3)
-        E = look_at(eyes[i])
-        R, t = E[:3, :3], E[:3, 3]
-        origin = -R.T @ t
-        d = (pix @ np.linalg.inv(K).T) @ R                     # object-frame ray directions
+        origin, d = pixel_rays(look_at(eyes[i]), K, res, res)  # object-frame rays through the pixel centres
         o, dd = origin / radii, d / radii
         a = (dd * dd).sum(1)
         b = 2 * (dd @ o)

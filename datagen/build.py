@@ -38,7 +38,7 @@ import numpy as np
 from . import camera, limits, shards
 from .errors import InputError, expected
 from .files import LOCK_NAME, TMP_PREFIX, folder_lock
-from .pix3d import photo_shapes, source_settings
+from .sources.pix3d_photos import photo_shapes, source_settings
 from .render import RenderConfig, add_check_columns, model_seed, render_model
 from .version import package_version
 
@@ -70,7 +70,7 @@ class ShardTask:
     variant: str
     env: dict
     strict_materials: bool = False
-    photo: dict | None = None  # Pix3D photo settings (datagen.pix3d.source_settings), None otherwise
+    photo: dict | None = None  # Pix3D photo settings (datagen.sources.pix3d_photos.source_settings), None otherwise
     threads: int | None = None  # Dr.Jit and numba threads of the worker (worker_threads); None: their default
 
 
@@ -184,14 +184,14 @@ def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None, strict_
 
     Each row carries ``degraded`` (:func:`add_mesh_columns`); with ``strict_materials`` a model
     with a missing MTL or texture is a failure instead. A Pix3D ref (one with an ``image``)
-    has its photograph as input view (:func:`datagen.pix3d.photo_row`, with ``photo``'s settings)."""
+    has its photograph as input view (:func:`datagen.sources.pix3d_photos.photo_row`, with ``photo``'s settings)."""
     from .mesh import MeshError
 
     rows, kept, failures, stats = [], [], [], []
     for ref in refs:
         try:
             if ref.get("image") is not None:
-                from .pix3d import photo_row
+                from .sources.pix3d_photos import photo_row
 
                 row, st, mesh = photo_row(ref, cfg, model_seed(build_seed, ref.key), strict_materials,
                                           **(photo or {}))
@@ -262,7 +262,7 @@ def run_shard(task: ShardTask) -> dict:
     """Worker entry point: render one shard's models and write the shard atomically."""
     for k, v in task.env.items():
         os.environ.setdefault(k, v)
-    from .mitsuba_render import select_variant
+    from .mitsuba import select_variant
 
     select_variant(task.variant)
     if task.threads and not task.variant.startswith("scalar"):
@@ -484,7 +484,7 @@ def _foreign_entries(out: Path) -> list[str]:
 
 def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs, source_root, jobs, backend,
                   scheduler, progress, recycle, strict_materials, skipped=(), photo=None) -> dict:
-    from .mitsuba_render import select_variant, variant_info
+    from .mitsuba import select_variant, variant_info
 
     chunks = [refs[i:i + shard_size] for i in range(0, len(refs), shard_size)]
     hashes = [_plan_hash(cfg_dict, build_seed, [r.key for r in c], strict_materials, photo) for c in chunks]

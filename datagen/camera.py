@@ -38,14 +38,27 @@ FIXED_VIEW_SIGNS = np.array(
 DEFAULT_ELEVATION_RANGE = (-30.0, 60.0)
 
 
+def pinhole_intrinsics(focal: float, width: int, height: int) -> np.ndarray:
+    """(3, 3) float64 intrinsics of square pixels of focal length ``focal`` (pixels), principal
+    point at the image centre ``(W / 2, H / 2)``."""
+    return np.array([[focal, 0.0, width / 2.0], [0.0, focal, height / 2.0], [0.0, 0.0, 1.0]])
+
+
 def intrinsics(width: int = 256, height: int | None = None) -> np.ndarray:
     """(3, 3) float64 intrinsic matrix: f = 1.875 W, principal point at the image centre."""
     if height is None:
         height = width
     if width <= 0 or height <= 0:
         raise ValueError(f"image size must be positive, got {width} x {height}")
-    f = FOCAL_FACTOR * width
-    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
+    return pinhole_intrinsics(FOCAL_FACTOR * width, width, height)
+
+
+def extrinsic_matrix(rotation, translation) -> np.ndarray:
+    """(4, 4) float64 world-to-camera matrix ``[R | t]`` of a rotation (3, 3) and translation (3,)."""
+    E = np.eye(4)
+    E[:3, :3] = rotation
+    E[:3, 3] = translation
+    return E
 
 
 def look_at(eye, target=(0.0, 0.0, 0.0), up=UP) -> np.ndarray:
@@ -68,10 +81,8 @@ def look_at(eye, target=(0.0, 0.0, 0.0), up=UP) -> np.ndarray:
         raise ValueError(f"look_at: view direction {z} is parallel to the up vector {up}")
     x = x / nx
     y = np.cross(z, x)
-    E = np.eye(4)
-    E[:3, :3] = np.stack([x, y, z])
-    E[:3, 3] = -E[:3, :3] @ eye
-    return E
+    R = np.stack([x, y, z])
+    return extrinsic_matrix(R, -R @ eye)
 
 
 def fixed_view_positions(distance: float = CAMERA_DISTANCE) -> np.ndarray:
@@ -126,6 +137,13 @@ def camera_centers(extrinsics: np.ndarray) -> np.ndarray:
     return -np.einsum("...ji,...j->...i", R, t)
 
 
+def camera_to_world(extrinsic: np.ndarray) -> np.ndarray:
+    """(4, 4) camera-to-world matrix ``[R^T | -R^T t]``, the inverse of a world-to-camera ``[R | t]``."""
+    E = np.asarray(extrinsic, dtype=np.float64)
+    R, t = E[:3, :3], E[:3, 3]
+    return extrinsic_matrix(R.T, -R.T @ t)
+
+
 def to_camera(points: np.ndarray, extrinsics: np.ndarray) -> np.ndarray:
     """Object-frame points (N, 3) to camera frame: (V, N, 3) for (V, 4, 4) extrinsics, (N, 3) for (4, 4)."""
     p = np.asarray(points, dtype=np.float64)
@@ -163,8 +181,7 @@ def unproject(uv: np.ndarray, z: np.ndarray, K: np.ndarray, extrinsics: np.ndarr
     uv = np.asarray(uv, dtype=np.float64)
     z = np.asarray(z, dtype=np.float64)
     E = np.asarray(extrinsics, dtype=np.float64)
-    y = (uv[..., 1] - K[1, 2]) / K[1, 1]
-    x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    x, y = image_to_plane(K, uv[..., 0], uv[..., 1])
     cam = np.stack([x * z, y * z, z], axis=-1)
     R = E[..., :3, :3]
     t = E[..., :3, 3]
@@ -173,10 +190,64 @@ def unproject(uv: np.ndarray, z: np.ndarray, K: np.ndarray, extrinsics: np.ndarr
     return np.einsum("vni,vij->vnj", cam - t[:, None, :], R)
 
 
+def image_to_plane(K: np.ndarray, u, v) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)`` with ``K^-1 [u, v, 1] = [x, y, 1]``: the point of the camera plane z = 1 that
+    continuous pixel coordinates ``(u, v)`` show (a pixel's centre: ``(col + 0.5, row + 0.5)``)."""
+    y = (v - K[1, 2]) / K[1, 1]
+    x = (u - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return x, y
+
+
 def pixel_centers(height: int, width: int) -> np.ndarray:
     """(H, W, 2) float64 pixel centres ``(u + 0.5, v + 0.5)``; [..., 0] is u (column)."""
     v, u = np.mgrid[0:height, 0:width]
     return np.stack([u + 0.5, v + 0.5], axis=-1).astype(np.float64)
+
+
+def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int, stride: int = 1
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Rays through the pixel centres of one view (every ``stride``-th row and column).
+
+    Returns:
+        origin: (3,) float64 camera centre, object frame;
+        directions: (H * W, 3) float64 unit directions ``R^T K^-1 [u+0.5, v+0.5, 1]``
+        (normalised), row-major over (v, u).
+    """
+    v, u = np.mgrid[0:height:stride, 0:width:stride]
+    return pixel_rays_at(extrinsic, K, v.ravel(), u.ravel())
+
+
+def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                  views: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rays through the centres of the pixels ``(rows[i], cols[i])``.
+
+    ``extrinsic`` is one view's (4, 4), or (N, 4, 4), one per pixel; or, with ``views``
+    (N,) indices, (V, 4, 4) and pixel i is in view ``views[i]`` (the same rays as
+    ``extrinsic[views]``, without building the (N, 4, 4) stack).
+
+    Returns:
+        origin: (3,) float64 camera centre, object frame (or (N, 3) for per-pixel extrinsics);
+        directions: (N, 3) float64 unit vectors.
+    """
+    E = np.asarray(extrinsic, dtype=np.float64)
+    R = E[..., :3, :3]
+    K = np.asarray(K, dtype=np.float64)
+    x, y = image_to_plane(K, np.asarray(cols) + 0.5, np.asarray(rows) + 0.5)
+    if views is None:
+        def r(a, b):
+            return R[..., a, b]
+    else:
+        views = np.asarray(views, dtype=np.int64)
+
+        def r(a, b):
+            return R[:, a, b][views]
+    # R^T [x, y, 1] = x R[0] + y R[1] + R[2], written out (much faster than an (N, 3) matmul)
+    d = np.empty((len(x), 3))
+    for j in range(3):
+        d[:, j] = x * r(0, j) + y * r(1, j) + r(2, j)
+    d /= np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+    origin = camera_centers(E)
+    return (origin if views is None else origin[views]), d
 
 
 def depth_to_points(depth: np.ndarray, K: np.ndarray, extrinsics: np.ndarray):
@@ -199,8 +270,7 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray, extrinsics: np.ndarray):
         raise ValueError(f"depth {depth.shape} needs extrinsics ({depth.shape[0]}, 4, 4), got {E.shape}")
     view, v, u = np.nonzero(depth > 0)
     z = depth[view, v, u].astype(np.float64)
-    y = (v + 0.5 - K[1, 2]) / K[1, 1]
-    x = (u + 0.5 - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    x, y = image_to_plane(K, u + 0.5, v + 0.5)
     cam = np.stack([x * z, y * z, z], axis=-1)
     # X = R^T (c - t), one matrix product per view (the pixels come sorted by view)
     pts = np.empty_like(cam)

@@ -16,7 +16,7 @@ from pathlib import Path
 from . import limits
 from .errors import ArgumentParser, InputError, int_in, run_command
 from .files import check_folder, check_owned_folder, check_writable, publish_folder, remove_owned_folder
-from .mitsuba_render import DEFAULT_SAMPLER, SAMPLERS
+from .mitsuba import DEFAULT_SAMPLER, SAMPLERS
 
 log = logging.getLogger("datagen")
 
@@ -33,7 +33,7 @@ def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, 
     """The shard and manifest of a one-model ``render`` into ``folder``."""
     from . import shards
     from .build import empty_shapes, shard_attrs
-    from .mitsuba_render import variant_info
+    from .mitsuba import variant_info
 
     cols = shards.stack_rows([row], [ref.key], [ref.category], [ref.split], empty_shapes(cfg))
     info = shards.write_shard(folder / shards.shard_name(0), cols, shard_attrs(cfg, variant))
@@ -61,7 +61,7 @@ RENDER_FILES = ("shard-*.h5", "preview.png")
 def cmd_render(args) -> int:
     from .build import add_mesh_columns, mesh_for_ref, parse_model_spec
     from .groundtruth import GTConfig
-    from .mitsuba_render import select_variant, variant_info
+    from .mitsuba import select_variant, variant_info
     from .preview import sample_preview
     from .render import RenderConfig, add_check_columns, render_model
 
@@ -157,7 +157,7 @@ def cmd_build(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from .verify import verify
+    from .shards.verify import verify
 
     check_folder(args.dir, what="dataset folder")
     notes: list = []

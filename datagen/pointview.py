@@ -1,6 +1,6 @@
 """Pictures of point clouds: the one point renderer of the package.
 
-:func:`render_points` projects the points (:func:`datagen.projection.project_points`,
+:func:`render_points` projects the points (:func:`datagen.groundtruth.project_points`,
 U = 1, a true z-test), optionally fills see-through holes (:func:`fill_see_through`),
 splats every pixel's point over a neighbourhood (the nearest point winning each
 pixel), optionally darkens colours with depth, and returns a uint8 image. The
@@ -115,7 +115,7 @@ def render_points(points, extrinsic, res: int = 128, K=None, *, colors=None,
     img[:] = np.asarray(background, dtype=np.uint8)
     if len(pts) == 0:
         return img
-    from .projection import project_points  # (numba: imported on first use)
+    from .groundtruth.projection import project_points  # (numba: imported on first use)
 
     K = camera.intrinsics(res) if K is None else np.asarray(K, dtype=np.float64)
     depth, index = project_points(pts[:, :3], K, E[None], res, res, U=1)

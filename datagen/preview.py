@@ -72,7 +72,7 @@ def sample_preview(row: dict, tile: int = 128):
     vd, vt = row["view_depth"], row["view_texture"]
     lo = float(vd[vd > 0].min()) if (vd > 0).any() else None
     hi = float(vd[vd > 0].max()) if (vd > 0).any() else None
-    if "photo_box" in row:  # a photograph (datagen.pix3d): photo, its mask and the aligned coordinates
+    if "photo_box" in row:  # a photograph (datagen.sources.pix3d_photos): photo, its mask and the aligned coordinates
         sil = np.repeat(np.where(mask[0], 0, 255).astype(np.uint8)[..., None], 3, axis=-1)
         first = [("photo / mask / aligned coords", [rgb[0], sil, colorize_coord(coord[0], cmask[0])])]
     else:

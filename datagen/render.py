@@ -16,7 +16,7 @@ import numpy as np
 
 from . import camera
 from .groundtruth import GTConfig, agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
-from .mitsuba_render import DEFAULT_SAMPLER, check_sampler
+from .mitsuba import DEFAULT_SAMPLER, check_sampler
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +29,7 @@ class RenderConfig:
         views: number of random input views.
         resolution: image width = height in pixels (f = 1.875 W).
         spp: Mitsuba samples per pixel of the RGB views.
-        sampler: Mitsuba sampler of the RGB views (:data:`datagen.mitsuba_render.SAMPLERS`).
+        sampler: Mitsuba sampler of the RGB views (:data:`datagen.mitsuba.SAMPLERS`).
         points: number of stored surface points (``points`` dataset).
         elevation_range: [lo, hi] degrees of the random input views.
         gt: how the ground-truth maps are made (see :class:`GTConfig`).
@@ -107,7 +107,7 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
         ``view_depth`` (8,H,W) f32, ``view_texture`` (8,H,W,3) u8, ``points`` (P,6) f32.
         stats: agreement figures and timings (plain data).
     """
-    from .mitsuba_render import MitsubaScene
+    from .mitsuba import MitsubaScene
 
     res = int(config.resolution)
     K = camera.intrinsics(res)

@@ -2,7 +2,7 @@
 
 The torch twins of :func:`datagen.camera.project` / :func:`datagen.camera.unproject`
 (same convention: OpenCV axes, world-to-camera ``[R | t]``, pixel ``floor(uv)``,
-depth = camera z) and the pseudo-renderer of :mod:`datagen.projection`, batched
+depth = camera z) and the pseudo-renderer of :mod:`datagen.groundtruth.projection`, batched
 and device-agnostic:
 
 * :func:`joint_texture_shape_mapping`: predicted object-coordinate image + input
@@ -11,7 +11,7 @@ and device-agnostic:
   (normally the 8 fixed) views with the U x U sub-pixel rule and a true z-test.
 
 :func:`joint_projection` computes in float64 exactly as the numpy reference does,
-so its depth (float32) and index maps equal ``datagen.projection.project_points``
+so its depth (float32) and index maps equal ``datagen.groundtruth.project_points``
 bit for bit (``tests/recon/test_geometry.py``).
 """
 
@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import torch
 
-from datagen.projection import NEAR
+from datagen.groundtruth.projection import NEAR
 
 log = logging.getLogger(__name__)
 
@@ -192,7 +192,7 @@ def _pad(points, colors, valid):
 def joint_projection(points, colors, K, extrinsics, height: int, width: int, U: int = 5, valid=None):
     """Project coloured point sets into V views with the U x U buffer and a true z-test.
 
-    The rule of :func:`datagen.projection.project_points`: point i lands in sub-pixel
+    The rule of :func:`datagen.groundtruth.project_points`: point i lands in sub-pixel
     ``(floor(U u), floor(U v))``, its pixel is that sub-pixel // U, the nearest point
     (smallest float32 camera z) of a pixel wins and ties go to the lowest point index.
     Implemented as one ``scatter_reduce(amin)`` over a packed int64 key

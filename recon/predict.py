@@ -33,7 +33,7 @@ from datagen.errors import ArgumentParser, int_in
 from datagen.export import write_ply
 from datagen.files import atomic_path, check_writable
 from datagen.limits import open_image
-from datagen.pix3d import DEFAULT_MARGIN, prepare_photo
+from datagen.sources.pix3d_photos import DEFAULT_MARGIN, prepare_photo
 from datagen.preview import colorize_coord, colorize_depth, grid, white_background
 
 from .cli import add_device_option, run_cli

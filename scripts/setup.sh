@@ -17,7 +17,7 @@ VPY=.venv/bin/python
 "$VPY" -m pip install -q -e ".[test]"
 
 # Mitsuba: probe the LLVM variant in a child process; install libllvm19 if it is unusable.
-probe() { DATAGEN_CACHE_DIR=$(mktemp -d) "$VPY" -c "from datagen.mitsuba_render import select_variant; print(select_variant())" 2>/dev/null | tail -n 1; }
+probe() { DATAGEN_CACHE_DIR=$(mktemp -d) "$VPY" -c "from datagen.mitsuba import select_variant; print(select_variant())" 2>/dev/null | tail -n 1; }
 variant=$(probe || echo scalar_rgb)
 if [ "$variant" != "llvm_ad_rgb" ]; then
     if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then

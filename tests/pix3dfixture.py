@@ -13,7 +13,7 @@ so that the build must undo Pix3D's frame). Each photo is an Embree ray cast
 through the pixel centres of a known OpenCV camera ``(K, [R | t])`` in the file's
 frame, shaded by the part colours over a noisy background; the mask is the set
 of pixels whose ray hits. The camera is written into Pix3D's fields by the
-inverse of the conventions of :mod:`datagen.pix3d` (``rot_mat = D R``,
+inverse of the conventions of :mod:`datagen.sources.pix3d` (``rot_mat = D R``,
 ``trans_mat = D t``, ``D = diag(-1, -1, 1)``, ``focal_length = f * 32 / W``),
 so a build that reads them back right recovers ``(K, [R | t])``.
 
@@ -121,9 +121,7 @@ def photo_camera(centre, scale, size, focal_factor, direction, distance, aim):
     d = np.asarray(direction, np.float64)
     target = np.asarray(centre, np.float64) + scale * np.asarray(aim, np.float64)
     E = camera.look_at(target + distance * scale * d / np.linalg.norm(d), target)
-    f = focal_factor * W
-    K = np.array([[f, 0.0, W / 2.0], [0.0, f, H / 2.0], [0.0, 0.0, 1.0]])
-    return K, E
+    return camera.pinhole_intrinsics(focal_factor * W, W, H), E
 
 
 def _render_photo(vertices, faces, colours, K, E, size, seed):
@@ -171,7 +169,7 @@ def make_pix3d_photos(root, bad: bool = True) -> dict:
     """
     from PIL import Image
 
-    from datagen.pix3d import pose_fields
+    from datagen.sources.pix3d import pose_fields
 
     root = Path(root)
     records, photos, models, bad_idx, bad_photos = [], {}, {}, {}, {}

@@ -8,7 +8,7 @@
   diagonal 1, centred): a box (even category index) or an ellipsoid (odd) with
   random aspect ratios, painted with a random base colour and horizontal stripes.
 * A dense set of surface points (``DENSE_POINTS``) is projected with
-  :func:`datagen.projection.project_points` (U = 50) into the 8 fixed views
+  :func:`datagen.groundtruth.project_points` (U = 50) into the 8 fixed views
   (``view_depth``, ``view_texture``) and into ``views`` seeded random input views;
   the input depth is back-projected through pixel centres into ``coord``
   (float16) / ``coord_mask`` (the paper's way of making coordinate images).
@@ -30,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen import camera, projection, shards
+from datagen import camera, shards
+from datagen.groundtruth import projection
 
 DENSE_POINTS = 6000
 STORED_POINTS = 256

@@ -14,7 +14,7 @@ import yaml
 
 from datagen import shards
 from datagen.build import build
-from datagen.verify import verify
+from datagen.shards.verify import verify
 from tests import meshfixtures
 
 TINY_RENDER = {"views": 2, "resolution": 32, "spp": 4, "points": 1000, "shard_size": 3, "seed": 5}
@@ -319,7 +319,7 @@ def test_worker_threads_share_the_cores_among_local_workers(monkeypatch):
     import drjit as dr
     import numba
 
-    from datagen.mitsuba_render import select_variant
+    from datagen.mitsuba import select_variant
 
     select_variant()
     before = (dr.thread_count(), numba.get_num_threads())

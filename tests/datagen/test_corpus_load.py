@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from datagen.fidelity import corpus_meshes
+from datagen.groundtruth.fidelity import corpus_meshes
 from datagen.mesh import MeshError, display_path, prepare_mesh
 from datagen.sources import SYNSET_NAMES, model_ref_for_file, shapenet_model_dir
 

@@ -1,6 +1,6 @@
 """The ground-truth maps of every real mesh of tests/corpus against an independent (Embree) ray cast.
 
-The targets are docs/DESIGN.md's (``datagen.fidelity.TARGETS``), in the worst view, at 256 px:
+The targets are docs/DESIGN.md's (``datagen.groundtruth.fidelity.TARGETS``), in the worst view, at 256 px:
 every mesh the corpus expects to load must meet all of them (issue 13 asks for 95%).
 """
 
@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen import camera, fidelity
+from datagen import camera
 from datagen.build import mesh_for_ref, parse_model_spec
-from datagen.groundtruth import GTConfig
+from datagen.groundtruth import GTConfig, fidelity
 from datagen.render import RenderConfig, render_model
 
 pytest.importorskip("trimesh.ray.ray_pyembree")

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from datagen import camera, projection
+from datagen import camera
+from datagen.groundtruth import projection
 from datagen import groundtruth as gt
 
 

@@ -15,7 +15,7 @@ import pytest
 
 from datagen import shards
 from datagen.build import build
-from datagen.verify import verify
+from datagen.shards.verify import verify
 from tests.cliharness import ROOT, assert_refused, run
 from tests.datagen.test_build import read_all
 from tests.shardfixtures import make_fake_build

@@ -12,7 +12,7 @@ import pytest
 import trimesh
 
 from datagen import camera
-from datagen import mitsuba_render as mr
+from datagen import mitsuba as mr
 from datagen.meshdata import Mesh, MeshPart
 
 VARIANTS = ["scalar_rgb", "llvm_ad_rgb"]
@@ -87,7 +87,7 @@ def test_small_sphere_centroid_matches_opencv_projection(variant):
 
 def analytic_sphere(E, K, res, r):
     """Camera z, hit mask and signed ray-centre distance minus r, for a sphere at the origin."""
-    origin, d = mr.pixel_rays(E, K, res, res)
+    origin, d = camera.pixel_rays(E, K, res, res)
     b = d @ origin
     c = origin @ origin - r * r
     disc = b * b - c
@@ -367,7 +367,7 @@ def _child(code: str, **env) -> subprocess.CompletedProcess:
 
 SELECT_CODE = (
     "import json, numpy as np, trimesh\n"
-    "from datagen import mitsuba_render as mr\n"
+    "from datagen import mitsuba as mr\n"
     "from datagen.meshdata import Mesh, MeshPart\n"
     "v = mr.select_variant()\n"
     "s = trimesh.creation.icosphere(2, 0.3)\n"

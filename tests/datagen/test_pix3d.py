@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from datagen import camera, pix3d
-from datagen.pix3d import Crop, crop_box, prepare_photo
+from datagen import camera
+from datagen.sources import pix3d, pix3d_photos
+from datagen.sources.pix3d_photos import Crop, crop_box, prepare_photo
 from tests import pix3dfixture as p3
 
 RES = 64
@@ -140,7 +141,7 @@ def test_build_keeps_the_good_photos_and_names_the_bad_ones(built):
     assert set(failures) == set(info["bad_photos"].values())
     for kind, key in info["bad_photos"].items():
         assert p3.BAD_PHOTOS[kind] in failures[key] and "\n" not in failures[key]
-    assert man["config"]["photo"] == {"margin": pix3d.DEFAULT_MARGIN, "background": "black"}
+    assert man["config"]["photo"] == {"margin": pix3d_photos.DEFAULT_MARGIN, "background": "black"}
 
 
 def test_build_recovers_each_photos_camera(built):
@@ -162,14 +163,14 @@ def test_build_recovers_each_photos_camera(built):
 
 
 def _embree(mesh, K, E, res=RES):
-    from datagen.fidelity import _trimesh_of
+    from datagen.groundtruth.fidelity import _trimesh_of
 
     tm = _trimesh_of(mesh)
     return p3.ray_cast(tm.vertices, tm.faces, K, E, res, res)[0]
 
 
 def test_aligned_coordinates_agree_with_the_photo_and_the_ray_cast(built):
-    from datagen.fidelity import _trimesh_of, reference
+    from datagen.groundtruth.fidelity import _trimesh_of, reference
 
     for key, row in built["rows"].items():
         mesh = built["info"]["models"][key.rsplit("/", 1)[0]]["mesh"]
@@ -208,7 +209,7 @@ def test_only_the_demos_convention_aligns_the_model(built, convention):
     for key, ph in built["info"]["photos"].items():
         row = built["rows"][key]
         rec = ph["record"]
-        mesh, centre, diagonal = pix3d.load_model(built["info"]["root"] / rec["model"])
+        mesh, centre, diagonal = pix3d_photos.load_model(built["info"]["root"] / rec["model"])
         E = pix3d.to_object_frame(CONVENTIONS[convention](rec["rot_mat"], rec["trans_mat"]), centre, diagonal)
         K = pix3d.photo_intrinsics(rec["focal_length"], *ph["size"])
         x0, y0, side = row["photo_box"]

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from datagen import camera, projection
+from datagen import camera
+from datagen.groundtruth import projection
 
 
 def reference_projection(points, K, E, H, W, U):
@@ -166,14 +167,15 @@ def test_compiled_kernels_come_from_the_disk_cache_in_a_new_process():
 
     code = (
         "import numpy as np\n"
-        "from datagen import camera, groundtruth as G, projection as P\n"
+        "from datagen import camera, groundtruth as G\n"
+        "from datagen.groundtruth import filters, planes, projection as P\n"
         "K, E = camera.intrinsics(16), camera.fixed_views()\n"
         "pts = np.random.default_rng(0).uniform(-0.4, 0.4, (500, 3))\n"
         "d, i = P.project_points_centred(pts, K, E, 16, 16, 5, 0.01)\n"
         "P.project_points(pts, K, E, 16, 16, 5)\n"
         "d, i, _ = G.see_through_filter(d, i)\n"
         "G.plane_depth(d, i, pts, pts / np.linalg.norm(pts, axis=1, keepdims=True), K, E)\n"
-        "ks = [P._centred_nb, P._scatter_nb, G._filter_nb, G._plane_nb]\n"
+        "ks = [P._centred_nb, P._scatter_nb, filters._filter_nb, planes._plane_nb]\n"
         "print(sum(len(k.stats.cache_misses) for k in ks), sum(len(k.stats.cache_hits) for k in ks))\n"
     )
     runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -112,7 +112,7 @@ def test_render_command_writes_folder(tmp_path):
         for name in shards.REQUIRED:
             assert name in f, name
         assert f.attrs["K"].shape == (3, 3) and f.attrs["view_extrinsic"].shape == (8, 4, 4)
-    from datagen.verify import verify
+    from datagen.shards.verify import verify
 
     assert verify(out) == []
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from datagen import shards
-from datagen.verify import verify
+from datagen.shards.verify import verify
 from recon.data import CoordDataset, ModelRows
 from tests.shardfixtures import make_fake_build
 

@@ -13,6 +13,7 @@ import trimesh
 import yaml
 
 from datagen import sources
+from datagen.sources import catalogue, denylist
 from datagen.sources import (
     PIX3D_SEEN,
     PIX3D_UNSEEN,
@@ -141,7 +142,7 @@ def test_shapenet_denylist(tmp_path, monkeypatch):
     assert keys == info["keys"][2:]
     assert [r.key for r in list_shapenet(tmp_path, denylist=[bad[0]])] == info["keys"][1:]
     # the built-in list is applied too
-    monkeypatch.setattr(sources, "BUILTIN_DENYLIST", frozenset({info["keys"][-1]}))
+    monkeypatch.setattr(denylist, "BUILTIN_DENYLIST", frozenset({info["keys"][-1]}))
     assert [r.key for r in list_shapenet(tmp_path)] == info["keys"][:-1]
 
 
@@ -359,7 +360,7 @@ def test_catalogue_refuses_python_tags(tmp_path):
     ],
 )
 def test_catalogue_invalid_entries(tmp_path, edit, message):
-    data = yaml.safe_load(Path(sources._DEFAULT_CATALOGUE).read_text())
+    data = yaml.safe_load(Path(catalogue._DEFAULT_CATALOGUE).read_text())
     entry = data["datasets"]["demo"]
     entry["render"] = {**data["defaults"]["render"], **entry["render"]}
     entry["splits"] = dict(data["defaults"]["splits"])
@@ -430,7 +431,7 @@ def test_fixture_models_load_with_their_textures(tmp_path, make):
 def test_procedural_entry_with_count_mapping(tmp_path):
     p = tmp_path / "cat.yaml"
     p.write_text(yaml.safe_dump({
-        "defaults": yaml.safe_load(Path(sources._DEFAULT_CATALOGUE).read_text())["defaults"],
+        "defaults": yaml.safe_load(Path(catalogue._DEFAULT_CATALOGUE).read_text())["defaults"],
         "datasets": {"m": {
             "description": "mapping counts",
             "source": {"type": "procedural", "seed": 3, "per_category": {"chair": 4, "car": 2, "bed": 3}},

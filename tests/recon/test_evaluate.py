@@ -16,7 +16,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from datagen import camera, projection  # noqa: E402
+from datagen import camera  # noqa: E402
+from datagen.groundtruth import projection  # noqa: E402
 from recon import encoding, evaluate as ev, fusion, metrics  # noqa: E402
 from recon.data import ModelRows  # noqa: E402
 from recon.infer import InputError, Reconstructor, fusion_for_resolution, oracle, render_cloud  # noqa: E402

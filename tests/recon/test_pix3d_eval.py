@@ -84,7 +84,7 @@ def test_predict_with_mask_prepares_a_photo_as_the_build(pix3d_build, runs, tmp_
     """A 640 x 480 photo with --mask is cropped, padded and resized (aspect kept), as the build does."""
     from PIL import Image
 
-    from datagen.pix3d import prepare_photo
+    from datagen.sources.pix3d_photos import prepare_photo
 
     info = pix3d_build["info"]
     key, ph = next(iter(info["photos"].items()))

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from datagen import projection, shards
+from datagen import shards
+from datagen.groundtruth import projection
 from recon import encoding, stage2
 from recon.data import BuildIndex, ModelRows, make_dataset
 from tests.shardfixtures import make_fake_build

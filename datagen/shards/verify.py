@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import shards
-from .errors import InputError
+from .. import shards
+from ..errors import InputError
 
-log = logging.getLogger(__name__)
+log = logging.getLogger(__package__)
 
 _SHARD_NAME = re.compile(r"shard-\d{5}\.h5")
 _SPLITS = ("train", "val", "test")

@@ -3,9 +3,10 @@
 The build's own check (``datagen.render``) measures the maps against Mitsuba
 ray casts. This module is the independent referee used by ``bench/fidelity.py``
 and the real-mesh tests: it casts rays with Embree through trimesh (the
-``embreex`` package), builds the rays from the shard's own ``K`` and extrinsics
-with nothing but the written convention (OpenCV axes, ``x_cam = R x + t``, pixel
-centres at ``(u + 0.5, v + 0.5)``, depth = camera z), and reports the worst view
+``embreex`` package) through the pixel centres of the shard's own ``K`` and
+extrinsics (:func:`datagen.camera.pixel_rays`: OpenCV axes, ``x_cam = R x + t``,
+pixel centres at ``(u + 0.5, v + 0.5)``; ``tests/datagen/test_camera.py`` checks
+those rays against ``K^-1``), takes depth as camera z, and reports the worst view
 of every figure.
 
 Figures (worst over views):
@@ -25,6 +26,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+from .. import camera
 
 #: Target of every figure: (comparison, bound). ">=" figures must reach the bound, "<=" stay under it.
 TARGETS: dict[str, tuple[str, float]] = {
@@ -54,19 +57,6 @@ def _trimesh_of(mesh):
     return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
 
 
-def camera_rays(K: np.ndarray, E: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray]:
-    """Origin (3,) and unit directions (res * res, 3), row-major, of the pixel-centre rays of one view."""
-    K = np.asarray(K, np.float64)
-    E = np.asarray(E, np.float64)
-    v, u = np.mgrid[0:res, 0:res]
-    pix = np.stack([u.ravel() + 0.5, v.ravel() + 0.5, np.ones(res * res)], axis=1)
-    cam = np.linalg.solve(K, pix.T).T  # K^-1 [u, v, 1]: camera-space direction with z = 1
-    R, t = E[:3, :3], E[:3, 3]
-    d = cam @ R  # R^T d per row
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return -R.T @ t, d
-
-
 def reference(tm, K: np.ndarray, extrinsics: np.ndarray, res: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Embree ray cast: depth (V, H, W) camera z (0 where empty), hit (V, H, W), position (V, H, W, 3)."""
     from trimesh.ray.ray_pyembree import RayMeshIntersector
@@ -77,7 +67,7 @@ def reference(tm, K: np.ndarray, extrinsics: np.ndarray, res: int) -> tuple[np.n
     hit = np.zeros((V, res * res), bool)
     pos = np.zeros((V, res * res, 3), np.float64)
     for i, E in enumerate(np.asarray(extrinsics, np.float64)):
-        o, d = camera_rays(K, E, res)
+        o, d = camera.pixel_rays(E, K, res, res)
         loc, ray, _ = caster.intersects_location(np.broadcast_to(o, d.shape), d, multiple_hits=False)
         hit[i, ray] = True
         pos[i, ray] = loc
@@ -171,7 +161,7 @@ def corpus_meshes(root) -> list[tuple[Path, str]]:
     """
     import yaml
 
-    from .mesh import SUPPORTED_SUFFIXES
+    from ..mesh import SUPPORTED_SUFFIXES
 
     root = Path(root)
     table: dict[str, str] = {}

@@ -1,26 +1,4 @@
-"""Pix3D photographs as input views: pose conversion, photo preparation, aligned ground truth.
-
-Pix3D's conventions (its ``pix3d.json`` fields and its Blender rendering demo)
-----------------------------------------------------------------------------
-* ``rot_mat`` (3 x 3) and ``trans_mat`` (3) place the model in the camera's
-  world: ``w = R v + t``, ``v`` the vertex as written in ``model.obj``. Blender's
-  OBJ import records its axis change (forward -Z, up Y) in the object's
-  ``matrix_world`` only, and the demo then overwrites ``matrix_world`` with
-  ``T R``: the axis change does not apply (:data:`BLENDER_OBJ_IMPORT_AXES` is
-  what it would have been; the tests show that applying it misplaces the model).
-* The camera sits at the world origin with Euler rotation (0, pi, 0): it looks
-  along world +z, its image right is world -x and its image up world +y. In
-  OpenCV axes (x right, y down, z forward): ``x_cam = diag(-1, -1, 1) w``.
-* ``focal_length`` is in mm on a sensor 32 mm wide fitted to the image width:
-  ``f = focal_length / 32 * W`` pixels, square pixels, principal point at the
-  image centre ``(W / 2, H / 2)`` (pixel ``u`` covers ``[u, u + 1)``).
-
-So the photo's camera, in the model file's own frame, is ``K = [[f, 0, W/2], [0,
-f, H/2], [0, 0, 1]]`` and ``E = [D R | D t]`` with ``D = diag(-1, -1, 1)``
-(:func:`photo_intrinsics`, :func:`photo_extrinsic`). Our object frame is the
-normalised one (``v' = (v - centre) / diagonal``, docs/DESIGN.md): the same
-camera there is ``[D R | D (R centre + t) / diagonal]`` (depths in object units;
-:func:`to_object_frame`).
+"""Pix3D photographs as input views: photo preparation and aligned ground truth.
 
 Photo preparation (:func:`prepare_photo`, shared with ``recon predict``)
 -----------------------------------------------------------------------
@@ -52,20 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import camera
-from .errors import InputError
+from .. import camera
+from ..errors import InputError
+from .pix3d import photo_extrinsic, photo_intrinsics, to_object_frame
 
-#: Width of the sensor Pix3D's focal lengths refer to, in mm.
-SENSOR_WIDTH_MM = 32.0
-#: OpenCV camera axes from the world axes of Pix3D's Blender camera (rotation (0, pi, 0)).
-CAMERA_AXES = np.diag([-1.0, -1.0, 1.0])
-#: Blender's OBJ import axis change (forward -Z, up Y): ``blender = A @ obj``. Pix3D's poses do
-#: NOT include it (see the module docstring); kept to show what the wrong convention gives.
-BLENDER_OBJ_IMPORT_AXES = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 #: Margin around the mask's bounding box, as a fraction of its longer side, on every side.
 DEFAULT_MARGIN = 0.1
-#: Largest |R R^T - I| of an accepted rotation.
-ORTHONORMAL_TOLERANCE = 1e-3
 #: The object's nearest bounding-box corner must be at least this far in front of the camera
 #: (object units of the normalised frame).
 MIN_DEPTH = 1e-3
@@ -74,88 +44,6 @@ BACKGROUNDS = ("black", "keep")
 #: GT point counts of the two Pix3D protocols: the paper's 1,024 and the supplementary's 40,000
 #: (``points`` holds the catalogue's ``render.points``; ``points_1024`` the other).
 SMALL_GT_POINTS = 1024
-
-
-# --------------------------------------------------------------------------- poses
-
-
-def photo_intrinsics(focal_length_mm: float, width: int, height: int) -> np.ndarray:
-    """(3, 3) intrinsics of a Pix3D photo: ``f = focal_length / 32 * W``, principal point at the centre."""
-    f = float(focal_length_mm) / SENSOR_WIDTH_MM * float(width)
-    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
-
-
-def photo_extrinsic(rot_mat, trans_mat) -> np.ndarray:
-    """(4, 4) OpenCV world-to-camera matrix of a Pix3D pose, in the model file's own frame."""
-    E = np.eye(4)
-    E[:3, :3] = CAMERA_AXES @ np.asarray(rot_mat, dtype=np.float64).reshape(3, 3)
-    E[:3, 3] = CAMERA_AXES @ np.asarray(trans_mat, dtype=np.float64).reshape(3)
-    return E
-
-
-def to_object_frame(E_file: np.ndarray, centre, diagonal: float) -> np.ndarray:
-    """The camera ``E_file`` (model file's frame) in the normalised object frame
-    ``v' = (v - centre) / diagonal``: ``[R | (R centre + t) / diagonal]``."""
-    E = np.array(E_file, dtype=np.float64)
-    E[:3, 3] = (E[:3, :3] @ np.asarray(centre, dtype=np.float64) + E[:3, 3]) / float(diagonal)
-    return E
-
-
-def from_object_frame(E_obj: np.ndarray, centre, diagonal: float) -> np.ndarray:
-    """Inverse of :func:`to_object_frame`."""
-    E = np.array(E_obj, dtype=np.float64)
-    E[:3, 3] = E[:3, 3] * float(diagonal) - E[:3, :3] @ np.asarray(centre, dtype=np.float64)
-    return E
-
-
-def pose_fields(rotation: np.ndarray, translation: np.ndarray, K: np.ndarray, width: int) -> dict:
-    """Pix3D's ``rot_mat``, ``trans_mat`` and ``focal_length`` of an OpenCV camera in the model
-    file's frame (inverse of :func:`photo_extrinsic` and :func:`photo_intrinsics`)."""
-    return {"rot_mat": (CAMERA_AXES @ np.asarray(rotation, np.float64)).tolist(),
-            "trans_mat": (CAMERA_AXES @ np.asarray(translation, np.float64)).tolist(),
-            "focal_length": float(K[0, 0]) * SENSOR_WIDTH_MM / float(width)}
-
-
-def _numbers(value, shape) -> np.ndarray | None:
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        return None
-    if a.shape != shape or a.dtype == object:
-        return None
-    return a
-
-
-def pose_problem(rec) -> str | None:
-    """Why a Pix3D record's pose cannot place its model in its photo (one line), or None."""
-    R = _numbers(rec.get("rot_mat"), (3, 3))
-    t = _numbers(rec.get("trans_mat"), (3,))
-    f = rec.get("focal_length")
-    if R is None:
-        return "rot_mat must be a 3 x 3 list of numbers"
-    if t is None:
-        return "trans_mat must be a list of 3 numbers"
-    if isinstance(f, bool) or not isinstance(f, (int, float)):
-        return "focal_length must be a number (mm)"
-    if not (np.isfinite(R).all() and np.isfinite(t).all() and math.isfinite(f)):
-        return "the pose has non-finite values (rot_mat, trans_mat or focal_length)"
-    if f <= 0:
-        return f"focal_length must be positive, got {f}"
-    err = float(np.abs(R @ R.T - np.eye(3)).max())
-    if err > ORTHONORMAL_TOLERANCE:
-        return f"rot_mat is not orthonormal (max |R R^T - I| = {err:.2e})"
-    if np.linalg.det(R) < 0:
-        return "rot_mat is a reflection (determinant -1), not a rotation"
-    if t[2] <= 0:
-        return f"the object is behind the camera (trans_mat z = {t[2]:g} <= 0)"
-    size = rec.get("img_size")
-    if size is not None and not (isinstance(size, (list, tuple)) and len(size) == 2
-                                 and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in size)):
-        return f"img_size must be [width, height] in pixels, got {size!r}"
-    return None
-
-
-# --------------------------------------------------------------------------- photos
 
 
 @dataclass(frozen=True)
@@ -256,7 +144,7 @@ def prepare_photo(rgb: np.ndarray, mask: np.ndarray, size: int, margin: float = 
 
 def read_photo(image, mask_path, img_size=None) -> tuple[np.ndarray, np.ndarray]:
     """A Pix3D photo and its mask (grey level > 127 = object); InputError naming the file otherwise."""
-    from .limits import open_image
+    from ..limits import open_image
 
     with open_image(image, "image") as im:
         rgb = np.asarray(im.convert("RGB")).copy()
@@ -277,7 +165,7 @@ def read_photo(image, mask_path, img_size=None) -> tuple[np.ndarray, np.ndarray]
 
 def load_model(path, root=None, strict_materials: bool = False):
     """``(normalised Mesh, centre, diagonal)`` of a model file: ``v' = (v - centre) / diagonal``."""
-    from . import mesh as meshlib
+    from .. import mesh as meshlib
 
     raw = meshlib.validate_mesh(meshlib.load_mesh(path, root=root, strict_materials=strict_materials))
     lo, hi = raw.bounds()
@@ -320,10 +208,10 @@ def photo_row(ref, config, seed: int, strict_materials: bool = False, margin: fl
     """
     from dataclasses import replace
 
-    from . import mesh as meshlib
-    from .groundtruth import agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
-    from .mitsuba_render import MitsubaScene
-    from .render import render_model
+    from .. import mesh as meshlib
+    from ..groundtruth import agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
+    from ..mitsuba import MitsubaScene
+    from ..render import render_model
 
     res = int(config.resolution)
     rgb_photo, mask_photo = read_photo(ref.get("image"), ref.get("mask"), ref.get("img_size"))
@@ -419,11 +307,3 @@ def source_settings(source: dict) -> dict | None:
     if background not in BACKGROUNDS:
         raise ValueError(f"source.background must be one of {BACKGROUNDS}, got {background!r}")
     return {"margin": float(margin), "background": background}
-
-
-__all__ = [
-    "BACKGROUNDS", "BLENDER_OBJ_IMPORT_AXES", "CAMERA_AXES", "Crop", "DEFAULT_MARGIN", "SENSOR_WIDTH_MM",
-    "crop_box", "from_object_frame", "load_model", "photo_camera", "photo_extrinsic", "photo_intrinsics",
-    "photo_row", "photo_shapes", "pose_fields", "pose_problem", "prepare_photo", "read_photo",
-    "source_settings", "to_object_frame",
-]

@@ -1,0 +1,220 @@
+"""Writing shards: :func:`write_shard` (unique temporary name, checksummed, published only
+once when asked) and :class:`ShardWriter` (rows in, shards out)."""
+
+from __future__ import annotations
+
+import errno
+import json
+import logging
+import os
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .checksums import _array_digest, _attrs_digests, _raw, _strings_digest, checksum_problems, sha256_file
+from .reader import open_shard
+from .schema import (CHECKSUMS_ATTR, CHECKSUMS_VERSION, COMPRESSION, LIBVER, PARTIAL_SUFFIX, SCHEMA_VERSION,
+                     STRING_DTYPE, ShardError, shard_name)
+
+log = logging.getLogger(__package__)
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _is_string_column(arr) -> bool:
+    if isinstance(arr, (list, tuple)):
+        return len(arr) == 0 or isinstance(arr[0], str)
+    a = np.asarray(arr)
+    return a.dtype.kind in ("U", "O", "S")
+
+
+def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: dict | None = None,
+                compression: str | None = COMPRESSION["filter"], compression_level: int = COMPRESSION["level"],
+                shuffle: bool | None = None,
+                replace: bool = True) -> dict:
+    """Write one shard atomically and return ``{"file", "rows", "sha256", "bytes"}``.
+
+    Args:
+        path: final file name (``shard-NNNNN.h5``); written under a unique temporary name
+            (``<name>.partial-<random>``) then renamed.
+        columns: name -> array with the row axis first (all the same length N). String
+            columns are lists/arrays of ``str``.
+        attrs: file attributes (numbers, strings, arrays).
+        compression: "gzip" (the default; HDF5's own deflate filter, level ``compression_level``),
+            "lzf" (a filter only h5py bundles; earlier builds used it and stay readable) or None.
+            :data:`COMPRESSION` and ``bench/read.py`` say why gzip level 1 with shuffle.
+            Array datasets are chunked one row (and, for image stacks, one view) per chunk so
+            random access reads what it needs.
+        shuffle: HDF5's byte-shuffle filter before the compressor (None: on for gzip, off for lzf).
+        replace: replace an existing ``path``. With False (builds, where a task may run
+            twice), the file is published only if ``path`` is absent; when it exists with the
+            same contents (per-dataset checksums) the new copy is dropped and the existing
+            file's info returned, and with other contents ShardError is raised.
+
+    The attribute ``checksums`` (:mod:`datagen.shards`) is added to ``attrs``.
+    """
+    path = Path(path)
+    n = None
+    for name, arr in columns.items():
+        m = len(arr)
+        if n is None:
+            n = m
+        elif m != n:
+            raise ValueError(f"{path}: column {name!r} has {m} rows, expected {n}")
+    n = n or 0
+    fd, tmp_name = tempfile.mkstemp(prefix=path.name + PARTIAL_SUFFIX + "-", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        digests, pending = {}, {}
+        # the arrays' checksums are computed in a second thread while h5py compresses and writes
+        # (hashlib lets other threads run while it hashes a large buffer)
+        with ThreadPoolExecutor(1) as hasher, h5py.File(tmp, "w", libver=LIBVER) as f:
+            for name, arr in columns.items():
+                if _is_string_column(arr):
+                    values = list(arr)
+                    f.create_dataset(name, data=np.asarray(values, dtype=object), dtype=STRING_DTYPE)
+                    digests[name] = _strings_digest(values)
+                    continue
+                a = np.ascontiguousarray(arr)
+                pending[name] = hasher.submit(_array_digest, a.dtype, a.shape, [_raw(a)])
+                kw = {}
+                if a.ndim >= 2 and a.size and compression:
+                    # one chunk per row, and per view for (N, V, H, W, ...) image stacks, so that
+                    # a training read of one view decompresses that view only
+                    kw["chunks"] = (1, 1) + a.shape[2:] if a.ndim >= 4 else (1,) + a.shape[1:]
+                    if compression == "gzip":
+                        kw.update(compression="gzip", compression_opts=compression_level)
+                    elif compression == "lzf":
+                        kw.update(compression="lzf")
+                    else:
+                        raise ValueError(f"{path}: compression must be 'gzip', 'lzf' or None, got {compression!r}")
+                    kw["shuffle"] = (compression == "gzip" and COMPRESSION["shuffle"]) if shuffle is None \
+                        else bool(shuffle)
+                    kw["fletcher32"] = True
+                f.create_dataset(name, data=a, **kw)
+            digests.update({name: d.result() for name, d in pending.items()})
+            for k, v in (attrs or {}).items():
+                f.attrs[k] = v
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            f.attrs["rows"] = n
+            f.attrs["complete"] = True
+            f.attrs[CHECKSUMS_ATTR] = json.dumps({"version": CHECKSUMS_VERSION, "datasets": digests,
+                                                  "attrs": _attrs_digests(f)}, sort_keys=True)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        digest = sha256_file(tmp)
+        size = tmp.stat().st_size
+        info = {"file": path.name, "rows": int(n), "sha256": digest, "bytes": int(size)}
+        if replace:
+            os.replace(tmp, path)
+        else:
+            info = _publish_once(tmp, path, info)
+        _fsync_dir(path.parent)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return info
+
+
+def _publish_once(tmp: Path, path: Path, info: dict) -> dict:
+    """Give ``tmp`` the name ``path`` only if no file has it (atomic: a hard link fails when
+    ``path`` exists). An existing file with the same contents is kept; other contents raise."""
+    try:
+        os.link(tmp, path)
+        return info
+    except FileExistsError:
+        pass
+    except OSError as e:  # a file system without hard links: rename unless the name is taken
+        if e.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EMLINK):
+            raise
+        if not path.exists():
+            os.replace(tmp, path)  # not atomic against a second writer, the best such a file system allows
+            return info
+    with open_shard(tmp) as a, open_shard(path) as b:
+        same = a.attrs.get(CHECKSUMS_ATTR) == b.attrs.get(CHECKSUMS_ATTR) and not checksum_problems(b, path)
+    if not same:
+        raise ShardError(f"{path}: another writer published this shard with other contents")
+    log.info("%s: already written with the same contents (a task ran twice); keeping it", path)
+    return {"file": path.name, "rows": info["rows"], "sha256": sha256_file(path), "bytes": path.stat().st_size}
+
+
+class ShardWriter:
+    """Rows in, shards out: a context manager that writes ``shard-NNNNN.h5`` files of a folder.
+
+    ``add(key, category, split, **arrays)`` buffers one row (arrays without the row axis);
+    every ``rows_per_shard`` rows, and when the ``with`` block ends without an exception, the
+    buffered rows become the next shard (:func:`write_shard`: atomic, checksummed; numbered
+    from ``first_index``). ``dtypes`` (name -> dtype, in the order the datasets are written)
+    casts the stacked columns; ``empty_shapes`` (see :func:`stack_rows`) makes a block that
+    added no row still write one shard of zero rows. ``attrs`` may be changed until a shard
+    is written. ``entries`` lists what :func:`write_shard` returned for each shard. Used by
+    the model builds (one shard per task) and by ``recon stage2``.
+    """
+
+    def __init__(self, folder, rows_per_shard: int, attrs: dict | None = None, *, dtypes: dict | None = None,
+                 empty_shapes: dict | None = None, first_index: int = 0, replace: bool = True):
+        self.folder, self.rows_per_shard = Path(folder), max(int(rows_per_shard), 1)
+        self.attrs = dict(attrs or {})
+        self.dtypes, self.empty_shapes = dtypes, empty_shapes
+        self.first_index, self.replace = int(first_index), replace
+        self.entries: list[dict] = []
+        self._rows: list[dict] = []
+        self._names: tuple[list, list, list] = ([], [], [])
+
+    def add(self, key: str, category: str, split: str, **arrays) -> None:
+        for column, value in zip(self._names, (key, category, split)):
+            column.append(value)
+        self._rows.append(arrays)
+        if len(self._rows) >= self.rows_per_shard:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered rows as the next shard (nothing when there are none)."""
+        if self._rows or (self.empty_shapes is not None and not self.entries):
+            cols = stack_rows(self._rows, *self._names, self.empty_shapes)
+            if self.dtypes:
+                order = ["key", "category", "split", *self.dtypes]
+                cols = {k: cols[k] if k not in self.dtypes else np.asarray(cols[k]).astype(self.dtypes[k])
+                        for k in order + [k for k in cols if k not in order] if k in cols}
+            path = self.folder / shard_name(self.first_index + len(self.entries))
+            self.entries.append(write_shard(path, cols, self.attrs, replace=self.replace))
+        self._rows, self._names = [], ([], [], [])
+
+    def __enter__(self) -> "ShardWriter":
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.flush()
+
+
+def stack_rows(rows: list[dict], keys: list[str], categories: list[str], splits: list[str],
+               empty_shapes: dict | None = None) -> dict[str, np.ndarray]:
+    """Columns of a shard from per-model row dicts (arrays without the N axis).
+
+    ``empty_shapes`` (name -> (shape, dtype)) gives the trailing shapes when ``rows`` is empty,
+    so that a shard of zero rows still has every dataset with the right shape.
+    """
+    cols: dict[str, np.ndarray] = {"key": list(keys), "category": list(categories), "split": list(splits)}
+    if rows:
+        for name in rows[0]:
+            cols[name] = np.stack([r[name] for r in rows])
+    elif empty_shapes:
+        for name, (shape, dtype) in empty_shapes.items():
+            cols[name] = np.zeros((0,) + tuple(shape), dtype=dtype)
+    return cols
