@@ -4,12 +4,15 @@ Part 1, the filter: the first ``--models`` models of a build (``--data``, else a
 small one is built at the default render settings) are written again through
 :func:`datagen.shards.write_shard` with each candidate filter HDF5 ships
 (deflate/gzip at several levels, shuffle on and off) and, for reference, LZF
-(h5py's own) and no compression, all with the same chunks (one (row, view) per
-chunk) and fletcher32. For each: bytes per model on disk, and the time of a
-random read of one input view (``rgb``, ``coord``, ``coord_mask`` of one view:
-a coord training item) and of one model's 8 fixed views (``view_depth``,
-``view_texture``: a stage-2 / evaluation item), warm page cache. The default
-filter (:data:`datagen.shards.COMPRESSION`) is marked.
+(h5py's own), all with the same chunks (one (row, view) per chunk) and fletcher32,
+and no compression (contiguous datasets, as ``write_shard`` writes them). For each:
+bytes per model on disk, and the time of a random read of one input view (``rgb``,
+``coord``, ``coord_mask`` of one view: a coord training item) and of one model's 8
+fixed views (``view_depth``, ``view_texture``: a stage-2 / evaluation item), warm
+page cache, through h5py (without its chunk cache) and through the training reader
+(``recon.data.ShardReader``: whole chunks of deflate shards decoded by
+``recon.fastread``, everything else through h5py). The default filter
+(:data:`datagen.shards.COMPRESSION`) is marked.
 
 Part 2, the reader: random single-item reads of the coord training items through
 ``recon.data.CoordDataset`` against reading the same arrays from one
@@ -69,9 +72,32 @@ def _model_columns(data: Path, n: int) -> tuple[dict, dict]:
     return out, attrs
 
 
-def _time_reads(path: Path, rows: int, views: int, reads: int, rng) -> tuple[float, float]:
-    """Mean ms of one random input-view read and of one random 8-fixed-view read."""
-    with shards.open_shard(path) as f:
+def _time_reader(path: Path, picks: list, fixed_reads: int) -> tuple[float, float]:
+    """:func:`_time_reads` through ``recon.data.ShardReader`` (what training reads with)."""
+    from recon.data import ShardReader
+
+    reader = ShardReader(path.parent, rdcc_nbytes=0)  # as over a large build: no chunk read twice
+    cols = ("rgb", "coord", "coord_mask")
+    for r, v in picks[:10]:  # warm up (and the checksums, once per process)
+        reader.read(path.name, r, cols, {c: v for c in cols})
+        reader.read(path.name, r, ("view_depth", "view_texture"))
+    t = time.perf_counter()
+    for r, v in picks:
+        reader.read(path.name, r, cols, {c: v for c in cols})
+    one = (time.perf_counter() - t) / len(picks)
+    t = time.perf_counter()
+    for r, _ in picks[:fixed_reads]:
+        reader.read(path.name, r, ("view_depth", "view_texture"))
+    fixed = (time.perf_counter() - t) / fixed_reads
+    reader.close()
+    return one * 1e3, fixed * 1e3
+
+
+def _time_reads(path: Path, rows: int, views: int, reads: int, rng) -> tuple[float, float, float, float]:
+    """Mean ms of one random input-view read and of one random 8-fixed-view read, through
+    h5py and through the training reader. HDF5's chunk cache is off for the h5py reads: over
+    a large build a random read never finds its chunk there (the training reader has none)."""
+    with shards.open_shard(path, rdcc_nbytes=0) as f:
         rgb, coord, cmask, vd, vt = (f[k] for k in ("rgb", "coord", "coord_mask", "view_depth", "view_texture"))
         picks = [(int(r), int(v)) for r, v in zip(rng.integers(0, rows, reads), rng.integers(0, views, reads))]
         for r, v in picks[:10]:  # warm up
@@ -85,7 +111,7 @@ def _time_reads(path: Path, rows: int, views: int, reads: int, rng) -> tuple[flo
         for r, _ in picks[:fixed_reads]:
             vd[r], vt[r]
         fixed = (time.perf_counter() - t) / fixed_reads
-    return one * 1e3, fixed * 1e3
+    return (one * 1e3, fixed * 1e3) + _time_reader(path, picks, fixed_reads)
 
 
 def filters(data: Path, tmp: Path, n_models: int, reads: int) -> None:
@@ -97,22 +123,28 @@ def filters(data: Path, tmp: Path, n_models: int, reads: int) -> None:
     default = shards.COMPRESSION
     print(f"filters: {n} models, {res} px, {views} input views; uncompressed arrays {raw / 1e6:.2f} MB per model; "
           f"chunks one (row, view), fletcher32; {reads} random reads each, warm cache")
-    print(f"{'filter':<15} {'MB/model':>9} {'vs lzf':>7} {'1 input view ms':>16} {'8 fixed views ms':>17} {'write s':>8}")
+    print(f"{'':<33} {'1 input view ms':>16} {'8 fixed views ms':>17}")
+    print(f"{'filter':<15} {'MB/model':>9} {'vs lzf':>7} {'h5py':>8} {'reader':>7} {'h5py':>8} {'reader':>8} "
+          f"{'write s':>8}")
     results = {}
     for label, comp, level, shuffle in CANDIDATES:
         path = tmp / f"{label}.h5"
         t = time.perf_counter()
         info = shards.write_shard(path, cols, attrs, compression=comp, compression_level=level or 1, shuffle=shuffle)
         wt = time.perf_counter() - t
-        one, fixed = _time_reads(path, n, views, reads, np.random.default_rng(0))
-        results[label] = (info["bytes"] / n, one, fixed, wt)
+        one, fixed, r_one, r_fixed = _time_reads(path, n, views, reads, np.random.default_rng(0))
+        results[label] = (info["bytes"] / n, one, fixed, wt, r_one, r_fixed)
         path.unlink()
     lzf = results["lzf"][0]
     want = f"gzip-{default['level']}{'+shuffle' if default['shuffle'] else ''}"
-    for label, (b, one, fixed, wt) in results.items():
+    for label, (b, one, fixed, wt, r_one, r_fixed) in results.items():
         mark = "  <- default" if label == want else ""
-        print(f"{label:<15} {b / 1e6:9.2f} {b / lzf:7.2f} {one:16.2f} {fixed:17.2f} {wt / n:8.2f}{mark}")
-    b, one, fixed, _ = results[want]
+        print(f"{label:<15} {b / 1e6:9.2f} {b / lzf:7.2f} {one:8.2f} {r_one:7.2f} {fixed:8.2f} {r_fixed:8.2f} "
+              f"{wt / n:8.2f}{mark}")
+    b, one, fixed, _, r_one, r_fixed = results[want]
+    print(f"default {want}, the training reader against h5py: one-view read ratio={r_one / one:.3f}, "
+          f"8-view read ratio={r_fixed / fixed:.3f}; against uncompressed: one-view "
+          f"{r_one / results['none'][4]:.3f}, 8-view {r_fixed / results['none'][5]:.3f}")
     print(f"default {want} against lzf: bytes ratio={b / lzf:.3f}, one-view read ratio={one / results['lzf'][1]:.3f}, "
           f"8-view read ratio={fixed / results['lzf'][2]:.3f}")
 

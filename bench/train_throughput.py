@@ -19,9 +19,17 @@ state), of
   backward, Adam; ``recon.train``'s net and loss) on this machine's CPU, over the first
   ``--step-batches`` batches' worth of items (a CPU step at 256 px takes seconds).
 
-Prints images per second of each (an MDCN item is 8 views = 8 images) and last
-``ratio=<shards / in-memory>`` of the coord training step at 2 workers, later epochs
-(target >= 0.8).
+Both sources deliver the same tensors (the float32 encodings the training step takes; the
+in-memory items are the reader's own items, decoded once), so the in-memory loop is the
+reader with its work done beforehand: what is left is the DataLoader's own cost (collation
+into shared memory, the batch's trip to this process), and the ratio is the share of it in
+the reader's time. The reader decodes whole chunks itself (``recon.fastread``), without
+HDF5's chunk cache, so later epochs decode every chunk again as an epoch over a large build
+does (HDF5's cache held most of this small build's chunks for the h5py reads it replaced).
+
+Prints images per second of each (an MDCN item is 8 views = 8 images), the ratios of the
+batches alone at 2 workers, later epochs, and last ``ratio=<shards / in-memory>`` of the
+coord batches alone at 2 workers, later epochs (target >= 0.8).
 """
 
 import argparse
@@ -174,10 +182,17 @@ def main():
         bs = {k: tr.PRESETS["cpu-small"]["batch_size"][k] for k in ("coord", "mdcn")}
         coord_rates = run("coord", coord, bs["coord"], args.workers, args.epochs, 1, args.step_batches,
                           args.step_workers)
-        run("mdcn", mdcn, bs["mdcn"], args.workers, args.epochs, 8, args.step_batches, args.step_workers)
+        mdcn_rates = run("mdcn", mdcn, bs["mdcn"], args.workers, args.epochs, 8, args.step_batches,
+                         args.step_workers)
         k = 2 if 2 in args.step_workers else max(args.step_workers)
-        r = coord_rates[(k, "step")]
-        print(f"coord training step, {k} workers, later epochs: ratio={r['shards'][1] / r['memory'][1]:.3f}")
+        for kind, rates in (("coord", coord_rates), ("mdcn", mdcn_rates)):
+            r = rates[(k, "step")]
+            print(f"{kind} training step, {k} workers, later epochs: {r['shards'][1] / r['memory'][1]:.3f}")
+        k = 2 if 2 in args.workers else max(args.workers)
+        r = mdcn_rates[(k, "loader")]
+        print(f"mdcn batches alone, {k} workers, later epochs: {r['shards'][1] / r['memory'][1]:.3f}")
+        r = coord_rates[(k, "loader")]
+        print(f"coord batches alone, {k} workers, later epochs: ratio={r['shards'][1] / r['memory'][1]:.3f}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

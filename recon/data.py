@@ -1,4 +1,4 @@
-"""PyTorch datasets over built dataset folders and stage-2 folders.
+"""PyTorch datasets over built dataset folders and stage-2 folders (public API: ``__all__``).
 
 A folder is ``manifest.yaml`` plus ``shard-NNNNN.h5`` files (docs/DESIGN.md
 "Shards"; stage-2 folders: docs/ARCHITECTURE.md). :class:`BuildIndex` maps a
@@ -8,6 +8,10 @@ split. The datasets read single rows on demand:
 * HDF5 handles are opened lazily, in the process that reads (a DataLoader worker),
   kept in a small LRU, never pickled, and dropped after a fork (pid check), so
   the datasets work with ``DataLoader(num_workers > 0)``.
+* Reads of whole chunks (every training read: one (row, view) of an image stack, or
+  one row's 8 fixed views) are decoded by :mod:`recon.fastread`: the same values as
+  h5py's read in 0.3 to 0.5 of its time (``bench/read.py``); h5py reads everything
+  else, and any chunk that path cannot decode, and so reports its fault.
 * A missing or corrupt shard raises :class:`datagen.shards.ShardError` naming the
   file and the row when the row is read; rows of other shards stay readable.
   Corrupt includes altered: the per-dataset and per-attribute checksums a shard
@@ -26,19 +30,25 @@ split. The datasets read single rows on demand:
   here and :func:`make_dataset`) drops them. Shards written before that dataset
   existed read as having no degraded rows.
 
-Kinds of :func:`make_dataset` (all tensors; encodings from :mod:`recon.encoding`):
+Kinds of :func:`make_dataset` (all tensors; encodings from :mod:`recon.encoding`:
+colours ``x / 127.5 - 1`` in [-1, 1], depth ``(z - 1.4) / 1.2`` with -1 where empty).
+Units are those of the normalised object frame (bounding-box diagonal 1, centred);
+depth is camera z of the 8 fixed views (``view_extrinsic``, OpenCV axes), 0 where empty:
 
-* ``"coord"`` (model build): ``rgb`` (3, H, W) float32 encoded, ``coord`` (3, H, W)
-  float32 raw object-frame xyz (0 where empty), ``mask`` (H, W) bool (``coord_mask``),
-  ``key`` str, ``view`` int.
-* ``"mdcn"`` / ``"mtdcn"`` (stage-2 folder): ``input`` and ``target`` (8, C, H, W)
-  float32 with C = 1 (encoded depth) or C = 4 (r, g, b, depth; encoded), from
-  ``part_*`` and ``view_*`` respectively; ``key``, ``view``.
+* ``"coord"`` (model build, :class:`CoordDataset`): ``rgb`` (3, H, W) float32 encoded,
+  ``coord`` (3, H, W) float32 raw object-frame xyz (0 where empty), ``mask`` (H, W) bool
+  (``coord_mask``), ``key`` str, ``view`` int (the input view).
+* ``"mdcn"`` / ``"mtdcn"`` (stage-2 folder, :class:`Stage2Dataset`): ``input`` and
+  ``target`` (8, C, H, W) float32 with C = 1 (encoded depth) or C = 4 (r, g, b, depth;
+  encoded), from ``part_*`` and ``view_*`` respectively; ``key``, ``view``.
 * ``"views"`` (stage-2 folder): the raw maps, ``part_depth`` / ``view_depth``
   (8, H, W) float32 camera z, ``part_texture`` / ``view_texture`` (8, H, W, 3) uint8,
   ``key``, ``category``, ``view``.
-* ``"gt_views"`` (model build): ``depth`` (8, H, W) float32, ``texture`` (8, H, W, 3)
-  uint8, ``points`` (P, 6) float32, ``key``, ``category``.
+* ``"gt_views"`` (model build, :class:`GTViewsDataset`): ``depth`` (8, H, W) float32,
+  ``texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32, ``key``, ``category``.
+
+A DataLoader's default collation stacks these into batches with a leading batch axis
+(strings into lists). :class:`ModelRows` gives a model's raw arrays (numpy, as stored).
 """
 
 from __future__ import annotations
@@ -56,7 +66,11 @@ from torch.utils.data import Dataset
 from datagen.shards import (ShardError, check_once, decode_strings, open_shard, read_manifest,
                             shard_index)
 
-from . import encoding
+from . import encoding, fastread
+
+__all__ = ["BuildIndex", "CoordDataset", "GTViewsDataset", "MODEL_COLUMNS", "ModelRows", "ShardReader",
+           "Stage2Dataset", "coord_item", "coord_item_reference", "encode_views", "encode_views_reference",
+           "make_dataset", "split_counts"]
 
 log = logging.getLogger(__name__)
 
@@ -68,13 +82,18 @@ MODEL_COLUMNS = ("rgb", "mask", "coord", "coord_mask", "in_extrinsic", "view_dep
 class ShardReader:
     """Reads single rows of a folder's shards through a per-process LRU of open files.
 
-    Picklable: open handles are never part of the state, and a reader used after
-    a fork drops the handles it inherited and reopens.
+    ``read(name, row, columns, select=None)`` returns ``{column: numpy array}`` (the stored
+    dtype and the dataset's shape less the row axis, or less the row and view axes for a
+    column in ``select``; strings as ``str``). Picklable: open handles are never part of
+    the state, and a reader used after a fork drops the handles it inherited and reopens.
+    ``rdcc_nbytes``: HDF5's chunk cache per dataset for the reads h5py does (those
+    :mod:`recon.fastread` does not; :func:`datagen.shards.open_shard`'s default).
     """
 
-    def __init__(self, folder, max_open: int = 64):
+    def __init__(self, folder, max_open: int = 64, rdcc_nbytes: int = 8 << 20):
         self.folder = Path(folder)
         self.max_open = int(max_open)
+        self.rdcc_nbytes = int(rdcc_nbytes)
         self._handles: OrderedDict = OrderedDict()  # name -> (file, {column: checked h5py Dataset})
         self._pid = os.getpid()
 
@@ -93,7 +112,7 @@ class ShardReader:
         if entry is not None:
             self._handles.move_to_end(name)
             return entry
-        f = open_shard(self.folder / name)
+        f = open_shard(self.folder / name, rdcc_nbytes=self.rdcc_nbytes)
         try:
             check_once(f, self.folder / name, ())  # the attributes, once per process
         except BaseException:
@@ -109,9 +128,9 @@ class ShardReader:
         return entry
 
     def _dataset(self, name: str, f, checked: dict, col: str, row: int):
-        """Dataset ``col`` of the open shard, its checksum checked before its first use here."""
-        ds = checked.get(col)
-        if ds is None:
+        """(dataset ``col`` of the open shard, its :func:`recon.fastread.plan`), the dataset's
+        checksum checked before its first use here."""
+        if col not in checked:
             path = self.folder / name
             if col not in f:
                 raise ShardError(f"{path}: dataset {col!r} is missing (reading row {row})")
@@ -119,8 +138,9 @@ class ShardReader:
                 check_once(f, path, (col,))  # once per (file, dataset) per process
             except ShardError as e:
                 raise ShardError(f"{e} (reading row {row})") from e
-            ds = checked[col] = f[col]
-        return ds
+            ds = f[col]
+            checked[col] = (ds, fastread.plan(ds))
+        return checked[col]
 
     def read(self, name: str, row: int, columns, select=None) -> dict:
         """Row ``row`` of shard ``name``: ``{column: array}`` (strings as ``str``).
@@ -136,12 +156,14 @@ class ShardReader:
             raise ShardError(f"{e} (reading row {row})") from e
         out = {}
         for col in columns:
-            ds = self._dataset(name, f, checked, col, row)
+            ds, plan = self._dataset(name, f, checked, col, row)
+            index = (int(row), select[col]) if select and col in select else (int(row),)
             try:
-                if select and col in select:
-                    val = ds[(int(row), select[col])]
-                else:
-                    val = ds[int(row)]
+                val = None
+                if plan is not None and all(isinstance(i, (int, np.integer)) for i in index):
+                    val = fastread.read(ds, plan, index)  # None: a chunk only h5py can read, or name the fault of
+                if val is None:
+                    val = ds[index if len(index) > 1 else index[0]]
             except (OSError, ValueError, KeyError, IndexError, RuntimeError) as e:
                 raise ShardError(f"{path}: row {row} of {col!r} is unreadable ({e})") from e
             if isinstance(val, bytes):
@@ -294,6 +316,18 @@ class _ShardDataset(Dataset):
 class CoordDataset(_ShardDataset):
     """2D-3D net training pairs: one item per (model, input view).
 
+    ``ds[i]`` (``items[i]`` = (global row, input view)) is a dict:
+
+    * ``rgb``: (3, H, W) float32, the input view's sRGB render encoded to [-1, 1]
+      (``recon.encoding.decode_rgb`` gives the uint8 image back);
+    * ``coord``: (3, H, W) float32 object-frame xyz of the visible surface at each pixel
+      (normalised units), 0 where ``mask`` is False;
+    * ``mask``: (H, W) bool, where ``coord`` is valid (the shard's ``coord_mask``);
+    * ``key``: str, the model's key; ``view``: int, the input view.
+
+    The view's camera is the shard's ``in_extrinsic[row, view]`` (world-to-camera, OpenCV
+    axes) with intrinsics ``index.K``.
+
     Args:
         folder: model build folder. split: split name(s) or None for all.
         views: ``"all"`` (every input view), ``"one"`` (input view 0 of each model),
@@ -335,7 +369,18 @@ class CoordDataset(_ShardDataset):
 
 def coord_item(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndarray) -> dict:
     """The tensors of a coord item from one view's stored arrays: (H, W, 3) uint8 ``rgb``,
-    (H, W, 3) float16 ``coord``, (H, W) bool ``coord_mask`` (module docstring)."""
+    (H, W, 3) float16 ``coord``, (H, W) bool ``coord_mask`` (module docstring): ``rgb``
+    (3, H, W) float32 encoded, ``coord`` (3, H, W) float32 (0 outside the mask), ``mask``
+    (H, W) bool. One compiled pass (:func:`recon.fastread.coord_tensors`) for those dtypes,
+    else :func:`coord_item_reference`; both give the same bits."""
+    fast = fastread.coord_tensors(rgb, coord, coord_mask)
+    if fast is None:
+        return coord_item_reference(rgb, coord, coord_mask)
+    return dict(zip(("rgb", "coord", "mask"), fast))
+
+
+def coord_item_reference(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndarray) -> dict:
+    """:func:`coord_item` with numpy and :mod:`recon.encoding` (any dtypes numpy can cast)."""
     mask = np.asarray(coord_mask, dtype=bool)
     # (3, H, W) float32 in one pass: the float16 values where the mask is set, 0 elsewhere
     out = np.zeros((3,) + mask.shape, dtype=np.float32)
@@ -344,8 +389,22 @@ def coord_item(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndarray) -> di
     return {"rgb": rgb, "coord": torch.from_numpy(out), "mask": torch.from_numpy(mask.copy())}
 
 
-def _encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
-    """(8, H, W) z and optional (8, H, W, 3) uint8 -> (8, 1 or 4, H, W) float32 encoded."""
+def encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
+    """(V, H, W) float32 camera z and optional (V, H, W, 3) uint8 texture -> (V, 1 or 4, H, W)
+    float32 encoded (channels r, g, b, depth): one compiled pass
+    (:func:`recon.fastread.encode_views_into`) for those dtypes, else
+    :func:`encode_views_reference`; both give the same bits."""
+    depth = np.asarray(depth)
+    if depth.ndim == 3:
+        out = torch.empty((depth.shape[0], 1 if texture is None else 4) + depth.shape[1:], dtype=torch.float32)
+        if fastread.encode_views_into(depth, texture, out.numpy(), encoding.DEPTH_OFFSET, encoding.DEPTH_SCALE,
+                                      encoding.BACKGROUND):
+            return out
+    return encode_views_reference(depth, texture)
+
+
+def encode_views_reference(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
+    """:func:`encode_views` with :mod:`recon.encoding`."""
     d = encoding.encode_depth(torch.from_numpy(np.asarray(depth, dtype=np.float32)))[:, None]
     if texture is None:
         return d
@@ -356,9 +415,19 @@ def _encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor
 class Stage2Dataset(_ShardDataset):
     """Completion-net items over a stage-2 folder (one item per stage-2 row).
 
-    ``kind``: ``"mdcn"`` (input/target (8, 1, H, W) encoded depth), ``"mtdcn"``
-    (input/target (8, 4, H, W), channels r, g, b, depth, encoded) or ``"views"``
-    (the raw maps, see the module docstring).
+    ``kind``:
+
+    * ``"mdcn"``: ``input`` (8, 1, H, W) float32, the partial shape's depth in the 8 fixed
+      views (``part_depth``) encoded (``(z - 1.4) / 1.2``, -1 where empty); ``target``
+      the same of the ground truth (``view_depth``);
+    * ``"mtdcn"``: ``input`` / ``target`` (8, 4, H, W) float32, channels r, g, b (the
+      texture encoded to [-1, 1], -1 where empty) and depth (encoded as above);
+    * ``"views"``: the raw maps, ``part_depth`` / ``view_depth`` (8, H, W) float32 camera z
+      (0 where empty), ``part_texture`` / ``view_texture`` (8, H, W, 3) uint8, and
+      ``category``;
+
+    each with ``key`` (str) and ``view`` (int, the input view the partial shape was made
+    from). The views' cameras are ``index.view_extrinsic`` (8, 4, 4) and ``index.K``.
     """
 
     KINDS = ("mdcn", "mtdcn", "views")
@@ -388,16 +457,17 @@ class Stage2Dataset(_ShardDataset):
             }
         tex = self.kind == "mtdcn"
         return {
-            "input": _encode_views(r["part_depth"], r["part_texture"] if tex else None),
-            "target": _encode_views(r["view_depth"], r["view_texture"] if tex else None),
+            "input": encode_views(r["part_depth"], r["part_texture"] if tex else None),
+            "target": encode_views(r["view_depth"], r["view_texture"] if tex else None),
             "key": key, "view": view,
         }
 
 
 class GTViewsDataset(_ShardDataset):
-    """Ground truth for evaluation, one item per model: ``depth`` (8, H, W) float32,
-    ``texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32 (xyz object frame, rgb
-    in [0, 1]), ``key``, ``category``."""
+    """Ground truth for evaluation, one item per model: ``depth`` (8, H, W) float32 camera z
+    of the 8 fixed views (0 where empty; cameras ``index.view_extrinsic``, ``index.K``),
+    ``texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32 (xyz in the object frame, rgb
+    in [0, 1]), ``key``, ``category`` (str)."""
 
     def __getitem__(self, i: int) -> dict:
         g = int(self.rows[i])
@@ -414,7 +484,7 @@ class GTViewsDataset(_ShardDataset):
 class ModelRows:
     """Raw numpy rows of a model build, by position within the selected split.
 
-    ``rows[i]`` is a dict of the arrays of the shard schema (``rgb`` (Vi, H, W, 3) uint8,
+    ``self[i]`` is a dict of the arrays of the shard schema (``rgb`` (Vi, H, W, 3) uint8,
     ``mask`` (Vi, H, W) bool, ``coord`` (Vi, H, W, 3) float16, ``coord_mask``,
     ``in_extrinsic`` (Vi, 4, 4) float32, ``view_depth`` (8, H, W) float32,
     ``view_texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32) plus ``key``,

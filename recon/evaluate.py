@@ -25,7 +25,7 @@ Written to the ``--out`` folder:
   separately, plus the settings, the run folders and the data folder.
 
 On a Pix3D build (rows with a ``points_1024`` dataset: the photographs are the
-input views, datagen.pix3d) every cloud is also compared with the model's 1,024
+input views, datagen.sources.pix3d_photos) every cloud is also compared with the model's 1,024
 ground-truth points (the paper's Table 3 protocol) besides the stored ``points``
 (40,000 there: the supplementary's); ``metrics.md`` then opens with Table 3's
 layout (seen categories, their mean, unseen categories, their mean; CD before and

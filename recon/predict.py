@@ -2,7 +2,7 @@
 
 The image (PNG or JPEG, RGB or RGBA) must have the nets' resolution (read from
 the runs), or is prepared as a Pix3D photograph is for the build
-(:func:`datagen.pix3d.prepare_photo`) when ``--mask`` is given or with
+(:func:`datagen.sources.pix3d_photos.prepare_photo`) when ``--mask`` is given or with
 ``--resize``: cropped to the mask's bounding box grown by ``--margin`` of its
 longer side on every side, padded to a square and resized, so that its aspect
 ratio is kept (a 640 x 480 photo is not squeezed). The object mask comes from, in
@@ -116,7 +116,7 @@ def prepare(image, reconstructor: Reconstructor, mask=None, background: str = "a
     """The net input of an image file: ``(rgb (H, W, 3) uint8 with black background, mask (H, W) bool)``.
 
     See the module docstring for the mask rules. An image of another size than the
-    nets' is cropped, padded and resized (:func:`datagen.pix3d.prepare_photo`, the
+    nets' is cropped, padded and resized (:func:`datagen.sources.pix3d_photos.prepare_photo`, the
     Pix3D build's preparation) when ``mask`` is given or ``resize``. Raises
     :class:`InputError` for a wrong size (without ``mask`` or ``resize``) or an empty mask.
     """
