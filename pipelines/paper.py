@@ -18,10 +18,11 @@ Tasks (each in its own folder under ``--out``, with the demo's layout: ``data/``
   and the 2D-3D net's coordinate error on the photos.
 
 ``OUT/paper.md`` puts our figures beside the paper's published ones (the tables
-of :data:`PAPER_TABLES`, transcribed from the paper). Every step is a named
-function (:func:`make_steps`); ``--only STEP`` runs one, ``--from STEP`` starts
-there; rerunning the same command resumes (builds and trainings resume by
-themselves, finished steps are skipped). ``--dry-run`` prints the plan: the
+of :data:`PAPER_TABLES`, transcribed from the paper). Each task folder is made by
+the chain the demo runs too (:func:`pipelines.task.task_steps`; the list of every
+step: :func:`make_steps`); ``--only STEP`` runs one, ``--from STEP`` starts there;
+rerunning the same command resumes (builds and trainings resume by themselves,
+finished steps are skipped). ``--dry-run`` prints the plan: the
 datasets with their model counts from the real source listing, the sizes on disk
 and the time of every step on this machine, extrapolated from measuring a few
 renders and training steps (:func:`make_plan`).
@@ -36,13 +37,16 @@ import shlex
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from datagen.errors import ArgumentParser, int_in, run_command
-from datagen.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
+from datagen.files import atomic_json, atomic_write, check_folder, check_writable
+
+from .steps import Step, check_steps, run_steps
+from .task import Build, Dataset, Measured, Task, resolve_device, task_steps
 
 log = logging.getLogger(__name__)
 
@@ -181,74 +185,11 @@ class PaperConfig:
     ``epochs``; exercises the whole chain in about a minute on a CPU; the figures mean nothing."""
 
 
-@dataclass
-class StepSpec:
-    """One step of the protocol: what it does, and on which folders (relative to ``--out``)."""
-
-    name: str
-    task: str
-    kind: str  # build | train | stage2 | evaluate | oracle | report | tables
-    help: str
-    params: dict = field(default_factory=dict)
-
-
 TASK_TITLES = {"A": "multi-category (ShapeNet 13 seen + 6 unseen)", "B": "single category (ShapeNet chairs)",
                "C": "Pix3D (task A's nets)"}
 
-
-def step_specs(with_pix3d: bool) -> list[StepSpec]:
-    """The protocol's steps in order (task C only ``with_pix3d``)."""
-    s: list[StepSpec] = []
-    for t, builds in (("A", [("data", "shapenet13", "shapenet"), ("data-unseen", "shapenet-unseen", "shapenet")]),
-                      ("B", [("data", "shapenet-chair", "shapenet")])):
-        for folder, name, source in builds:
-            tag = "build" if folder == "data" else "build-unseen"
-            s.append(StepSpec(f"{tag}-{t}", t, "build", f"build {name} into {t}/{folder}",
-                              {"dataset": name, "folder": f"{t}/{folder}", "source": source}))
-        for role, views, what in (("good", "all", "every input view"), ("bad", "one", "one input view")):
-            s.append(StepSpec(f"train-coord-{role}-{t}", t, "train", f"train the {role} 2D-3D net ({what} per model)",
-                              {"net": "coord", "views": views, "data": f"{t}/data", "run": f"{t}/runs/coord_{role}"}))
-        s.append(StepSpec(f"stage2-{t}", t, "stage2", "partial views of the good and bad nets (stage-2 data)",
-                          {"data": f"{t}/data", "good": f"{t}/runs/coord_good", "bad": f"{t}/runs/coord_bad",
-                           "out": f"{t}/stage2"}))
-        for net in ("mdcn", "mtdcn"):
-            s.append(StepSpec(f"train-{net}-{t}", t, "train", f"train {net.upper()} on the stage-2 views",
-                              {"net": net, "views": "all", "data": f"{t}/stage2", "run": f"{t}/runs/{net}"}))
-        evals = [("", "data")] + ([("-unseen", "data-unseen")] if t == "A" else [])
-        runs = [f"{t}/runs/coord_good", f"{t}/runs/mdcn", f"{t}/runs/mtdcn"]
-        for suffix, data in evals:
-            s.append(StepSpec(f"evaluate{suffix}-{t}", t, "evaluate", f"evaluate on the test split of {t}/{data}",
-                              {"data": f"{t}/{data}", "runs": runs, "out": f"{t}/eval{suffix}",
-                               "optional": bool(suffix)}))
-        for suffix, data in evals:
-            s.append(StepSpec(f"oracle{suffix}-{t}", t, "oracle", f"oracle (ground-truth views) on {t}/{data}",
-                              {"data": f"{t}/{data}", "out": f"{t}/oracle{suffix}", "optional": bool(suffix)}))
-        s.append(StepSpec(f"examples-{t}", t, "examples", f"example predictions into {t}/predict",
-                          {"data": f"{t}/data", "runs": runs, "out": f"{t}/predict"}))
-        s.append(StepSpec(f"report-{t}", t, "report", f"write {t}/report.md", {"folder": t}))
-    if with_pix3d:
-        s.append(StepSpec("build-C", "C", "build", "build pix3d into C/data",
-                          {"dataset": "pix3d", "folder": "C/data", "source": "pix3d"}))
-        s.append(StepSpec("evaluate-C", "C", "evaluate",
-                          "evaluate task A's nets on the Pix3D photographs (Table 3: 1,024 and 40,000 GT "
-                          "points, before/after ICP; 2D-3D coordinate error)",
-                          {"data": "C/data", "runs": ["A/runs/coord_good", "A/runs/mdcn", "A/runs/mtdcn"],
-                           "out": "C/eval", "optional": False}))
-        s.append(StepSpec("oracle-C", "C", "oracle", "oracle (ground-truth views) on Pix3D",
-                          {"data": "C/data", "out": "C/oracle", "optional": False}))
-        s.append(StepSpec("examples-C", "C", "examples", "example predictions into C/predict",
-                          {"data": "C/data", "runs": ["A/runs/coord_good", "A/runs/mdcn", "A/runs/mtdcn"],
-                           "out": "C/predict"}))
-        s.append(StepSpec("report-C", "C", "report", "write C/report.md", {"folder": "C"}))
-    s.append(StepSpec("tables", "-", "tables", "write paper.md: our figures beside the paper's", {}))
-    return s
-
-
-def _device(name: str) -> str:
-    """The device name ``--device`` stands for (:func:`recon.infer.resolve_device`)."""
-    from recon.infer import resolve_device
-
-    return str(resolve_device(name, "--device"))
+#: Example predictions per task.
+EXAMPLES = 4
 
 
 def _epochs(cfg: PaperConfig) -> int | None:
@@ -281,152 +222,63 @@ def _entry(dataset: str, tiny: bool) -> dict:
     return entry
 
 
-def _run_spec(spec: StepSpec, cfg: PaperConfig) -> None:
-    out = Path(cfg.out)
-    p = spec.params
-    if spec.kind == "build":
-        from datagen.build import build
+def paper_tasks(cfg: PaperConfig) -> list[Task]:
+    """The protocol's tasks: A and B (each trains its nets), C with ``cfg.pix3d`` (task A's nets on Pix3D)."""
+    root = Path(cfg.out)
 
-        root = cfg.shapenet if p["source"] == "shapenet" else cfg.pix3d
-        entry = _entry(p["dataset"], cfg.tiny)
-        if p["folder"].endswith("data-unseen") and not _lists_models(entry, root, cfg.limit):
-            print(f"    {p['dataset']}: the source lists no models of these categories; skipped "
-                  f"(and the evaluations on {p['folder']})", flush=True)
-            return
-        build(p["dataset"], out / p["folder"], source_root=root, jobs=cfg.jobs, backend=cfg.backend,
-              scheduler=cfg.scheduler, limit=cfg.limit, entry=entry)
-    elif spec.kind == "train":
-        from recon.train import train
+    def task(label, datasets, **kw):
+        def extra():
+            lines = comparison_markdown(root, tasks=(label,))
+            if label == "C":
+                lines = [f"The nets evaluated here are task A's (`{root / 'A' / 'runs'}`, see `A/report.md`).", ""] \
+                    + lines
+            return lines
 
-        res = train(p["net"], out / p["data"], out / p["run"], _train_config(cfg, p["views"], p["net"]))
-        if not res.get("finished"):
-            raise RuntimeError(f"training {p['run']} stopped before the end of its schedule")
-    elif spec.kind == "stage2":
-        from recon.stage2 import make_stage2
+        return Task(root=root, folder=label, label=label, jobs=cfg.jobs, backend=cfg.backend,
+                    scheduler=cfg.scheduler, limit=cfg.limit, device=cfg.device, n_examples=EXAMPLES,
+                    report_title=f"Task {label}: {TASK_TITLES[label]}", report_extra=extra, report_always=True,
+                    datasets=[Dataset(sub, name, root_, kind, _entry(name, cfg.tiny))
+                              for sub, name, root_, kind in datasets], **kw)
 
-        make_stage2(out / p["data"], out / p["good"], out / p["bad"], out / p["out"], device=_device(cfg.device),
-                    overwrite=True, progress=True)
-    elif spec.kind in ("evaluate", "oracle"):
-        from recon.evaluate import evaluate
+    def train_config(kind, views, role):
+        return _train_config(cfg, views, kind)
 
-        data = out / p["data"]
-        if p.get("optional") and not (data / "manifest.yaml").is_file():
-            print(f"    {data} was not built (no models); skipped", flush=True)
-            return
-        if spec.kind == "evaluate":
-            evaluate(data, [out / r for r in p["runs"]], out / p["out"], device=_device(cfg.device))
-        else:
-            evaluate(data, [], out / p["out"], oracle=True, device=_device(cfg.device))
-    elif spec.kind == "examples":
-        paths = write_examples(out / p["data"], [out / r for r in p["runs"]], out / p["out"],
-                               device=_device(cfg.device))
-        print(f"    wrote {len(paths)} examples into {out / p['out']}", flush=True)
-    elif spec.kind == "report":
-        from .report import write_report
+    shapenet = cfg.shapenet
+    tasks = [task("A", [("data", "shapenet13", shapenet, "shapenet"),
+                        ("data-unseen", "shapenet-unseen", shapenet, "shapenet")], train_config=train_config),
+             task("B", [("data", "shapenet-chair", shapenet, "shapenet")], train_config=train_config)]
+    if cfg.pix3d is not None:
+        tasks.append(task("C", [("data", "pix3d", cfg.pix3d, "pix3d")], nets_from="A", help={
+            "evaluate": "evaluate task A's nets on the Pix3D photographs (Table 3: 1,024 and 40,000 GT points, "
+                        "before/after ICP; 2D-3D coordinate error)",
+            "oracle": "oracle (ground-truth views) on Pix3D"}))
+    return tasks
 
-        folder = out / p["folder"]
-        folder.mkdir(parents=True, exist_ok=True)
-        from .steps import load_state
 
-        state = load_state(out)
-        mine = {k: v for k, v in (state.get("steps") or {}).items() if k.endswith("-" + p["folder"])}
-        extra = comparison_markdown(out, tasks=(p["folder"],))
-        if p["folder"] == "C":
-            extra = [f"The nets evaluated here are task A's (`{out / 'A' / 'runs'}`, see `A/report.md`).", ""] + extra
-        path = write_report(folder, title=f"Task {p['folder']}: {TASK_TITLES[p['folder']]}",
-                            state={"steps": mine}, extra=extra)
-        print(f"    wrote {path}", flush=True)
-    elif spec.kind == "tables":
-        path = out / "paper.md"
-        atomic_write(path, "\n".join(["# The paper's protocol", "", f"Output folder `{out.resolve()}`; per task: "
+@dataclass(kw_only=True)
+class Tables(Step):
+    """``paper.md``: our figures beside the paper's, for every task with a report."""
+
+    out: Path
+
+    def run(self):
+        path = self.out / "paper.md"
+        atomic_write(path, "\n".join(["# The paper's protocol", "", f"Output folder `{self.out.resolve()}`; per task: "
                                       + ", ".join(f"`{t}/report.md` ({TASK_TITLES[t]})" for t in "ABC"
-                                                  if (out / t / "report.md").is_file()) + ".", ""]
-                                     + comparison_markdown(out)) + "\n")
+                                                  if (self.out / t / "report.md").is_file()) + ".", ""]
+                                     + comparison_markdown(self.out)) + "\n")
         print(f"    wrote {path}", flush=True)
-    else:
-        raise ValueError(f"unknown step kind {spec.kind!r}")
+
+    def done(self) -> bool:
+        return False  # always rewritten
 
 
-def _done(spec: StepSpec, cfg: PaperConfig) -> bool:
-    """Whether a step's outputs are there (a step recorded as done is skipped only then)."""
-    from datagen import shards
-
-    out = Path(cfg.out)
-    p = spec.params
-    if spec.kind == "build":
-        mp = out / p["folder"] / shards.MANIFEST
-        if not mp.is_file():
-            return p["folder"].endswith("data-unseen")  # skipped for want of models
-        return bool(shards.read_manifest(out / p["folder"]).get("complete"))
-    if spec.kind == "train":
-        return (out / p["run"] / "model.ckpt").is_file()
-    if spec.kind == "stage2":
-        return (out / p["out"] / shards.MANIFEST).is_file()
-    if spec.kind in ("evaluate", "oracle"):
-        return (out / p["out"] / "metrics.json").is_file() or (
-            p.get("optional") and not (out / p["data"] / shards.MANIFEST).is_file())
-    if spec.kind == "examples":
-        return (out / p["out"] / "example_0.npz").is_file()
-    return False  # reports and tables are always rewritten
-
-
-def _lists_models(entry: dict, root, limit) -> bool:
-    from datagen.build import plan
-
-    return bool(plan(entry, root, limit)[3])
-
-
-def make_steps(cfg: PaperConfig) -> list:
-    """The protocol as a list of :class:`pipelines.steps.Step` (named build-A, train-coord-good-A, ...)."""
-    from .steps import Step
-
-    return [Step(s.name, s.help, (lambda s=s: _run_spec(s, cfg)), (lambda s=s: _done(s, cfg)))
-            for s in step_specs(cfg.pix3d is not None)]
-
-
-EXAMPLES = 4
-
-
-def write_examples(data, runs, out, n: int = EXAMPLES, view: int = 0, device="cpu") -> list[Path]:
-    """Predictions of ``n`` test models of build ``data`` (the first of each category first) as
-    ``out/example_<i>.npz`` (+ ``.ply`` of the S_d+t cloud), the arrays the report draws.
-
-    Each npz holds ``rgb`` (H, W, 3) uint8 and ``mask`` (H, W) bool of input view ``view``,
-    ``coord_pred`` (H, W, 3) float32 object coordinates, ``part_depth`` (8, H, W) float32,
-    ``mdcn_depth`` (8, H, W) float32, ``mtdcn_texture`` (8, H, W, 3) uint8, ``cloud`` (M, 6)
-    float32 S_d+t (xyz object frame + rgb in [0, 1]), ``gt_points`` (P, 6) float32, ``key``,
-    ``category``.
-    """
-    from datagen.export import write_ply
-    from recon.data import ModelRows
-    from recon.infer import Reconstructor
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for old in out.glob("example_*"):
-        old.unlink()
-    rows = ModelRows(data, "test")
-    rec = Reconstructor.from_runs([str(r) for r in runs], device=device,
-                                  K=rows.K, extrinsics=rows.view_extrinsic)
-    cats = [rows.read(i, [])["category"] for i in range(len(rows))]
-    firsts = [cats.index(c) for c in dict.fromkeys(cats)]
-    order = firsts + [i for i in range(len(rows)) if i not in firsts]
-    paths = []
-    for j, i in enumerate(order[:n]):
-        it = rows.read(i, ["rgb", "mask", "points"])
-        r = rec.reconstruct(it["rgb"][view], it["mask"][view].astype(bool))
-        cloud = r.get("S_d+t", r.get("S_dt", np.zeros((0, 6), np.float32)))
-        p = out / f"example_{j}.npz"
-        with atomic_path(out / f"example_{j}.ply") as tmp:
-            write_ply(tmp, cloud)
-        with atomic_path(p) as tmp:  # the npz last: the step takes example_0.npz as "done"
-            np.savez_compressed(tmp, rgb=it["rgb"][view], mask=it["mask"][view].astype(bool),
-                                coord_pred=r["coord"], part_depth=r["part_depth"],
-                                mdcn_depth=r.get("mdcn_depth", r["part_depth"] * 0),
-                                mtdcn_texture=r.get("mtdcn_texture", r["part_texture"] * 0), cloud=cloud,
-                                gt_points=it["points"], key=np.str_(it["key"]), category=np.str_(it["category"]))
-        paths.append(p)
-    return paths
+def make_steps(cfg: PaperConfig) -> list[Step]:
+    """The protocol as one list of steps: every task's (:func:`pipelines.task.task_steps`, named
+    build-A, train-coord-good-A, ...), then ``tables``."""
+    steps = [s for t in paper_tasks(cfg) for s in task_steps(t)]
+    return steps + [Tables(name="tables", help="write paper.md: our figures beside the paper's", task="-",
+                           out=Path(cfg.out))]
 
 
 # ----------------------------------------------------------------------------
@@ -709,8 +561,9 @@ def _counts_of(refs) -> dict:
     return {c: {s: int(n) for s, n in d.items() if n} for c, d in summarise(refs).items()}
 
 
-def plan_datasets(cfg: PaperConfig) -> dict:
-    """The builds of a run from the real source listings, measuring nothing.
+def plan_datasets(cfg: PaperConfig, steps: list[Step] | None = None) -> dict:
+    """The builds of a run (the :class:`pipelines.task.Build` steps of ``steps``, default
+    :func:`make_steps`) from the real source listings, measuring nothing.
 
     Returns ``{folder: (info, render settings, build seed, refs)}`` where ``info`` has
     ``name``, ``source``, ``source_type``, ``counts`` ({category: {split: n}}, zero
@@ -720,21 +573,19 @@ def plan_datasets(cfg: PaperConfig) -> dict:
     from datagen.build import plan as build_plan
 
     out = {}
-    for spec in step_specs(cfg.pix3d is not None):
-        if spec.kind != "build":
+    root = Path(cfg.out)
+    for step in steps or make_steps(cfg):
+        if not isinstance(step, Build):
             continue
-        p = spec.params
-        root = cfg.shapenet if p["source"] == "shapenet" else cfg.pix3d
-        entry = _entry(p["dataset"], cfg.tiny)
-        render, seed, _, refs = build_plan(entry, root, cfg.limit)
+        render, seed, _, refs = build_plan(step.entry, step.source_root, cfg.limit)
         counts = _counts_of(refs)
-        cats = entry.get("categories") or {}
-        info = {"name": p["dataset"], "source": str(root), "source_type": p["source"], "counts": counts,
-                "n_models": len(refs), "n_train": sum(c.get("train", 0) for c in counts.values()),
+        cats = step.entry.get("categories") or {}
+        info = {"name": step.dataset, "source": str(step.source_root), "source_type": step.source_type,
+                "counts": counts, "n_models": len(refs), "n_train": sum(c.get("train", 0) for c in counts.values()),
                 "n_test": sum(c.get("test", 0) for c in counts.values()),
                 "views": int(render["views"]), "resolution": int(render["resolution"]),
                 "seen": list(cats.get("seen") or []), "unseen": list(cats.get("unseen") or [])}
-        out[p["folder"]] = (info, render, seed, refs)
+        out[step.out.relative_to(root).as_posix()] = (info, render, seed, refs)
     return out
 
 
@@ -751,30 +602,31 @@ def make_plan(cfg: PaperConfig, render_models: int = 2, train_steps: int = 2) ->
     Returns plain data (what ``plan.json`` holds): ``settings``, ``measure``, ``device``,
     ``datasets`` ({folder: name, counts {category: {split: n}}, n_models, n_train, n_test,
     bytes, build_seconds, measured}), ``nets``, ``method``, ``steps`` ([{name, task,
-    help, items, seconds, bytes, note}]), ``total_seconds``, ``total_bytes``.
+    help, items, seconds, bytes, note}]: each step's :meth:`~pipelines.steps.Step.estimate`),
+    ``total_seconds``, ``total_bytes``.
     """
     from recon.nets import NET_SIZES
     from recon.train import PRESETS
 
     measure = "tiny" if cfg.tiny else "full"
-    specs = step_specs(cfg.pix3d is not None)
-    device = _device(cfg.device)
+    steps = make_steps(cfg)
+    device = resolve_device(cfg.device)
     preset = PRESETS[cfg.preset]
     epochs = _epochs(cfg) or preset["epochs"]
 
-    listed = plan_datasets(cfg)
+    listed = plan_datasets(cfg, steps)
     datasets: dict[str, dict] = {}
-    measured: dict[str, dict] = {}
+    rendered: dict[str, dict] = {}
     resolution = None
     for folder, (d, render, seed, refs) in listed.items():
         resolution = resolution or int(render["resolution"])
         mkey = d["source_type"] + json.dumps(render, sort_keys=True)
-        if refs and mkey not in measured:
+        if refs and mkey not in rendered:
             print(f"measuring: rendering {render_models} {d['source_type']} models at "
                   f"{render['resolution']} x {render['resolution']}, {render['views']} views, "
                   f"{render['spp']} spp ...", flush=True)
-            measured[mkey] = measure_render(refs, render, seed, render_models)
-        m = measured.get(mkey)
+            rendered[mkey] = measure_render(refs, render, seed, render_models)
+        m = rendered.get(mkey)
         d["seconds_per_model"] = m["seconds_per_model"] if m else 0.0
         d["bytes_per_model"] = m["bytes_per_model"] if m else 0.0
         d["stage2_bytes_per_row"] = m["stage2_bytes_per_row"] if m else 0.0
@@ -782,67 +634,16 @@ def make_plan(cfg: PaperConfig, render_models: int = 2, train_steps: int = 2) ->
         d["bytes"] = d["bytes_per_model"] * len(refs)
         d["build_seconds"] = d["seconds_per_model"] * len(refs) / max(1, int(cfg.jobs))
         datasets[folder] = d
-    if not measured:
+    if not rendered:
         raise RuntimeError("the sources list no models at all: check --shapenet / --pix3d")
 
     size = dict(TINY_NET) if measure == "tiny" else dict(NET_SIZES[cfg.preset])
     print(f"measuring: {train_steps} training steps of each net ({size}) at {resolution} x {resolution} "
           f"on {device} ...", flush=True)
     nets = measure_nets(size, int(resolution), device, steps=train_steps)
-    row = next(iter(measured.values()))["row"]
-    method = measure_method(row)
-    t_eval = (nets["coord"]["forward_seconds_per_item"] + nets["mdcn"]["forward_seconds_per_item"]
-              + nets["mtdcn"]["forward_seconds_per_item"] + method["projection_seconds"]
-              + 2 * method["fusion_seconds"] + 4 * method["metric_seconds"])
-    t_oracle = method["fusion_seconds"] + 2 * method["metric_seconds"]
-    ckpt = {k: v["parameters"] * 4 * 4 for k, v in nets.items()}  # model.ckpt + last.ckpt (weights, Adam m, v)
-
-    steps = []
-    for spec in specs:
-        p = spec.params
-        item = {"name": spec.name, "task": spec.task, "help": spec.help, "items": 0, "seconds": 0.0,
-                "bytes": 0.0, "note": ""}
-        if spec.kind == "build":
-            d = datasets[p["folder"]]
-            item.update(items=d["n_models"], seconds=d["build_seconds"], bytes=d["bytes"],
-                        note=f"{d['n_models']} models x {d['seconds_per_model']:.1f} s"
-                             + (f" / {cfg.jobs} jobs" if cfg.jobs > 1 else ""))
-            if not d["n_models"]:
-                item["note"] = "no models in the source: skipped"
-        elif spec.kind == "train":
-            d = datasets[f"{spec.task}/data"]
-            n = nets[p["net"]]
-            if p["net"] == "coord":
-                per = d["views"] if p["views"] == "all" else 1
-                n_train, n_test = d["n_train"] * per, d["n_test"] * per
-            else:  # stage-2 rows: every input view of the train models, one row per test model
-                n_train, n_test = d["n_train"] * d["views"], d["n_test"]
-            per_epoch = n_train * n["train_seconds_per_item"] + n_test * n["forward_seconds_per_item"]
-            item.update(items=n_train, seconds=per_epoch * epochs, bytes=ckpt[p["net"]],
-                        note=f"{epochs} epochs x ({n_train} items x {n['train_seconds_per_item']:.3g} s + "
-                             f"{n_test} test items x {n['forward_seconds_per_item']:.3g} s)")
-        elif spec.kind == "stage2":
-            d = datasets[f"{spec.task}/data"]
-            views = d["n_train"] * d["views"] * 2 + d["n_test"]  # bad net, good net (measured), test
-            rows = d["n_train"] * d["views"] + d["n_test"]
-            per = nets["coord"]["forward_seconds_per_item"] + method["projection_seconds"]
-            item.update(items=rows, seconds=views * per, bytes=rows * d["stage2_bytes_per_row"],
-                        note=f"{views} input views x {per:.3g} s (net + joint projection)")
-        elif spec.kind in ("evaluate", "oracle"):
-            d = datasets.get(p["data"])
-            n_test = d["n_test"] if d else 0
-            per = t_eval if spec.kind == "evaluate" else t_oracle
-            item.update(items=n_test, seconds=n_test * per,
-                        note=f"{n_test} test models x {per:.3g} s"
-                             + (" (nets, projection, 2 fusions, 4 metric sets with ICP)" if spec.kind == "evaluate"
-                                else " (fusion, 2 metric sets with ICP)"))
-        elif spec.kind == "examples":
-            d = datasets.get(p["data"])
-            n = min(EXAMPLES, d["n_test"] if d else 0)
-            item.update(items=n, seconds=n * t_eval, note=f"{n} test models x {t_eval:.3g} s")
-        else:
-            item["note"] = "negligible"
-        steps.append(item)
+    method = measure_method(next(iter(rendered.values()))["row"])
+    measured = Measured(root=Path(cfg.out), datasets=datasets, nets=nets, method=method, epochs=epochs)
+    steps = [{"name": s.name, "task": s.task, "help": s.help, **asdict(s.estimate(measured))} for s in steps]
     return {
         "settings": asdict(cfg), "measure": measure, "device": device, "epochs": epochs,
         "datasets": datasets, "nets": nets, "net_size": size, "method": method,
@@ -951,13 +752,11 @@ def _main(argv) -> int:
         if path is not None:
             check_folder(path, name)
     if args.device == "cuda":  # checked here, before any step runs
-        _device(args.device)
-    from .steps import check_steps, run_steps
-
+        resolve_device(args.device)
     steps = make_steps(cfg)
     check_steps(steps, args.only, args.start)
     if args.list:
-        for s in step_specs(cfg.pix3d is not None):
+        for s in steps:
             print(f"{s.name:22s} {s.help}")
         return 0
     if args.dry_run:

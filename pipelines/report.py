@@ -11,6 +11,7 @@ the demo writes, which every task folder of the paper pipeline shares)::
     OUT/eval-unseen/     optional, evaluation on OUT/data-unseen
     OUT/oracle/          ``recon evaluate --oracle`` output (and oracle-unseen/)
     OUT/predict/         example_<i>.npz with the arrays of a few test predictions
+                         (pipelines.examples: EXAMPLE_KEYS)
     OUT/state.json       per step: status, seconds, peak RSS MB
 
 and writes one markdown page with these sections: the dataset, training curves,
@@ -37,6 +38,8 @@ import numpy as np
 
 from datagen.files import atomic_path, atomic_write
 from recon.tables import markdown_table
+
+from .examples import read_example
 
 log = logging.getLogger(__name__)
 
@@ -598,27 +601,15 @@ def _section_gap(out: Path) -> list[str]:
     return lines
 
 
-def _npz_get(z, *names):
-    """The first of ``names`` in the npz that holds a non-empty array, else None."""
-    for n in names:
-        if n in z.files and z[n].size:
-            return z[n]
-    return None
-
-
-def _example_picture(z) -> tuple[object, list[str], dict]:
-    """(PIL image, notes, info) of one prediction npz."""
+def _example_picture(z: dict) -> tuple[object, list[str], dict]:
+    """(PIL image, notes, info) of one example (:func:`pipelines.examples.read_example`); an empty
+    array is a part the method did not make (no such net, or an empty cloud)."""
     from datagen.preview import colorize_coord, colorize_depth, grid, white_background
 
     notes = []
-    rgb = _npz_get(z, "rgb")
-    mask = _npz_get(z, "mask")
-    coord = _npz_get(z, "coord_pred", "coord")
-    part = _npz_get(z, "part_depth")
-    mdcn = _npz_get(z, "mdcn_depth")
-    tex = _npz_get(z, "mtdcn_texture")
-    cloud = _npz_get(z, "cloud", "S_d+t", "cloud_S_d+t", "cloud_sdt")
-    gt = _npz_get(z, "gt_points", "gt", "points")
+    rgb, mask, coord, part, mdcn, tex, cloud, gt = (
+        z[k] if z[k].size else None
+        for k in ("rgb", "mask", "coord_pred", "part_depth", "mdcn_depth", "mtdcn_texture", "cloud", "gt_points"))
     rows = []
     first = []
     if rgb is not None:
@@ -684,13 +675,12 @@ def _section_examples(out: Path, n_examples: int) -> list[str]:
               "same two viewpoints.", ""]
     for i, p in enumerate(files[:n_examples]):
         try:
-            with np.load(p, allow_pickle=False) as z:
-                key = str(z["key"]) if "key" in z.files else p.stem
-                cat = str(z["category"]) if "category" in z.files else "?"
-                img, notes, info = _example_picture(z)
+            z = read_example(p)
+            img, notes, info = _example_picture(z)
         except Exception as e:
             lines += [_na(f"example {p.name}", f"{type(e).__name__}: {e}"), ""]
             continue
+        key, cat = z["key"], z["category"]
         if img is None:
             lines += [_na(f"example {p.name}", "; ".join(notes)), ""]
             continue

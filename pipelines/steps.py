@@ -1,6 +1,12 @@
 """Named pipeline steps with skip-when-done, timing, peak memory and resume hints.
 
-A pipeline is a list of :class:`Step`. ``run_steps`` runs them in order under an
+A pipeline is a list of :class:`Step` objects: each has a ``name``, a ``help`` line,
+the ``task`` it belongs to, and three methods: ``run()`` does the work, ``done()`` says
+whether its outputs are there (a step recorded as done is skipped only then), and
+``estimate(measured)`` says what it would cost (an :class:`Estimate`, for a dry-run
+plan). The steps of a task folder are made by :func:`pipelines.task.task_steps`.
+
+``run_steps`` runs them in order under an
 exclusive lock on ``OUT`` (:func:`datagen.files.folder_lock`), records each one's
 status, wall time and peak memory in ``OUT/state.json`` (written atomically),
 skips steps already recorded as done, and on a failure says which step failed
@@ -20,7 +26,6 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from datagen.errors import EXPECTED, InputError, one_line
 from datagen.files import (LOCK_NAME, atomic_json, check_owned_folder, check_writable, folder_lock, remove_owned_folder,
@@ -33,11 +38,36 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
+class Estimate:
+    """What a step would cost: ``items`` it handles, ``seconds``, ``bytes`` it writes and a ``note``
+    saying how the figures were made."""
+
+    items: int = 0
+    seconds: float = 0.0
+    bytes: float = 0.0
+    note: str = ""
+
+
+@dataclass(kw_only=True)
 class Step:
+    """One named step; subclasses implement :meth:`run` and, where they can, :meth:`done` and
+    :meth:`estimate`."""
+
     name: str
     help: str
-    run: Callable[[], object]
-    done: Callable[[], bool] | None = None
+    task: str = ""
+    """The task the step belongs to (its label in a plan)."""
+
+    def run(self) -> object:
+        raise NotImplementedError
+
+    def done(self) -> bool:
+        """Whether the step's outputs are there; the default trusts the state record."""
+        return True
+
+    def estimate(self, measured) -> Estimate:
+        """What the step costs, from the measurements of a plan (``measured``); default: nothing."""
+        return Estimate(note="negligible")
 
 
 def peak_rss_mb() -> float:
@@ -106,7 +136,7 @@ def _run_locked(steps, out, resume_command, names, only, start) -> dict:
     for i, step in enumerate(selected, 1):
         rec = state["steps"].get(step.name, {})
         header = f"[{i}/{len(selected)}] {step.name}: {step.help}"
-        if rec.get("status") == "done" and (step.done is None or step.done()) and only is None:
+        if rec.get("status") == "done" and step.done() and only is None:
             print(f"{header} (done, {rec.get('seconds', 0):.0f} s earlier; skipped)", flush=True)
             continue
         print(header, flush=True)

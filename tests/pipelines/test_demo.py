@@ -1,7 +1,6 @@
 """Smoke test of the main job at a tiny size: every step runs, every report file exists, numbers finite."""
 
 import json
-import math
 import subprocess
 import sys
 
@@ -28,10 +27,28 @@ def _numbers(x):
         yield x
 
 
+STEPS = ["build", "coord-good", "coord-bad", "stage2", "mdcn", "mtdcn", "evaluate", "oracle", "predict", "report"]
+
+
+def test_the_demo_is_one_task_of_the_chain(tmp_path):
+    from pipelines import demo
+    from pipelines.task import Build, Evaluate, Examples, Report, Stage2, Train
+
+    steps = demo.make_steps(tmp_path, demo.SIZES["tiny"], 1, "loky")
+    assert [s.name for s in steps] == STEPS
+    assert [type(s) for s in steps] == [Build, Train, Train, Stage2, Train, Train, Evaluate, Evaluate, Examples,
+                                        Report]
+    assert [s.done() for s in steps] == [False] * len(steps)  # nothing written yet
+    good, bad = steps[1].config(), steps[2].config()
+    assert (good.views, bad.views, good.seed, bad.seed) == ("all", "one", 0, 1)
+    assert steps[7].oracle and steps[7].options["filter_ablation"] and not steps[6].oracle
+    assert steps[-1].steps == STEPS and steps[8].out == tmp_path / "predict"
+
+
 def test_every_step_ran(demo):
     out, stdout = demo
     state = json.loads((out / "state.json").read_text())
-    names = ["build", "coord-good", "coord-bad", "stage2", "mdcn", "mtdcn", "evaluate", "oracle", "predict", "report"]
+    names = STEPS
     assert [n for n in names if state["steps"].get(n, {}).get("status") != "done"] == []
     for n in names:
         assert f"{n}:" in stdout  # a progress line per step

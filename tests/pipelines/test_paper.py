@@ -147,8 +147,12 @@ def test_dry_run_plan(sources, tmp_path, capsys):
         pix.setdefault(cat, {"test": 0})["test"] += 1
     want["C/data"] = pix
     assert {f: d["counts"] for f, d in plan["datasets"].items()} == want
-    names = [s.name for s in paper.step_specs(True)]
+    cfg = paper.PaperConfig(shapenet=sources["v2"]["root"], out=str(out), pix3d=sources["pix3d"]["root"], tiny=True)
+    steps = paper.make_steps(cfg)
+    names = [s.name for s in steps]
     assert [s["name"] for s in plan["steps"]] == names
+    assert [(s["task"], s["help"]) for s in plan["steps"]] == [(s.task, s.help) for s in steps]
+    assert names[-1] == "tables" and [s.task for s in steps].count("C") == 5
     for n in names:
         assert re.search(rf"^{re.escape(n)}\s", text, re.M), n
     for s in plan["steps"]:
@@ -190,7 +194,7 @@ def test_tiny_chain_runs_resumes_and_reports(sources, tmp_path, capsys):
     args = ["--shapenet", sources["v2"]["root"], "--out", str(out), "--tiny"]
     assert paper.main(args) == 0
     state = json.loads((out / "state.json").read_text())
-    names = [s.name for s in paper.step_specs(False)]
+    names = [s.name for s in paper.make_steps(paper.PaperConfig(shapenet=sources["v2"]["root"], out=str(out)))]
     assert [n for n in names if state["steps"][n]["status"] != "done"] == []
     for t in ("A", "B"):
         assert (out / t / "report.md").is_file()

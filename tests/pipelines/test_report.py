@@ -4,7 +4,7 @@ The module fixture writes the demo's layout from real pieces: a schema-complete
 fake build (tests.shardfixtures, 9 models, 3 categories of which ``bed`` is
 unseen), tiny coord runs trained for 2 epochs and MDCN / MTDCN runs for 30, a stage-2 folder,
 ``recon.evaluate`` output with and without ``--oracle``, example predictions
-(pipelines.paper.write_examples) and a state.json.
+(pipelines.examples.write_examples) and a state.json.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ STATE = {"steps": {"build": {"status": "done", "seconds": 12.5, "peak_rss_mb": 8
 
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
-    from pipelines.paper import write_examples
+    from pipelines.examples import write_examples
     from recon.evaluate import evaluate
     from recon.stage2 import make_stage2
     from recon.train import TrainConfig, train
@@ -89,7 +89,7 @@ def test_numbers_come_from_the_artefacts(out, written):
     orc = json.loads((out / "oracle" / "metrics.json").read_text())
     assert f"{orc['groups']['unseen']['mean']['oracle']['cd']:.2f}" in text
     abl = orc["filter_ablation"]["vote+box+radius"]["seen"]
-    assert f"| vote+box+radius | " in text and f"{abl['cd']:.2f} ({abl['cd_icp']:.2f})" in text
+    assert "| vote+box+radius | " in text and f"{abl['cd']:.2f} ({abl['cd_icp']:.2f})" in text
     gap = shards.read_manifest(out / "stage2")["gap"]
     assert f"{gap['figures']['train_bad']['coord_l1']:.4f}" in text
     # the dataset table counts the shards' rows: 2 train + 1 test per category
@@ -98,6 +98,49 @@ def test_numbers_come_from_the_artefacts(out, written):
     assert "| build | done | 12.5 s | 812 |" in text
     assert "5.0 min" in text  # 301 s
     assert "ValueError: boom" in text
+
+
+def test_example_files_follow_the_one_layout(out):
+    from pipelines.examples import EXAMPLE_KEYS, read_example
+
+    index = json.loads((out / "predict" / "examples.json").read_text())
+    # spread over the categories, sorted by name: one test model each of bed and chair
+    assert [(e["file"], e["category"]) for e in index] == [("example_0", "bed"), ("example_1", "chair")]
+    for e in index:
+        p = out / "predict" / f"{e['file']}.npz"
+        with np.load(p) as z:
+            assert sorted(z.files) == sorted(EXAMPLE_KEYS)
+        z = read_example(p)
+        assert (z["key"], z["category"]) == (e["key"], e["category"])
+        H, W = z["mask"].shape
+        shapes = {"rgb": ((H, W, 3), np.uint8), "mask": ((H, W), bool), "coord_pred": ((H, W, 3), np.float32),
+                  "coord_gt": ((H, W, 3), np.float32), "part_depth": ((8, H, W), np.float32),
+                  "mdcn_depth": ((8, H, W), np.float32), "mtdcn_texture": ((8, H, W, 3), np.uint8),
+                  "view_depth": ((8, H, W), np.float32)}
+        for k, (shape, dtype) in shapes.items():
+            assert (z[k].shape, z[k].dtype) == (shape, dtype), k
+        for k in ("cloud", "partial", "gt_points"):
+            assert z[k].ndim == 2 and z[k].shape[1] == 6 and z[k].dtype == np.float32, k
+        assert len(z["partial"]) > 0 and len(z["gt_points"]) > 0
+        assert (out / "predict" / f"{e['file']}.ply").is_file() and (out / "predict" / f"{e['file']}.png").is_file()
+
+
+def test_an_example_of_another_layout_is_refused_in_one_line(out, tmp_path):
+    from pipelines.examples import read_example
+
+    part = tmp_path / "old"
+    shutil.copytree(out / "data", part / "data")
+    (part / "predict").mkdir()
+    z = dict(np.load(out / "predict" / "example_0.npz"))
+    for k in ("coord_gt", "view_depth", "partial"):  # not in the files the paper pipeline wrote before
+        del z[k]
+    np.savez(part / "predict" / "example_0.npz", **z)
+    with pytest.raises(ValueError, match="no coord_gt, view_depth, partial.*rerun"):
+        read_example(part / "predict" / "example_0.npz")
+    text = rp.write_report(part).read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("Not available: example example_0.npz"))
+    assert "another layout" in line and "rerun the step that writes the examples" in line
+    assert "report_example_0.png" not in text and rp.check_report(part) == []
 
 
 def test_dataset_summary_counts(out):
