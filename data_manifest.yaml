@@ -38,16 +38,14 @@
 #                    test models, at least 1 train and 1 test when n >= 2.
 #                  fixed-test: every model is test (Pix3D).
 #                unseen: test (all models of unseen categories are test) | sha256.
-#   render       views: input views per model; resolution: H = W in pixels;
-#                spp: Mitsuba samples per pixel; sampler: independent | stratified |
-#                multijitter (the default) | ldsampler (bench/image_quality.py: 16
-#                multijitter samples are cleaner than 64 independent ones at a
-#                third of the time); points: stored surface points per
-#                model; U: sub-pixel buffer of the ground-truth point projection;
-#                elevation_range: [lo, hi] degrees of the random input views;
-#                shard_size: models per shard; seed: render/sampling seed;
-#                gt_method: dense (see-through-corrected point projection, the
-#                default) | paper (the plain U x U projection).
+#   render       the render settings, declared with their meaning, unit and range in
+#                datagen/settings.py (RenderConfig; `python -m datagen render --help`
+#                lists them): views, resolution, spp, sampler, points, elevation_range,
+#                raycast_check, check_stride; the ground-truth settings (GTConfig) in
+#                a `gt` mapping, or U and gt_method (its method) at the top level;
+#                and the build's shard_size (models per shard) and seed (the build
+#                seed). Those marked required there are written in every entry (here
+#                in `defaults`, which are RenderConfig's own defaults).
 
 schema_version: 1
 

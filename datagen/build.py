@@ -38,8 +38,10 @@ import numpy as np
 from . import camera, limits, shards
 from .errors import InputError, expected
 from .files import LOCK_NAME, TMP_PREFIX, folder_lock
+from .options import check_values, declared_option, marked
+from .render import add_check_columns, model_seed, render_model
+from .settings import RESUME, BuildOptions, RenderConfig, read_render_block
 from .sources.pix3d_photos import photo_shapes, source_settings
-from .render import RenderConfig, add_check_columns, model_seed, render_model
 from .version import package_version
 
 log = logging.getLogger(__name__)
@@ -119,11 +121,18 @@ def parse_model_spec(spec: str, root=None):
     return model_ref_for_file(p, root)
 
 
+def _resumed(**values) -> dict:
+    """The build options a resumed build must share (:data:`datagen.settings.RESUME`): name -> value."""
+    assert set(values) == set(marked(BuildOptions, RESUME)), values
+    return values
+
+
 def _plan_hash(render: dict, build_seed: int, keys: list[str], strict_materials: bool = False,
                photo: dict | None = None) -> str:
     plan = {"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION}
-    if strict_materials:  # (only when set, so that the shards of earlier builds keep their hash)
-        plan["strict_materials"] = True
+    for name, value in _resumed(strict_materials=strict_materials).items():
+        if value != declared_option(BuildOptions, name)[0].default:
+            plan[name] = value  # (only when not the default, so that the shards of earlier builds keep their hash)
     # the effective sampler: a render block without one meant another sampler in earlier versions
     plan["sampler"] = render.get("sampler", RenderConfig.sampler)
     if photo is not None:
@@ -353,13 +362,11 @@ def plan(entry: dict, source_root=None, limit: int | None = None, name: str = ""
     """(render config dict, build seed, shard size, refs sorted by key) of a catalogue entry.
 
     ``skipped``: receives ``(record, reason)`` of the source records the listing refused."""
-    from .sources import resolve_source
+    from .sources import resolve_source, validate_entry
 
-    render = dict(entry.get("render", {}))
-    limits.check_render_settings(render, f"dataset {name!r}: render settings" if name else "render settings")
-    shard_size = int(render.pop("shard_size", 16))
-    build_seed = int(render.pop("seed", entry.get("source", {}).get("seed", 0)))
-    cfg = RenderConfig.from_dict(render)
+    validate_entry(name or entry.get("name", "<entry>"), entry)  # (the render block with every other field)
+    cfg, keys = read_render_block(entry["render"])
+    shard_size, build_seed = int(keys["shard_size"]), int(keys["seed"])
     if limit is not None:
         entry = {**entry, "limit": int(limit)}
     refs = resolve_source(entry, source_root, skipped=skipped)
@@ -426,10 +433,12 @@ def make_manifest(name, entry, cfg_dict, build_seed, shard_size, refs, done: dic
     }
 
 
-def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "loky", scheduler: str | None = None,
-          limit: int | None = None, catalogue=None, entry: dict | None = None, progress: bool = True,
-          recycle: int = 8, strict_materials: bool | None = None) -> dict:
+def build(name: str, out, *, source_root=None, jobs: int = BuildOptions.jobs, backend: str = BuildOptions.backend,
+          scheduler: str | None = None, limit: int | None = None, catalogue=None, entry: dict | None = None,
+          progress: bool = True, recycle: int = BuildOptions.recycle, strict_materials: bool | None = None) -> dict:
     """Build (or resume) catalogue dataset ``name`` into folder ``out``; returns the manifest.
+
+    The options are those of ``python -m datagen build`` (:class:`datagen.settings.BuildOptions`).
 
     ``recycle``: worker processes are replaced after rendering this many shards each, so that
     memory stays flat over long builds: loky workers (several jobs), a local Dask cluster, and
@@ -461,18 +470,16 @@ def build(name: str, out, *, source_root=None, jobs: int = 1, backend: str = "lo
                              scheduler, progress, recycle, strict_materials, skipped, photo)
 
 
-def check_build_args(out, *, jobs: int = 1, limit: int | None = None, recycle: int = 8, backend: str = "loky") -> None:
-    """Refuse bad build arguments before any work (InputError naming the option)."""
+def check_build_args(out, *, jobs: int = BuildOptions.jobs, limit: int | None = None,
+                     recycle: int = BuildOptions.recycle, backend: str = BuildOptions.backend) -> None:
+    """Refuse bad build arguments before any work (InputError naming the option; the values
+    by their declaration in :class:`datagen.settings.BuildOptions`)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(out, "--out names a file, not a folder")
     if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
         raise InputError(out, "output folder is not writable")
-    for opt, v, lo in (("--jobs", jobs, 1), ("--limit", limit, 1), ("recycle", recycle, 1)):
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < lo):
-            raise InputError(opt, f"must be an integer of at least {lo}, got {v!r}")
-    if backend not in ("loky", "dask"):
-        raise InputError("--backend", f"unknown backend {backend!r} (loky, dask)")
+    check_values(BuildOptions, jobs=jobs, limit=limit, recycle=recycle, backend=backend)
 
 
 def _foreign_entries(out: Path) -> list[str]:
@@ -496,9 +503,11 @@ def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs
         if old.get("name") != name or old.get("config", {}).get("render") != cfg_dict:
             raise BuildError(f"{out} holds another build ({old.get('name')!r} with other settings); "
                              "use another --out or delete it")
-        if bool(old.get("config", {}).get("strict_materials", False)) != strict_materials:
-            raise BuildError(f"{out} holds a build with strict_materials={not strict_materials}; "
-                             "use another --out or the same setting")
+        for key, value in _resumed(strict_materials=strict_materials).items():
+            default = declared_option(BuildOptions, key)[0].default
+            was = old.get("config", {}).get(key, default)
+            if (bool(was) if isinstance(default, bool) else was) != value:
+                raise BuildError(f"{out} holds a build with {key}={was}; use another --out or the same setting")
         recorded = {s.get("file"): s for s in old.get("shards", []) if isinstance(s, dict)}
     else:
         foreign = _foreign_entries(out)

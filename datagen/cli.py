@@ -11,17 +11,16 @@ import logging
 import shutil
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import limits
-from .errors import ArgumentParser, InputError, int_in, run_command
+from .errors import ArgumentParser, InputError, run_command
 from .files import check_folder, check_owned_folder, check_writable, publish_folder, remove_owned_folder
-from .mitsuba import DEFAULT_SAMPLER, SAMPLERS
+from .options import add_options, from_args, option
+from .settings import BuildOptions, CapsOptions, GTConfig, RenderCommand, RenderConfig
 
 log = logging.getLogger("datagen")
-
-_STRICT_HELP = ("refuse a model whose MTL file or texture image is missing, instead of rendering it with the "
-                "default material (its Kd, else grey 0.7) and recording it as degraded")
 
 
 def _setup_logging(verbose: bool) -> None:
@@ -60,10 +59,9 @@ RENDER_FILES = ("shard-*.h5", "preview.png")
 
 def cmd_render(args) -> int:
     from .build import add_mesh_columns, mesh_for_ref, parse_model_spec
-    from .groundtruth import GTConfig
     from .mitsuba import select_variant, variant_info
     from .preview import sample_preview
-    from .render import RenderConfig, add_check_columns, render_model
+    from .render import add_check_columns, render_model
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -85,10 +83,8 @@ def cmd_render(args) -> int:
             raise InputError(args.mesh, "no such mesh file" if not Path(args.mesh).exists() else "not a file")
     if args.root is not None and not Path(args.root).is_dir():
         raise InputError("--root", f"{args.root} is not a folder")
-    extra = {} if args.check_stride is None else {"check_stride": args.check_stride}
     try:
-        cfg = RenderConfig(views=args.views, resolution=args.res, spp=args.spp, sampler=args.sampler, points=args.points,
-                           gt=GTConfig(method=args.gt, U=args.U), **extra)
+        cfg = from_args(RenderConfig, args, gt=from_args(GTConfig, args))
     except ValueError as e:
         raise InputError("render settings", str(e)) from None
     try:
@@ -133,21 +129,22 @@ def cmd_render(args) -> int:
 def cmd_build(args) -> int:
     from .build import build, check_build_args
 
-    check_build_args(args.out, jobs=args.jobs, limit=args.limit, backend=args.backend)
-    for opt, path in (("--source-root", args.source_root), ("--catalogue", args.catalogue)):
+    o = from_args(BuildOptions, args)
+    check_build_args(o.out, jobs=o.jobs, limit=o.limit, backend=o.backend)
+    for opt, path in (("--source-root", o.source_root), ("--catalogue", o.catalogue)):
         if path is not None and not Path(path).exists():
             raise InputError(opt, f"{path}: no such {'folder' if opt == '--source-root' else 'file'}")
-    if args.source_root is not None and not Path(args.source_root).is_dir():
-        raise InputError("--source-root", f"{args.source_root}: not a folder")
-    if args.catalogue is not None and not Path(args.catalogue).is_file():
-        raise InputError("--catalogue", f"{args.catalogue}: not a file")
-    check_writable(args.out, "--out")
-    m = build(args.name, args.out, source_root=args.source_root, jobs=args.jobs, backend=args.backend,
-              scheduler=args.scheduler, limit=args.limit, catalogue=args.catalogue, progress=not args.quiet,
-              strict_materials=True if args.strict_materials else None)
+    if o.source_root is not None and not Path(o.source_root).is_dir():
+        raise InputError("--source-root", f"{o.source_root}: not a folder")
+    if o.catalogue is not None and not Path(o.catalogue).is_file():
+        raise InputError("--catalogue", f"{o.catalogue}: not a file")
+    check_writable(o.out, "--out")
+    m = build(o.name, o.out, source_root=o.source_root, jobs=o.jobs, backend=o.backend, scheduler=o.scheduler,
+              limit=o.limit, catalogue=o.catalogue, progress=not o.quiet,
+              strict_materials=True if o.strict_materials else None)
     rows = sum(s["rows"] for s in m["shards"])
     degraded = m.get("degraded", [])
-    print(f"{args.out}: {rows} models in {len(m['shards'])} shards, {len(m['failures'])} failed, "
+    print(f"{o.out}: {rows} models in {len(m['shards'])} shards, {len(m['failures'])} failed, "
           f"{len(degraded)} degraded")
     for f in m["failures"]:
         print(f"  failed {f['key']}: {f['reason']}")
@@ -195,21 +192,25 @@ def cmd_export(args) -> int:
     return 0
 
 
-def _caps_options(p) -> None:
-    p.add_argument("--max-faces", type=int_in(1), default=None,
-                   help=f"raise the triangle cap of one model (default {limits.FACES.default:,}; "
-                        f"or {limits.FACES.env})")
-    p.add_argument("--max-texture-pixels", type=int_in(1), default=None,
-                   help=f"raise the texture pixel cap (default {limits.IMAGE_PIXELS.default:,}; "
-                        f"or {limits.IMAGE_PIXELS.env})")
-    p.add_argument("--max-mesh-bytes", type=int_in(1), default=None,
-                   help=f"raise the mesh file size cap (default {limits.MESH_BYTES.default:,}; "
-                        f"or {limits.MESH_BYTES.env})")
+@dataclass(kw_only=True)
+class VerifyCommand:
+    dir: str = option(positional=True, help="a dataset folder")
+    no_checksums: bool = option(False, help=(
+        "skip the whole-file sha256 (the per-dataset and per-attribute checksums are still checked)"))
 
 
-def _range(key: str):
-    _, lo, hi = limits.RENDER_RANGES[key]
-    return int_in(lo, hi)
+@dataclass(kw_only=True)
+class InspectCommand:
+    dir: str = option(positional=True, help="a dataset folder")
+    key: str | None = option(None, default_text="none; with --png the first sample", help="the sample to describe")
+    png: str | None = option(None, default_text="no picture", help="write the picture of the sample to this file")
+
+
+@dataclass(kw_only=True)
+class ExportCommand:
+    dir: str = option(positional=True, help="a dataset folder")
+    key: str = option(help="the sample to export")
+    out: str = option(help="an empty or new folder for its files")
 
 
 def main(argv=None) -> int:
@@ -220,73 +221,40 @@ def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     _setup_logging(args.verbose)
     if hasattr(args, "max_faces"):
-        limits.raise_caps(faces=args.max_faces, image_pixels=args.max_texture_pixels, mesh_bytes=args.max_mesh_bytes)
+        caps = from_args(CapsOptions, args)
+        limits.raise_caps(faces=caps.max_faces, image_pixels=caps.max_texture_pixels, mesh_bytes=caps.max_mesh_bytes)
     return int(args.func(args) or 0)
 
 
 def build_parser() -> ArgumentParser:
-    """The ``python -m datagen`` command line (its render defaults are RenderConfig's; a test checks)."""
+    """The ``python -m datagen`` command line, from the declarations of :mod:`datagen.settings` (no
+    numba or Mitsuba import)."""
     p = ArgumentParser(prog="python -m datagen", description=__doc__)
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages (default: off)")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("render", help="render one model into a one-model dataset folder")
-    r.add_argument("mesh", help="a mesh file (OBJ/PLY/OFF/GLB/GLTF/STL) or procedural/<category>/<index>[/<seed>]")
-    r.add_argument("--out", required=True)
-    r.add_argument("--views", type=_range("views"), default=8)
-    r.add_argument("--res", type=_range("resolution"), default=256)
-    r.add_argument("--spp", type=_range("spp"), default=16, help="samples per pixel of the RGB views")
-    r.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
-                   help="Mitsuba sampler of the RGB views (bench/image_quality.py compares them)")
-    r.add_argument("--points", type=_range("points"), default=100_000)
-    r.add_argument("--seed", type=int_in(0, 2**63 - 1), default=0)
-    r.add_argument("--gt", choices=["dense", "paper", "raycast"], default="dense",
-                   help="ground-truth maps: see-through-corrected projection (default), the paper's plain recipe, "
-                        "or exact ray casts")
-    r.add_argument("--U", type=_range("U"), default=50, help="sub-pixel buffer size of the ground-truth projection")
-    r.add_argument("--check-stride", type=_range("check_stride"), default=None,
-                   help="the ray-traced check casts through every N-th row and column (1: every pixel; "
-                        "the figures in the manifest are then exact rather than a 1 / N**2 sample; default 4)")
-    r.add_argument("--root", default=None,
-                   help="folder the model may read its MTL and textures from, and its key is relative to "
-                        "(default: the ShapeNetCore model folder for <synset>/<id>/model.obj and "
-                        "<synset>/<id>/models/model_normalized.obj, else the mesh file's folder)")
-    r.add_argument("--strict-materials", action="store_true", help=_STRICT_HELP)
-    r.add_argument("--force", action="store_true",
-                   help="replace an output folder that render wrote (refused for any other folder)")
-    _caps_options(r)
+    add_options(r, RenderCommand)
+    settings = r.add_argument_group("render settings (datagen.settings.RenderConfig, GTConfig)")
+    add_options(settings, RenderConfig)
+    add_options(settings, GTConfig)
+    add_options(r.add_argument_group("resource caps"), CapsOptions)
     r.set_defaults(func=cmd_render)
 
     b = sub.add_parser("build", help="build a dataset of the catalogue (data_manifest.yaml); rerun to resume")
-    b.add_argument("name")
-    b.add_argument("--out", required=True)
-    b.add_argument("--source-root", default=None, help="ShapeNetCore / Pix3D / mesh folder root")
-    b.add_argument("--jobs", type=int_in(1, 1024), default=1)
-    b.add_argument("--backend", choices=["loky", "dask"], default="loky")
-    b.add_argument("--scheduler", default=None, help="address of a dask.distributed scheduler (tcp://host:8786)")
-    b.add_argument("--limit", type=int_in(1), default=None, help="at most N models per category")
-    b.add_argument("--catalogue", default=None, help="another catalogue file instead of data_manifest.yaml")
-    b.add_argument("--quiet", action="store_true")
-    b.add_argument("--strict-materials", action="store_true",
-                   help=_STRICT_HELP + " (or the catalogue entry's strict_materials: true)")
-    _caps_options(b)
+    add_options(b, BuildOptions)
+    add_options(b.add_argument_group("resource caps"), CapsOptions)
     b.set_defaults(func=cmd_build)
 
     v = sub.add_parser("verify", help="check checksums, schema, counts, values; non-zero exit on any problem")
-    v.add_argument("dir")
-    v.add_argument("--no-checksums", action="store_true",
-                   help="skip the whole-file sha256 (the per-dataset and per-attribute checksums are still checked)")
+    add_options(v, VerifyCommand)
     v.set_defaults(func=cmd_verify)
 
     i = sub.add_parser("inspect", help="summary table and a picture of one sample")
-    i.add_argument("dir")
-    i.add_argument("--key", default=None)
-    i.add_argument("--png", default=None)
+    add_options(i, InspectCommand)
     i.set_defaults(func=cmd_inspect)
 
     e = sub.add_parser("export", help="one sample as EXR / PNG / PLY / JSON")
-    e.add_argument("dir")
-    e.add_argument("--key", required=True)
-    e.add_argument("--out", required=True)
+    add_options(e, ExportCommand)
     e.set_defaults(func=cmd_export)
     return p

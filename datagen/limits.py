@@ -173,32 +173,3 @@ def image_size(data: bytes) -> tuple[int, int] | None:
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return (text[:197] + "...") if len(text) > 200 else (text or type(exc).__name__)
-
-
-#: Ranges of the numeric render settings (command-line options and catalogue ``render:``
-#: entries alike): name -> (option, lowest, highest). The upper ends bound memory: a model's
-#: arrays grow with views x resolution**2, the ground-truth buffers with resolution**2 x U.
-RENDER_RANGES = {
-    "views": ("--views", 1, 64),
-    "resolution": ("--res", 8, 2048),
-    "spp": ("--spp", 1, 4096),
-    "points": ("--points", 1, 10_000_000),
-    "U": ("--U", 1, 256),
-    "check_stride": ("--check-stride", 1, 256),
-    "shard_size": ("shard_size", 1, 4096),
-}
-
-
-def check_render_settings(settings: dict, culprit=None) -> None:
-    """Refuse a render setting of :data:`RENDER_RANGES` that is not an integer in its range.
-
-    ``culprit``: what names a bad value (a catalogue entry); default the option (``--res``).
-    """
-    for key, (option, lo, hi) in RENDER_RANGES.items():
-        if key not in settings or settings[key] is None:
-            continue
-        v = settings[key]
-        if isinstance(v, bool) or not isinstance(v, (int,)) and not (isinstance(v, float) and v.is_integer()):
-            raise InputError(culprit or option, f"{key} must be an integer in {lo}..{hi}, got {v!r}")
-        if not lo <= int(v) <= hi:
-            raise InputError(culprit or option, f"{key} must be in {lo}..{hi}, got {v}")

@@ -2,7 +2,8 @@
 
 ``render_model`` turns one normalised :class:`~datagen.meshdata.Mesh` into one
 row of a shard (the schema of docs/DESIGN.md) plus the agreement figures of
-the point-projection maps against Mitsuba ray casts. It touches no files.
+the point-projection maps against Mitsuba ray casts, with the settings of a
+:class:`~datagen.settings.RenderConfig`. It touches no files.
 """
 
 from __future__ import annotations
@@ -10,70 +11,16 @@ from __future__ import annotations
 import logging
 import time
 import zlib
-from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from . import camera
-from .groundtruth import GTConfig, agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
-from .mitsuba import DEFAULT_SAMPLER, check_sampler
+from .groundtruth import agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
+from .settings import RenderConfig
+
+__all__ = ["RenderConfig", "add_check_columns", "model_seed", "render_model"]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class RenderConfig:
-    """Render settings of one model (the ``render`` block of a catalogue entry).
-
-    Attributes:
-        views: number of random input views.
-        resolution: image width = height in pixels (f = 1.875 W).
-        spp: Mitsuba samples per pixel of the RGB views.
-        sampler: Mitsuba sampler of the RGB views (:data:`datagen.mitsuba.SAMPLERS`).
-        points: number of stored surface points (``points`` dataset).
-        elevation_range: [lo, hi] degrees of the random input views.
-        gt: how the ground-truth maps are made (see :class:`GTConfig`).
-        raycast_check: measure the maps against Mitsuba ray casts (stored in the manifest).
-        check_stride: the check casts through every ``check_stride``-th row and column (a
-            sample of 1 / stride**2 of the pixels); the ``raycast`` method casts through all.
-    """
-
-    views: int = 8
-    resolution: int = 256
-    spp: int = 16
-    sampler: str = DEFAULT_SAMPLER
-    points: int = 100_000
-    elevation_range: tuple[float, float] = camera.DEFAULT_ELEVATION_RANGE
-    gt: GTConfig = field(default_factory=GTConfig)
-    raycast_check: bool = True
-    check_stride: int = 4
-
-    def __post_init__(self):
-        if int(self.check_stride) != self.check_stride or self.check_stride < 1:
-            raise ValueError(f"check_stride must be a positive integer, got {self.check_stride}")
-        check_sampler(self.sampler, self.spp)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "RenderConfig":
-        d = dict(d or {})
-        gt = d.pop("gt", {}) or {}
-        if "U" in d:
-            gt = {**gt, "U": d.pop("U")}
-        if "gt_method" in d:
-            gt = {**gt, "method": d.pop("gt_method")}
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = set(d) - known - {"shard_size", "seed"}
-        if unknown:
-            raise ValueError(f"unknown render settings: {sorted(unknown)}")
-        kw = {k: v for k, v in d.items() if k in known}
-        if "elevation_range" in kw:
-            kw["elevation_range"] = tuple(float(x) for x in kw["elevation_range"])
-        return cls(gt=GTConfig(**gt), **kw)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["elevation_range"] = [float(x) for x in self.elevation_range]
-        return d
 
 
 def model_seed(build_seed: int, key: str) -> int:
@@ -109,22 +56,16 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
     """
     from .mitsuba import MitsubaScene
 
-    res = int(config.resolution)
-    K = camera.intrinsics(res)
-    gt = config.gt
     ss = np.random.SeedSequence(seed)
     s_views, s_points, s_dense, s_render = (int(s.generate_state(1)[0]) for s in ss.spawn(4))
-    timings = {}
     t0 = time.perf_counter()
-
     in_E = camera.random_views(config.views, s_views, config.elevation_range)
-    fixed_E = camera.fixed_views()
 
     own_scene = scene is None
     if own_scene:
-        scene = MitsubaScene(mesh, resolution=res, sampler=config.sampler)
+        scene = MitsubaScene(mesh, resolution=int(config.resolution), sampler=config.sampler)
     try:
-        return _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0)
+        return _render(mesh, config, scene, in_E, (s_points, s_dense, s_render), t0)
     finally:
         if own_scene:
             scene.close()
@@ -138,8 +79,15 @@ def _pixel_cast(scene, extrinsics):
     return cast
 
 
-def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s_render, timings, t0):
+def _render(mesh, config: RenderConfig, scene, in_E, seeds, t0):
+    """:func:`render_model` with its scene, input views, seeds (points, dense sample, RGB) and start time."""
     from . import mesh as meshlib
+
+    res, gt = int(config.resolution), config.gt
+    K = camera.intrinsics(res)
+    fixed_E = camera.fixed_views()
+    s_points, s_dense, s_render = seeds
+    timings = {}
 
     t = time.perf_counter()
     rgb, mask = scene.render_rgb(in_E, spp=config.spp, seed=s_render % (2**31))
@@ -161,18 +109,14 @@ def _render(mesh, config, scene, res, K, gt, in_E, fixed_E, s_points, s_dense, s
     timings["sample"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    use_filter = gt.method != "paper" and gt.filter
     all_E = np.concatenate([fixed_E, in_E])
     cast, hint, hint_views, edge_stats = None, None, None, {}
     if gt.method == "dense" and gt.edge_rays:
         cast = _pixel_cast(scene, all_E)
         hint = np.concatenate([np.zeros((len(fixed_E),) + mask.shape[1:], bool), mask])
         hint_views = np.arange(len(all_E)) >= len(fixed_E)
-    depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt.U, use_filter,
-                                     gt.tolerance, gt.votes, gt.iterations, proj_nrm, gt.max_correction,
-                                     gt.centre_tolerance if gt.method != "paper" else None, texture_views=8,
-                                     cast=cast, hint_mask=hint, hint_views=hint_views,
-                                     edge_tolerance=gt.edge_tolerance, stats=edge_stats)
+    depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt, normals=proj_nrm, texture_views=8,
+                                     cast=cast, hint_mask=hint, hint_views=hint_views, stats=edge_stats)
     view_depth, view_texture = depth[:8], texture[:8]
     in_depth = depth[8:]
     timings["project"] = time.perf_counter() - t

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from datagen.errors import ArgumentParser, int_in, run_command
+from recon.progress import LOGGER as PROGRESS_LOGGER
 
 from .steps import Step, run_steps
 from .task import Dataset, Task, task_steps
@@ -131,6 +132,8 @@ def _main(argv) -> int:
     p.add_argument("--from", dest="start", default=None, help="run from this step on")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    # the long steps' progress lines (training, stage 2, evaluation), also into a log file
+    logging.getLogger(PROGRESS_LOGGER).setLevel(logging.INFO)
     out = Path(args.out)
     size = SIZES[args.size]
     cmd = f"python -m pipelines demo --out {args.out} --size {args.size}"

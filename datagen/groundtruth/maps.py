@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import camera
+from .config import GTConfig
 from .edges import edge_pixels, resolve_edges
 from .filters import see_through_filter
 from .planes import plane_depth
@@ -13,38 +14,42 @@ from .projection import gather, project_points, project_points_centred
 
 
 def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsics: np.ndarray,
-                 height: int, width: int, U: int = 50, filter: bool = True, tolerance: float = 0.01,
-                 votes: int = 7, iterations: int = 2, normals: np.ndarray | None = None,
-                 max_correction: float = 0.02, centre_tolerance: float | None = None,
+                 height: int, width: int, gt: GTConfig | None = None, *, normals: np.ndarray | None = None,
                  texture_views: int | None = None, cast=None, hint_mask: np.ndarray | None = None,
-                 hint_views=None, edge_tolerance: float = 0.02, stats: dict | None = None):
+                 hint_views=None, stats: dict | None = None):
     """Depth, texture and winning index of coloured points in V views.
 
     Args:
         points: (P, 3) object frame. colors: (P, 3) float in [0, 1].
+        gt: how the maps are made (default ``GTConfig()``): its ``U``; the see-through filter
+            (``filter``, ``tolerance``, ``votes``, ``iterations``) and the pixel-centre point
+            (``centre_tolerance``), both off for the ``paper`` method; ``max_correction`` and
+            ``edge_tolerance``.
         normals: (P, 3) unit normals; when given, depth is taken at the pixel centre on the
             winning point's tangent plane (:func:`plane_depth`).
         texture_views: gather the texture of the first ``texture_views`` views only (None: all).
         cast: ``cast(views, rows, cols) -> (z, hit)``, a ray cast through pixel centres; when
-            given, the edge pixels (:func:`edge_pixels` with ``edge_tolerance``, ``hint_mask``
+            given, the edge pixels (:func:`edge_pixels` with ``gt.edge_tolerance``, ``hint_mask``
             and ``hint_views``) are decided by it (:func:`resolve_edges`).
         stats: a dict that receives the counts of :func:`resolve_edges`.
     Returns:
         depth (V, H, W) float32, texture (V or texture_views, H, W, 3) uint8, index (V, H, W) int64.
     """
-    if centre_tolerance is None:
-        depth, index = project_points(points, K, extrinsics, height, width, U)
+    gt = GTConfig() if gt is None else gt
+    plain = gt.method == "paper"
+    if plain or gt.centre_tolerance is None:
+        depth, index = project_points(points, K, extrinsics, height, width, gt.U)
     else:
-        depth, index = project_points_centred(points, K, extrinsics, height, width, U, centre_tolerance)
-    if filter:
-        depth, index, _ = see_through_filter(depth, index, tolerance, votes, iterations)
+        depth, index = project_points_centred(points, K, extrinsics, height, width, gt.U, gt.centre_tolerance)
+    if gt.filter and not plain:
+        depth, index, _ = see_through_filter(depth, index, gt.tolerance, gt.votes, gt.iterations)
     if normals is not None:
         depth = plane_depth(depth, index, np.asarray(points, np.float64), np.asarray(normals, np.float64), K,
-                            np.asarray(extrinsics, np.float64), max_correction)
+                            np.asarray(extrinsics, np.float64), gt.max_correction)
     if cast is not None:
-        edge = edge_pixels(depth, edge_tolerance, hint_mask, hint_views)
+        edge = edge_pixels(depth, gt.edge_tolerance, hint_mask, hint_views)
         depth, index, counts = resolve_edges(depth, index, edge, cast, points, normals, K, extrinsics,
-                                             edge_tolerance, max_correction)
+                                             gt.edge_tolerance, gt.max_correction)
         if stats is not None:
             stats.update(counts)
     rgb = np.clip(np.round(np.asarray(colors, dtype=np.float32) * 255.0), 0, 255).astype(np.uint8)

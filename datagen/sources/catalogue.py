@@ -19,7 +19,8 @@ from typing import Any
 import yaml
 
 from ..errors import expected
-from ..mitsuba.samplers import DEFAULT_SAMPLER, check_sampler
+from ..options import problem
+from ..settings import RENDER_KEYS, BuildOptions, SettingError, read_render_block
 from .folder import MESH_EXTENSIONS, list_folder
 from .pix3d import PIX3D_SEEN, PIX3D_UNSEEN, list_pix3d
 from .procedural import _check_procedural_names, list_procedural
@@ -31,8 +32,8 @@ logger = logging.getLogger(__package__)
 
 #: Known source types of catalogue entries.
 SOURCE_TYPES = ("procedural", "shapenet", "folder", "pix3d")
-#: Render settings every catalogue entry must define (after defaults).
-RENDER_KEYS = ("views", "resolution", "spp", "points", "U", "elevation_range", "shard_size", "seed")
+__all__ = ["RENDER_KEYS", "SOURCE_TYPES", "CatalogueError", "apply_limit", "catalogue_entry", "load_catalogue",
+           "resolve_source", "summarise", "validate_entry"]
 
 _DEFAULT_CATALOGUE = Path(__file__).resolve().parent.parent.parent / "data_manifest.yaml"
 
@@ -130,8 +131,9 @@ def validate_entry(name: str, entry: Mapping, where: str = "catalogue") -> None:
     for k in ("root", "denylist", "split_file"):
         if src.get(k) is not None and not isinstance(src[k], str):
             raise bad(f"source.{k} must be a path string or null")
-    if "strict_materials" in entry and not isinstance(entry["strict_materials"], bool):
-        raise bad(f"strict_materials must be true or false, got {entry['strict_materials']!r}")
+    strict = problem(BuildOptions, "strict_materials", entry.get("strict_materials", False))
+    if strict:
+        raise bad(f"strict_materials {strict}")
     limit = entry.get("limit")
     if limit is not None and not (_is_int(limit) and limit > 0) and not (
         isinstance(limit, Mapping) and all(_is_int(v) and v > 0 for v in limit.values())
@@ -147,29 +149,10 @@ def validate_entry(name: str, entry: Mapping, where: str = "catalogue") -> None:
         raise bad(f"splits: {exc}") from None
     if sp.get("unseen", "test") not in ("test", "sha256"):
         raise bad("splits.unseen must be 'test' (all unseen models are test) or 'sha256'")
-    r = entry["render"]
-    if not isinstance(r, Mapping):
-        raise bad("render must be a mapping")
-    for k in RENDER_KEYS:
-        if k not in r:
-            raise bad(f"render.{k} is missing")
-    for k in ("views", "resolution", "spp", "points", "U", "shard_size"):
-        if not (_is_int(r[k]) and r[k] > 0):
-            raise bad(f"render.{k} must be a positive int, got {r[k]!r}")
-    if not (_is_int(r["seed"]) and r["seed"] >= 0):
-        raise bad(f"render.seed must be an int >= 0, got {r['seed']!r}")
-    er = r["elevation_range"]
-    if not (
-        isinstance(er, list) and len(er) == 2 and all(isinstance(x, (int, float)) for x in er)
-        and -90 <= er[0] < er[1] <= 90
-    ):
-        raise bad(f"render.elevation_range must be [lo, hi] degrees with -90 <= lo < hi <= 90, got {er!r}")
-    if "gt_method" in r and not isinstance(r["gt_method"], str):
-        raise bad("render.gt_method must be a string")
     try:
-        check_sampler(r.get("sampler", DEFAULT_SAMPLER), r["spp"])
-    except ValueError as e:
-        raise bad(f"render: {e}") from None
+        read_render_block(entry["render"], required=True)
+    except SettingError as e:
+        raise bad(str(e)) from None
 
 
 def load_catalogue(path: str | os.PathLike | None = None) -> dict:

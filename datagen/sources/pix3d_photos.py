@@ -249,12 +249,9 @@ def photo_row(ref, config, seed: int, strict_materials: bool = False, margin: fl
 
         use_cast = gt.method == "dense" and gt.edge_rays
         edge_stats: dict = {}
-        depth, _, _ = project_maps(xyz, col, K, Ev, res, res, gt.U, gt.method != "paper" and gt.filter,
-                                   gt.tolerance, gt.votes, gt.iterations, nrm, gt.max_correction,
-                                   gt.centre_tolerance if gt.method != "paper" else None, texture_views=0,
+        depth, _, _ = project_maps(xyz, col, K, Ev, res, res, gt, normals=nrm, texture_views=0,
                                    cast=cast if use_cast else None, hint_mask=mask[None] if use_cast else None,
-                                   hint_views=np.ones(1, bool) if use_cast else None,
-                                   edge_tolerance=gt.edge_tolerance, stats=edge_stats)
+                                   hint_views=np.ones(1, bool) if use_cast else None, stats=edge_stats)
         st = 1 if gt.method == "raycast" else int(config.check_stride)
         vv, yy, xx = np.mgrid[0:1, 0:res:st, 0:res:st]
         rc_z, rc_hit, rc_pos, _ = scene.cast_pixels(Ev, vv.ravel(), yy.ravel(), xx.ravel(), K=K)

@@ -86,11 +86,3 @@ def test_glb_instances_are_counted_before_they_are_expanded(tmp_path):
     assert load_mesh(path).n_faces == 600
     with pytest.raises(MeshError, match=r"600 triangles after expanding instances.*max_faces=599"):
         load_mesh(path, max_faces=599)
-
-
-def test_render_ranges_are_checked_for_catalogue_entries():
-    limits.check_render_settings({"views": 4, "resolution": 64})
-    with pytest.raises(InputError, match=r"dataset 'x': resolution must be in 8\.\.2048, got 0"):
-        limits.check_render_settings({"resolution": 0}, "dataset 'x'")
-    with pytest.raises(InputError, match="--views"):
-        limits.check_render_settings({"views": "8"})

@@ -155,16 +155,15 @@ def test_datagen_renders_without_torch(tmp_path):
 
 
 def test_render_defaults_are_said_once():
-    """The render command's defaults and the catalogue's default render block are RenderConfig's."""
+    """The render command's defaults are RenderConfig's, and the catalogue's default render block
+    writes the same settings (data_manifest.yaml lists them for its readers)."""
     from datagen.cli import build_parser
+    from datagen.options import from_args
+    from datagen.settings import GTConfig, read_render_block
     from datagen.sources import catalogue_entry, load_catalogue
 
     args = build_parser().parse_args(["render", "procedural/chair/0", "--out", "x"])
-    cfg = RenderConfig()
-    assert (args.views, args.res, args.spp, args.sampler, args.points, args.U) == (
-        cfg.views, cfg.resolution, cfg.spp, cfg.sampler, cfg.points, cfg.gt.U)
-    defaults = load_catalogue()["defaults"]["render"]
-    assert {k: defaults[k] for k in ("views", "resolution", "spp", "sampler", "points", "U")} == {
-        "views": cfg.views, "resolution": cfg.resolution, "spp": cfg.spp, "sampler": cfg.sampler,
-        "points": cfg.points, "U": cfg.gt.U}
-    assert RenderConfig.from_dict(catalogue_entry("demo")["render"]).sampler == cfg.sampler
+    assert from_args(RenderConfig, args, gt=from_args(GTConfig, args)) == RenderConfig()
+    cfg, keys = read_render_block(load_catalogue()["defaults"]["render"])
+    assert cfg == RenderConfig() and set(keys) == {"shard_size", "seed"}
+    assert RenderConfig.from_dict(catalogue_entry("demo")["render"]).sampler == RenderConfig().sampler
