@@ -11,7 +11,7 @@ from pathlib import Path
 from .denylist import resolve_denylist
 from .refs import ModelRef, SourceError
 from .shapenet import _shapenet_ref, read_taxonomy, shapenet_model_dir, synset_name
-from .splits import DEFAULT_TEST_FRACTION, DEFAULT_VAL_FRACTION, _check_fractions, _overrides, split_of
+from .splits import DEFAULT_TEST_FRACTION, DEFAULT_VAL_FRACTION, _check_fractions, _overrides, listed_split
 
 #: Mesh file extensions a folder source picks up (lower case, no dot).
 MESH_EXTENSIONS = ("obj", "ply", "off", "glb", "gltf", "stl")
@@ -106,12 +106,7 @@ def list_folder(
             cat = category if category is not None else (p.parent.name if p.parent != root else root.name)
             if keep is not None and cat not in keep:
                 continue
-            if key in overrides:
-                split = overrides[key]
-            elif cat in test_cats:
-                split = "test"
-            else:
-                split = split_of(key, test_fraction, val_fraction)
+            split = listed_split(key, cat, overrides, test_cats, test_fraction, val_fraction)
             refs.append(ModelRef(key=key, category=cat, split=split, path=str(p), root=str(p.parent)))
     refs.sort(key=lambda r: r.key)
     return refs

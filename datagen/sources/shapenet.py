@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .denylist import resolve_denylist
 from .refs import ModelRef, SourceError, _skip, make_extra
-from .splits import DEFAULT_TEST_FRACTION, DEFAULT_VAL_FRACTION, _check_fractions, _overrides, split_of
+from .splits import DEFAULT_TEST_FRACTION, DEFAULT_VAL_FRACTION, _check_fractions, _overrides, listed_split
 
 logger = logging.getLogger(__package__)
 
@@ -279,12 +279,7 @@ def list_shapenet(
                 _skip(skipped, model_dir, f"no mesh file ({want})")
                 continue
             mesh, ver = found
-            if key in overrides:
-                split = overrides[key]
-            elif name in test_synsets:
-                split = "test"
-            else:
-                split = split_of(key, test_fraction, val_fraction)
+            split = listed_split(key, name, overrides, test_synsets, test_fraction, val_fraction)
             refs.append(_shapenet_ref(model_dir, mesh, ver, category, split))
     for s in sorted((wanted or set()) - present):
         if s in SYNSET_NAMES or (taxonomy and s in taxonomy):

@@ -71,6 +71,17 @@ def split_of(
     return "train"
 
 
+def listed_split(key: str, category: str, overrides: Mapping[str, str], test_categories,
+                 test_fraction: float, val_fraction: float) -> str:
+    """The split a source lists a model in: an override for its key, else ``test`` for a
+    test-only category, else the hash rule (:func:`split_of`)."""
+    if key in overrides:
+        return overrides[key]
+    if category in test_categories:
+        return "test"
+    return split_of(key, test_fraction, val_fraction)
+
+
 def load_split_file(path: str | os.PathLike) -> dict[str, str]:
     """Split overrides from a CSV file: ``{key: split}``.
 
