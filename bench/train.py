@@ -155,7 +155,7 @@ class _Items(torch.utils.data.Dataset):
 
 
 def compare_coord_loss(n_train: int, n_test: int, res: int, epochs: int, seeds: list[int]) -> None:
-    from recon.train import TrainConfig, train
+    from recon.training import TrainConfig, train
 
     data = {"train": _Items(synthetic_coord_items(n_train, res, 1)),
             "test": _Items(synthetic_coord_items(n_test, res, 2))}

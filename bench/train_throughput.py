@@ -10,13 +10,13 @@ or ``--data``. The completion items come from a stage-2 folder written beside it
 
 For each kind, each of ``--workers`` and each source (shards through ``recon.data``, or the
 decoded items in memory): shuffled epochs through one DataLoader with persistent workers
-(as ``recon.train`` makes it), timed apart: the first epoch (worker start, shards opened,
+(as ``recon.training`` makes it), timed apart: the first epoch (worker start, shards opened,
 each worker checking the checksums of the datasets it reads) and the later ones (steady
 state), of
 
 * ``loader``: the batches alone, every item (what the input side can deliver to a fast GPU);
 * ``step``: a training step of the ``cpu-small`` net on every batch (forward, loss,
-  backward, Adam; ``recon.train``'s net and loss) on this machine's CPU, over the first
+  backward, Adam; ``recon.training``'s net and loss) on this machine's CPU, over the first
   ``--step-batches`` batches' worth of items (a CPU step at 256 px takes seconds).
 
 Both sources deliver the same tensors (the float32 encodings the training step takes; the
@@ -46,7 +46,7 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from datagen import shards
 from datagen.build import build
 from datagen.sources import catalogue_entry
-from recon import train as tr
+from recon import training as tr
 from recon.data import CoordDataset, ModelRows, Stage2Dataset
 from recon.nets import build_net
 

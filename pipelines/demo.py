@@ -24,7 +24,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from datagen.errors import ArgumentParser, int_in, run_command
+from datagen.errors import ArgumentParser, run_command
+from datagen.options import add_options, from_args, option
 from recon.progress import LOGGER as PROGRESS_LOGGER
 
 from .steps import Step, run_steps
@@ -91,7 +92,7 @@ def demo_task(out: Path, size: DemoSize, jobs: int, backend: str, threads: int =
     """The demo as one task folder ``out``."""
 
     def train_config(kind: str, views: str, role: str):
-        from recon.train import TrainConfig
+        from recon.training import TrainConfig
 
         epochs = {"coord": size.coord_epochs, "mdcn": size.completion_epochs,
                   "mtdcn": size.mtdcn_epochs or size.completion_epochs}[kind]
@@ -117,28 +118,39 @@ def main(argv=None) -> int:
     return run_command(_main, argv)
 
 
-def _main(argv) -> int:
+@dataclass
+class DemoOptions:
+    """The options of ``python -m pipelines demo``."""
+
+    out: str = option("runs/demo", help="output folder")
+    fresh: bool = option(False, help="delete what an earlier run wrote into the output folder and start over "
+                                     "(refused when the folder holds anything else)")
+    size: str = option("demo", choices=sorted(SIZES), help="demo (the main job) or tiny (smoke test)")
+    jobs: int = option(2, range=(1, 1024), unit="processes", help="build workers")
+    backend: str = option("loky", choices=("loky", "dask"), help="how the build workers run: joblib's loky or Dask")
+    threads: int = option(0, range=(0, 1024), unit="threads",
+                          help="torch CPU threads while training (0: torch's default; 1 helps on a busy machine)")
+    only: str | None = option(None, metavar="STEP", default_text="every step", help="run only this step")
+    start: str | None = option(None, flag="--from", metavar="STEP", default_text="the first step",
+                               help="run from this step on")
+
+
+def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m pipelines demo", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", default="runs/demo", help="output folder")
-    p.add_argument("--fresh", action="store_true",
-                   help="delete what an earlier run wrote into the output folder and start over "
-                        "(refused when the folder holds anything else)")
-    p.add_argument("--size", choices=sorted(SIZES), default="demo", help="demo (the main job) or tiny (smoke test)")
-    p.add_argument("--jobs", type=int_in(1, 1024), default=2, help="build workers")
-    p.add_argument("--backend", choices=("loky", "dask"), default="loky")
-    p.add_argument("--threads", type=int_in(0, 1024), default=0,
-                   help="torch CPU threads while training (0: torch's default; 1 helps on a busy machine)")
-    p.add_argument("--only", default=None, help="run only this step")
-    p.add_argument("--from", dest="start", default=None, help="run from this step on")
-    args = p.parse_args(argv)
+    add_options(p, DemoOptions)
+    return p
+
+
+def _main(argv) -> int:
+    o = from_args(DemoOptions, build_parser().parse_args(argv))
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     # the long steps' progress lines (training, stage 2, evaluation), also into a log file
     logging.getLogger(PROGRESS_LOGGER).setLevel(logging.INFO)
-    out = Path(args.out)
-    size = SIZES[args.size]
-    cmd = f"python -m pipelines demo --out {args.out} --size {args.size}"
-    state = run_steps(make_steps(out, size, args.jobs, args.backend, args.threads), out, cmd, args.only, args.start,
-                      fresh=args.fresh, owned=DEMO_LAYOUT)
+    out = Path(o.out)
+    size = SIZES[o.size]
+    cmd = f"python -m pipelines demo --out {o.out} --size {o.size}"
+    state = run_steps(make_steps(out, size, o.jobs, o.backend, o.threads), out, cmd, o.only, o.start,
+                      fresh=o.fresh, owned=DEMO_LAYOUT)
     total = sum(s.get("seconds", 0) for s in state["steps"].values())
     print(f"demo done: {out / 'report.md'} ({total:.0f} s of steps, peak memory {state['peak_rss_mb']:.0f} MB)")
     return 0

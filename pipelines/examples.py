@@ -4,7 +4,7 @@
 writes, per example ``i``:
 
 * ``example_<i>.ply``: the fused cloud (``cloud`` below);
-* ``example_<i>.png``: :func:`recon.predict.figure` of the reconstruction;
+* ``example_<i>.png``: :func:`recon.prediction.figure` of the reconstruction;
 * ``example_<i>.npz``: the arrays of :data:`EXAMPLE_KEYS`, the one layout that
   :func:`read_example` (and so ``pipelines.report``) reads;
 
@@ -62,7 +62,7 @@ def write_examples(data, runs, out, n: int, view: int = 0, device="cpu") -> list
     from datagen.export import write_ply
     from recon.data import ModelRows
     from recon.infer import Reconstructor
-    from recon.predict import figure
+    from recon.prediction import figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -42,8 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser, int_in, run_command
+from datagen.errors import ArgumentParser, run_command
 from datagen.files import atomic_json, atomic_write, check_folder, check_writable
+from datagen.options import add_options, from_args, option
 
 from .steps import Step, check_steps, run_steps
 from .task import Build, Dataset, Measured, Task, resolve_device, task_steps
@@ -158,31 +159,44 @@ PIX3D_NOTE = ("Pix3D: the input views are Pix3D's real photographs (truncated an
 
 @dataclass
 class PaperConfig:
-    """Settings of one ``python -m pipelines paper`` run."""
+    """Settings of one ``python -m pipelines paper`` run (each field but ``preset`` is an option)."""
 
-    shapenet: str
-    """ShapeNetCore root (v1 or v2 layout)."""
-    out: str
-    """Output folder (A/, B/, C/, paper.md, state.json)."""
-    pix3d: str | None = None
-    """Pix3D root (holding pix3d.json); task C runs only with it."""
-    jobs: int = 1
-    """Parallel render workers of the builds."""
-    backend: str = "loky"
-    """Build backend: loky or dask."""
-    scheduler: str | None = None
-    """Dask scheduler address (backend dask)."""
-    limit: int | None = None
-    """At most this many models per category in every build (a stable subset), for trial runs."""
-    epochs: int | None = None
-    """Override the preset's 200 epochs (the LR then decays over the second half), for trial runs."""
-    device: str = "auto"
-    """Training / evaluation device: auto, cpu or cuda."""
-    preset: str = "paper"
-    """Training preset."""
-    tiny: bool = False
-    """Smoke settings: renders with :data:`TINY_RENDER`, nets of :data:`TINY_NET`, 1 epoch unless
-    ``epochs``; exercises the whole chain in about a minute on a CPU; the figures mean nothing."""
+    shapenet: str = option(help="ShapeNetCore root (v1 or v2 layout)")
+    out: str = option(help="output folder (A/, B/, C/, paper.md, state.json)")
+    pix3d: str | None = option(None, default_text="no task C", help="Pix3D root (holding pix3d.json): adds task C")
+    jobs: int = option(1, range=(1, 1024), unit="processes", help="parallel render workers of the builds")
+    backend: str = option("loky", choices=("loky", "dask"), help="how the build workers run: joblib's loky or Dask")
+    scheduler: str | None = option(None, default_text="none: a local cluster",
+                                   help="address of a dask.distributed scheduler (with --backend dask)")
+    limit: int | None = option(None, range=(1, None), unit="models per category", default_text="no limit",
+                               help="at most N models per category in every build (a stable subset), for trial runs")
+    epochs: int | None = option(None, range=(1, 10**6), unit="epochs", default_text="the preset's; 1 with --tiny",
+                                help="override the preset's epochs (the LR then decays over the second half), "
+                                     "for trial runs")
+    device: str = option("auto", choices=("auto", "cpu", "cuda"), help="training / evaluation device")
+    preset: str = option("paper", cli=False, help="training preset")
+    # renders with TINY_RENDER, nets of TINY_NET: the whole chain in about a minute on a CPU
+    tiny: bool = option(False, help="smoke settings: 32 x 32 renders, tiny nets, 1 epoch unless --epochs "
+                                    "(checks the chain; figures mean nothing)")
+
+
+@dataclass
+class PaperRun:
+    """What one ``python -m pipelines paper`` command does with its folder (options besides :class:`PaperConfig`)."""
+
+    fresh: bool = option(False, help="delete what an earlier run wrote into --out and start over "
+                                     "(refused when the folder holds anything else)")
+    dry_run: bool = option(False, help="print the plan with measured estimates; build nothing")
+
+
+@dataclass
+class StepChoice:
+    """Which steps one ``python -m pipelines paper`` command runs."""
+
+    only: str | None = option(None, metavar="STEP", default_text="every step", help="run only this step")
+    start: str | None = option(None, flag="--from", metavar="STEP", default_text="the first step",
+                               help="start at this step")
+    list: bool = option(False, help="list the steps and exit")
 
 
 TASK_TITLES = {"A": "multi-category (ShapeNet 13 seen + 6 unseen)", "B": "single category (ShapeNet chairs)",
@@ -197,7 +211,7 @@ def _epochs(cfg: PaperConfig) -> int | None:
 
 
 def _train_config(cfg: PaperConfig, views: str, kind: str = "coord"):
-    from recon.train import TrainConfig
+    from recon.training import TrainConfig
 
     epochs = _epochs(cfg)
     batch = lr = None
@@ -606,7 +620,7 @@ def make_plan(cfg: PaperConfig, render_models: int = 2, train_steps: int = 2) ->
     ``total_seconds``, ``total_bytes``.
     """
     from recon.nets import NET_SIZES
-    from recon.train import PRESETS
+    from recon.training import PRESETS
 
     measure = "tiny" if cfg.tiny else "full"
     steps = make_steps(cfg)
@@ -715,24 +729,9 @@ PAPER_LAYOUT = ("A", "B", "C", "paper.md", "plan.json")
 
 def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m pipelines paper", description=__doc__.split("\n\n")[0])
-    p.add_argument("--shapenet", required=True, help="ShapeNetCore root (v1 or v2)")
-    p.add_argument("--pix3d", help="Pix3D root (holding pix3d.json): adds task C")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--fresh", action="store_true",
-                   help="delete what an earlier run wrote into --out and start over "
-                        "(refused when the folder holds anything else)")
-    p.add_argument("--dry-run", action="store_true", help="print the plan with measured estimates; build nothing")
-    p.add_argument("--tiny", action="store_true",
-                   help="smoke settings: 32 x 32 renders, tiny nets, 1 epoch (checks the chain; figures mean nothing)")
-    p.add_argument("--jobs", type=int_in(1, 1024), default=1, help="parallel render workers of the builds")
-    p.add_argument("--backend", choices=("loky", "dask"), default="loky", help="build backend")
-    p.add_argument("--scheduler", help="Dask scheduler address (with --backend dask)")
-    p.add_argument("--limit", type=int_in(1), help="at most N models per category in every build (trial runs)")
-    p.add_argument("--epochs", type=int_in(1, 10**6), help="override the preset's epochs (trial runs)")
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto", help="training/evaluation device")
-    p.add_argument("--only", metavar="STEP", help="run only this step")
-    p.add_argument("--from", dest="start", metavar="STEP", help="start at this step")
-    p.add_argument("--list", action="store_true", help="list the steps and exit")
+    # in this order, an ambiguous prefix (--d, --l, --o) lists its matches as it always did
+    for options in (PaperRun, PaperConfig, StepChoice):
+        add_options(p, options)
     return p
 
 
@@ -745,9 +744,7 @@ def main(argv=None) -> int:
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    cfg = PaperConfig(shapenet=args.shapenet, out=args.out, pix3d=args.pix3d, jobs=args.jobs, backend=args.backend,
-                      scheduler=args.scheduler, limit=args.limit, epochs=args.epochs, device=args.device,
-                      tiny=args.tiny)
+    cfg = from_args(PaperConfig, args)
     for name, path in (("--shapenet", cfg.shapenet), ("--pix3d", cfg.pix3d)):
         if path is not None:
             check_folder(path, name)

@@ -80,7 +80,7 @@ def _f(x, digits: int = 2) -> str:
 
 
 def _cd_cell(fig: dict | None) -> str:
-    """``"CD (CD after ICP)"`` of a figures dict of recon.evaluate (CD already x 100)."""
+    """``"CD (CD after ICP)"`` of a figures dict of recon.evaluation (CD already x 100)."""
     if not fig:
         return NON_FINITE
     cell = _f(fig.get("cd"))
@@ -175,20 +175,6 @@ def _cloud_picture(points, extrinsic, res: int = 128) -> np.ndarray:
     return pointview.render_points(points, extrinsic, res, splat=1, shade=True)
 
 
-def _show_views():
-    """(2, 4, 4) world-to-camera of the two viewpoints used for clouds."""
-    try:
-        from recon.infer import render_views
-
-        return render_views()
-    except ImportError:
-        from datagen import camera
-
-        eyes = np.array([[1.0, 0.7, 1.6], [-1.5, 0.6, -1.0]])
-        eyes = eyes / np.linalg.norm(eyes, axis=1, keepdims=True) * camera.CAMERA_DISTANCE
-        return np.stack([camera.look_at(e) for e in eyes])
-
-
 # ----------------------------------------------------------------------------
 # artefact readers
 
@@ -263,7 +249,7 @@ def load_evaluations(out: Path, dirs=EVAL_DIRS) -> tuple[dict, list[str], list[P
     """Groups of the metrics.json files under ``out/<dir>`` merged: (groups, methods, files read).
 
     ``groups`` is ``{group: {"categories": {cat: {method: figures}}, "mean": {method: figures}}}``
-    as recon.evaluate writes it; a group found in two files is taken from the first.
+    as recon.evaluation writes it; a group found in two files is taken from the first.
     """
     groups: dict = {}
     methods: list[str] = []
@@ -605,6 +591,7 @@ def _example_picture(z: dict) -> tuple[object, list[str], dict]:
     """(PIL image, notes, info) of one example (:func:`pipelines.examples.read_example`); an empty
     array is a part the method did not make (no such net, or an empty cloud)."""
     from datagen.preview import colorize_coord, colorize_depth, grid, white_background
+    from recon.infer import render_views
 
     notes = []
     rgb, mask, coord, part, mdcn, tex, cloud, gt = (
@@ -638,7 +625,7 @@ def _example_picture(z: dict) -> tuple[object, list[str], dict]:
         views = [v for v in views if v < len(t)]
         rows.append(("MTDCN texture", [white_background(t[v], mdcn[v] > 0) if mdcn is not None else t[v]
                                        for v in views]))
-    E = _show_views()
+    E = render_views()  # the two viewpoints the clouds are shown from
     pics = []
     info = {}
     if cloud is not None:

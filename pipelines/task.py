@@ -111,19 +111,19 @@ class Build(Step):
 
 @dataclass(kw_only=True)
 class Train(Step):
-    """Train one net (:func:`recon.train.train`); a run that stops before its schedule ends is an error."""
+    """Train one net (:func:`recon.training.train`); a run that stops before its schedule ends is an error."""
 
     kind: str
     data: Path
     run_folder: Path
     views: str
     config: Callable[[], object]
-    """the run's :class:`recon.train.TrainConfig` (made when the step runs)."""
+    """the run's :class:`recon.training.TrainConfig` (made when the step runs)."""
     source: Path
     """the build the training data come from (the estimate's item counts)."""
 
     def run(self):
-        from recon.train import train
+        from recon.training import train
 
         res = train(self.kind, self.data, self.run_folder, self.config())
         if not res.get("finished"):
@@ -157,7 +157,7 @@ class Stage2(Step):
     device: str = "cpu"
 
     def run(self):
-        from recon.stage2 import make_stage2
+        from recon.stage2_data import make_stage2
 
         make_stage2(self.data, self.good, self.bad, self.out, device=resolve_device(self.device), overwrite=True,
                     progress=True)
@@ -184,7 +184,7 @@ class Evaluate(Step):
     runs: list[Path]
     out: Path
     options: dict = field(default_factory=dict)
-    """further arguments of :func:`recon.evaluate.evaluate` (limit, icp_iterations, filter_ablation)."""
+    """further arguments of :func:`recon.evaluation.evaluate` (limit, icp_iterations, filter_ablation)."""
     device: str = "cpu"
     optional: bool = False
     """skipped (and counted done) when ``data`` was not built."""
@@ -199,7 +199,7 @@ class Evaluate(Step):
         return self.optional and not (self.data / shards.MANIFEST).is_file()
 
     def run(self):
-        from recon.evaluate import evaluate
+        from recon.evaluation import evaluate
 
         if self._skipped():
             print(f"    {self.data} was not built (no models); skipped", flush=True)

@@ -1,6 +1,6 @@
 """``python -m recon <command> ...``: train, stage2, evaluate, predict.
 
-Each command lives in its own module with a ``main(argv) -> int``.
+Each command lives in its own module of :mod:`recon.commands` with a ``main(argv) -> int``.
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ from functools import partial
 from datagen.errors import dispatch
 
 COMMANDS = {
-    "train": ("recon.train", "train the 2D-3D net (coord), MDCN or MTDCN"),
-    "stage2": ("recon.stage2", "write stage-2 shards from a good and a bad 2D-3D net"),
-    "evaluate": ("recon.evaluate", "per-category tables in the paper's layout"),
-    "predict": ("recon.predict", "one RGB image to a coloured point cloud"),
+    "train": ("recon.commands.train", "train the 2D-3D net (coord), MDCN or MTDCN"),
+    "stage2": ("recon.commands.stage2", "write stage-2 shards from a good and a bad 2D-3D net"),
+    "evaluate": ("recon.commands.evaluate", "per-category tables in the paper's layout"),
+    "predict": ("recon.commands.predict", "one RGB image to a coloured point cloud"),
 }
 
 

@@ -49,7 +49,7 @@ from datagen.errors import InputError
 
 from . import encoding, fusion, geometry
 from .fusion import FusionConfig
-from .train import check_run, load_run
+from .training import check_run, load_run
 
 log = logging.getLogger(__name__)
 

@@ -256,7 +256,7 @@ def build_net(kind: str, n_down: int = 8, base: int = 64, max_channels: int = 51
     ``mask_head`` (multi-view nets only): one more output channel, last, that says
     whether each pixel is object (> 0) or empty (< 0), so that the value channels
     are trained on object pixels only and never blend object and background at
-    silhouettes (see :func:`recon.train.loss_fn` and :func:`recon.encoding.decode_with_mask`).
+    silhouettes (see :func:`recon.training.loss_fn` and :func:`recon.encoding.decode_with_mask`).
     """
     size = dict(n_down=n_down, base=base, max_channels=max_channels, dropout_inner=dropout_inner)
     if mask_head and kind not in ("mdcn", "mtdcn"):

@@ -206,11 +206,11 @@ def test_a_shard_written_twice_is_published_once(tmp_path):
 
 
 def test_verify_knows_stage2_folders(tmp_path, monkeypatch):
-    """A real stage-2 folder (recon.stage2 with stand-in nets) verifies clean; a shard deleted
+    """A real stage-2 folder (recon.stage2_data with stand-in nets) verifies clean; a shard deleted
     together with its manifest entry does not."""
     import yaml
 
-    from recon import stage2
+    from recon import stage2_data as stage2
     from tests.recon.test_stage2 import Oracle
 
     src = make_fake_build(tmp_path / "b", n_models=6, views=2, res=24)

@@ -128,3 +128,58 @@ def test_fresh_deletes_what_the_pipeline_wrote_and_only_that(tmp_path):
 def test_debug_shows_the_traceback(tmp_path):
     proc = run("pipelines", "demo", "--out", tmp_path / "x", "--jobs", "0", "--debug")
     assert proc.returncode != 0 and "Traceback" in proc.stderr
+
+
+# ----------------------------------------------------------------------------
+# the options, declared once on dataclass fields (datagen.options)
+
+FLAGS = {
+    "demo": ["--out", "--fresh", "--size", "--jobs", "--backend", "--threads", "--only", "--from"],
+    "paper": ["--shapenet", "--pix3d", "--out", "--fresh", "--dry-run", "--tiny", "--jobs", "--backend", "--scheduler",
+              "--limit", "--epochs", "--device", "--only", "--from", "--list"],
+}
+UNITS = {"demo": ["[processes, 1..1024] (default: 2)", "[threads, 0..1024] (default: 0)", "(default: runs/demo)"],
+         "paper": ["[processes, 1..1024] (default: 1)", "[models per category, 1..] (default: no limit)",
+                   "[epochs, 1..1000000] (default: the preset's; 1 with --tiny)", "(required)"]}
+
+
+@pytest.mark.parametrize("command", list(FLAGS))
+def test_help_shows_every_option_with_its_default_and_unit(command, capsys):
+    import importlib
+
+    module = importlib.import_module(f"pipelines.{command}")
+    actions = [a for a in module.build_parser()._actions if a.option_strings and a.dest != "help"]
+    assert sorted(s for a in actions for s in a.option_strings) == sorted(FLAGS[command])
+    for a in actions:
+        assert ("(required)" if a.required else "(default: ") in a.help, a.dest
+    with pytest.raises(SystemExit) as e:
+        module.main(["--help"])
+    assert e.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert text.count("(default: ") + text.count("(required)") == len(actions)
+    for unit in UNITS[command]:
+        assert unit in text, unit
+
+
+def test_paper_options_are_the_config_fields():
+    import dataclasses
+
+    from datagen.options import declared, from_args
+    from pipelines import paper
+
+    cli = {f.name for f, o in declared(paper.PaperConfig) if o.cli}
+    assert cli == {f.name for f in dataclasses.fields(paper.PaperConfig)} - {"preset"}
+    args = paper.build_parser().parse_args(["--shapenet", "S", "--out", "O", "--limit", "3", "--tiny",
+                                            "--device", "cpu", "--from", "build-A"])
+    assert from_args(paper.PaperConfig, args) == paper.PaperConfig(shapenet="S", out="O", limit=3, tiny=True,
+                                                                   device="cpu")
+    assert (args.start, args.only, args.list, args.fresh, args.dry_run) == ("build-A", None, False, False, False)
+
+
+def test_demo_options_parse_to_the_demo_settings():
+    from datagen.options import from_args
+    from pipelines import demo
+
+    o = from_args(demo.DemoOptions, demo.build_parser().parse_args(["--size", "tiny", "--from", "stage2", "--jobs", "3"]))
+    assert o == demo.DemoOptions(size="tiny", start="stage2", jobs=3)
+    assert (o.out, o.threads, o.backend, o.fresh, o.only) == ("runs/demo", 0, "loky", False, None)

@@ -3,7 +3,7 @@
 The module fixture writes the demo's layout from real pieces: a schema-complete
 fake build (tests.shardfixtures, 9 models, 3 categories of which ``bed`` is
 unseen), tiny coord runs trained for 2 epochs and MDCN / MTDCN runs for 30, a stage-2 folder,
-``recon.evaluate`` output with and without ``--oracle``, example predictions
+``recon.evaluation`` output with and without ``--oracle``, example predictions
 (pipelines.examples.write_examples) and a state.json.
 """
 
@@ -33,9 +33,9 @@ STATE = {"steps": {"build": {"status": "done", "seconds": 12.5, "peak_rss_mb": 8
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
     from pipelines.examples import write_examples
-    from recon.evaluate import evaluate
-    from recon.stage2 import make_stage2
-    from recon.train import TrainConfig, train
+    from recon.evaluation import evaluate
+    from recon.stage2_data import make_stage2
+    from recon.training import TrainConfig, train
 
     out = tmp_path_factory.mktemp("pipeline")
     data = make_fake_build(out / "data", n_models=9, views=2, res=32, categories=CATS, splits=SPLITS)

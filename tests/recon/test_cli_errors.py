@@ -64,7 +64,7 @@ def _cases(tmp: Path) -> dict:
     unfinished.mkdir()
     # run folders to resume (one step of a real run, stopped by --max-epochs... here max_epochs=1 of 2):
     # one whose config.json is torn, one whose last.ckpt is corrupt
-    from recon.train import TrainConfig, train
+    from recon.training import TrainConfig, train
 
     cfg = TrainConfig(net_size=dict(TINY), epochs=2, decay_epochs=1, max_epochs=1, evaluate=False, quiet=True,
                       device="cpu")
@@ -231,7 +231,7 @@ def test_debug_shows_the_traceback(results):
 
 
 def test_train_cleans_leftover_temporaries(tmp_path):
-    from recon.train import TrainConfig, train
+    from recon.training import TrainConfig, train
 
     data = make_fake_build(tmp_path / "data", n_models=3, views=2, res=RES)
     run_dir = tmp_path / "run"
@@ -256,7 +256,7 @@ class _Unprintable:
 
 
 def test_a_failed_report_write_keeps_the_old_report(tmp_path):
-    from recon import evaluate as ev
+    from recon import evaluation as ev
 
     rep = ev.evaluate(make_fake_build(tmp_path / "data", n_models=3, views=2, res=RES), oracle=True, out=None,
                       split="all", icp=False, progress=False)

@@ -26,7 +26,7 @@ import pytest
 import torch
 
 from recon import checkpoint as ck
-from recon import train as tr
+from recon import training as tr
 from tests.shardfixtures import make_fake_build
 
 pytestmark = pytest.mark.slow
@@ -55,7 +55,7 @@ if os.environ["RANK"] != "0":  # record every write-like file operation of this 
         if writing and (path == out or path.startswith(out + os.sep)):
             seen.append(f"{event} {path}")
     sys.addaudithook(hook)
-from recon import train as tr
+from recon import training as tr
 cfg = tr.TrainConfig(**spec["config"])
 tr.train("coord", spec["data"], spec["out"], cfg)
 if os.environ["RANK"] != "0":

@@ -1,4 +1,4 @@
-"""recon.infer and recon.evaluate on real small builds (procedural shapes, Mitsuba renders).
+"""recon.infer and recon.evaluation on real small builds (procedural shapes, Mitsuba renders).
 
 Fixtures build the ``smoke`` dataset (8 models at 32 x 32, a few seconds) and
 tiny runs trained for 2 steps (coord, then a stage-2 folder, then mdcn and
@@ -18,7 +18,8 @@ torch = pytest.importorskip("torch")
 
 from datagen import camera  # noqa: E402
 from datagen.groundtruth import projection  # noqa: E402
-from recon import encoding, evaluate as ev, fusion, metrics  # noqa: E402
+from recon import encoding, evaluation as ev, fusion, metrics  # noqa: E402
+from recon.commands import evaluate as evaluate_command  # noqa: E402
 from recon.data import ModelRows  # noqa: E402
 from recon.infer import InputError, Reconstructor, fusion_for_resolution, oracle, render_cloud  # noqa: E402
 
@@ -34,8 +35,8 @@ def build_smoke(folder):
 
 def train_tiny_runs(data, folder) -> dict:
     """coord, mdcn and mtdcn runs trained for 2 steps each on ``data`` (a model build)."""
-    from recon.stage2 import make_stage2
-    from recon.train import TrainConfig, train
+    from recon.stage2_data import make_stage2
+    from recon.training import TrainConfig, train
 
     cfg = TrainConfig(net_size=dict(TINY_NET), max_steps=2, evaluate=False, quiet=True, device="cpu")
     runs = {"coord": folder / "coord"}
@@ -218,7 +219,7 @@ def test_oracle_chamfer_bound_at_128(tmp_path):
 
 def test_evaluate_tiny_runs_all_columns(smoke, runs, tmp_path):
     out = tmp_path / "rep"
-    rc = ev.main(["--data", str(smoke), "--runs", str(runs["coord"]), str(runs["mdcn"]), str(runs["mtdcn"]),
+    rc = evaluate_command.main(["--data", str(smoke), "--runs", str(runs["coord"]), str(runs["mdcn"]), str(runs["mtdcn"]),
                   "--out", str(out), "--oracle", "--no-icp", "--quiet"])
     assert rc == 0
     body = json.loads((out / "metrics.json").read_text())
@@ -241,19 +242,19 @@ def test_evaluate_tiny_runs_all_columns(smoke, runs, tmp_path):
 
 def test_evaluate_cli_errors(smoke, runs, tmp_path, capsys):
     missing = tmp_path / "no-such-run"
-    assert ev.main(["--data", str(smoke), "--runs", str(missing), "--out", str(tmp_path / "r")]) == 2
+    assert evaluate_command.main(["--data", str(smoke), "--runs", str(missing), "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert str(missing) in err and "no such run folder" in err and "Traceback" not in err
     empty = tmp_path / "unfinished"
     empty.mkdir()
-    assert ev.main(["--data", str(smoke), "--runs", str(empty), "--out", str(tmp_path / "r")]) == 2
+    assert evaluate_command.main(["--data", str(smoke), "--runs", str(empty), "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
     assert str(empty) in err and "no model.ckpt" in err
-    assert ev.main(["--data", str(tmp_path), "--oracle", "--out", str(tmp_path / "r")]) == 2
+    assert evaluate_command.main(["--data", str(tmp_path), "--oracle", "--out", str(tmp_path / "r")]) == 2
     assert "no manifest.yaml" in capsys.readouterr().err
-    assert ev.main(["--data", str(smoke), "--runs", str(runs["mdcn"]), "--out", str(tmp_path / "r")]) == 2
+    assert evaluate_command.main(["--data", str(smoke), "--runs", str(runs["mdcn"]), "--out", str(tmp_path / "r")]) == 2
     assert "coord" in capsys.readouterr().err
-    assert ev.main(["--data", str(smoke), "--oracle", "--view", "5", "--out", str(tmp_path / "r")]) == 2
+    assert evaluate_command.main(["--data", str(smoke), "--oracle", "--view", "5", "--out", str(tmp_path / "r")]) == 2
     assert "--view: 5 is out of range" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 

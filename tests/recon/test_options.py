@@ -15,10 +15,14 @@ import torch
 
 from datagen.errors import ArgumentParser, InputError
 from datagen.options import add_options, flag_of, from_args, help_text, marked, option
-from recon import evaluate as ev
-from recon import predict as pr
-from recon import stage2 as s2
-from recon import train as tr
+from recon import evaluation as ev
+from recon import prediction as pr
+from recon import stage2_data as s2
+from recon import training as tr
+from recon.commands import evaluate as evaluate_command
+from recon.commands import predict as predict_command
+from recon.commands import stage2 as stage2_command
+from recon.commands import train as train_command
 
 
 @dataclass(kw_only=True)
@@ -136,9 +140,9 @@ TRAIN_ALL_CONFIG = {"preset": "paper", "epochs": 7, "decay_epochs": 3, "max_epoc
      {"preset": "paper", "net_size": {"n_down": 2, "base": 8, "max_channels": 512, "dropout_inner": 3}}),
 ])
 def test_train_command_gives_the_config_of_before(tmp_path, monkeypatch, extra, want):
-    got = _recorder(monkeypatch, tr, "train", {"ok": 1})
+    got = _recorder(monkeypatch, train_command, "train", {"ok": 1})
     (tmp_path / "d").mkdir()
-    assert tr.main(["mdcn", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "o"), *extra]) == 0
+    assert train_command.main(["mdcn", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "o"), *extra]) == 0
     kind, data, out, cfg = got["args"]
     assert (kind, data, out) == ("mdcn", str(tmp_path / "d"), str(tmp_path / "o"))
     config = dataclasses.asdict(cfg)
@@ -147,34 +151,34 @@ def test_train_command_gives_the_config_of_before(tmp_path, monkeypatch, extra, 
 
 
 @pytest.mark.parametrize("module, fn, argv, ret, want", [
-    (s2, "make_stage2", ["--data", "D", "--good", "g", "--bad", "b", "--out", "O"],
+    (stage2_command, "make_stage2", ["--data", "D", "--good", "g", "--bad", "b", "--out", "O"],
      {"rows": {}, "shards": [], "gap": {"figures": {}}, "failures": []},
      {"data": "D", "good_run": "g", "bad_run": "b", "out": "O", "U": 5, "batch_size": 16, "rows_per_shard": 32,
       "device": "cpu", "train_views": "all", "eval_views": "one", "measure_good_on_train": True,
       "overwrite": False, "progress": True}),
-    (s2, "make_stage2", ["--data", "D", "--good", "g", "--bad", "b", "--out", "O", "--U", "3", "--batch-size", "4",
+    (stage2_command, "make_stage2", ["--data", "D", "--good", "g", "--bad", "b", "--out", "O", "--U", "3", "--batch-size", "4",
                          "--rows-per-shard", "7", "--device", "cpu", "--train-views", "one", "--eval-views", "all",
                          "--no-good-on-train", "--overwrite"],
      {"rows": {}, "shards": [], "gap": {"figures": {}}, "failures": []},
      {"data": "D", "good_run": "g", "bad_run": "b", "out": "O", "U": 3, "batch_size": 4, "rows_per_shard": 7,
       "device": "cpu", "train_views": "one", "eval_views": "all", "measure_good_on_train": False,
       "overwrite": True, "progress": True}),
-    (ev, "evaluate", ["--data", "D", "--out", "O"], {"n_models": 0, "methods": [], "groups": {}},
+    (evaluate_command, "evaluate", ["--data", "D", "--out", "O"], {"n_models": 0, "methods": [], "groups": {}},
      {"data": "D", "runs": [], "out": "O", "oracle": False, "split": "test", "limit": None, "icp": True, "view": 0,
       "device": "cpu", "batch_size": 8, "scale_fusion": True, "filter_ablation": False, "U": 5, "progress": True,
       "icp_iterations": 1000, "icp_sample": 6000}),
-    (ev, "evaluate", ["--data", "D", "--out", "O", "--runs", "a", "--oracle", "--filter-ablation", "--split", "all",
+    (evaluate_command, "evaluate", ["--data", "D", "--out", "O", "--runs", "a", "--oracle", "--filter-ablation", "--split", "all",
                       "--limit", "3", "--no-icp", "--icp-iterations", "7", "--icp-sample", "9", "--view", "1",
                       "--device", "cpu", "--batch-size", "2", "--U", "4", "--no-fusion-scaling", "--quiet"],
      {"n_models": 0, "methods": [], "groups": {}},
      {"data": "D", "runs": ["a"], "out": "O", "oracle": True, "split": "all", "limit": 3, "icp": False, "view": 1,
       "device": "cpu", "batch_size": 2, "scale_fusion": False, "filter_ablation": True, "U": 4, "progress": False,
       "icp_iterations": 7, "icp_sample": 9}),
-    (pr, "predict", ["img.png", "--runs", "a", "--out", "c.ply"],
+    (predict_command, "predict", ["img.png", "--runs", "a", "--out", "c.ply"],
      {"n_points": 0, "method": "m", "ply": "a.ply", "png": "a.png"},
      {"image": "img.png", "runs": ["a"], "out": "c.ply", "mask": None, "background": "auto", "resize": False,
       "method": "auto", "device": "cpu", "tolerance": 16, "margin": 0.1}),
-    (pr, "predict", ["img.png", "--runs", "a", "b", "--out", "c.ply", "--mask", "m.png", "--background", "white",
+    (predict_command, "predict", ["img.png", "--runs", "a", "b", "--out", "c.ply", "--mask", "m.png", "--background", "white",
                      "--tolerance", "0", "--resize", "--margin", "0.25", "--method", "S_d", "--device", "cpu"],
      {"n_points": 0, "method": "m", "ply": "a.ply", "png": "a.png"},
      {"image": "img.png", "runs": ["a", "b"], "out": "c.ply", "mask": "m.png", "background": "white",
@@ -184,9 +188,9 @@ def test_inference_commands_pass_what_they_did_before(monkeypatch, module, fn, a
     got = _recorder(monkeypatch, module, fn, ret)
     assert module.main(argv) == 0
     kwargs = {k: _plain(v) for k, v in got["kwargs"].items()}
-    if module is not pr:
+    if module is not predict_command:
         assert kwargs.pop("progress_every") == 30.0
-    if module is s2 and "--device" not in argv:  # stage2's default: auto
+    if module is stage2_command and "--device" not in argv:  # stage2's default: auto
         from recon.infer import resolve_device
 
         want = {**want, "device": str(resolve_device("auto"))}
@@ -207,8 +211,10 @@ FLAGS = {
     "predict": ["--runs", "--out", "--mask", "--background", "--tolerance", "--resize", "--margin", "--method",
                 "--device"],
 }
-PARSERS = {"train": tr._parser, "stage2": s2.build_parser, "evaluate": ev.build_parser, "predict": pr.build_parser}
-MAINS = {"train": tr.main, "stage2": s2.main, "evaluate": ev.main, "predict": pr.main}
+PARSERS = {"train": train_command._parser, "stage2": stage2_command.build_parser,
+           "evaluate": evaluate_command.build_parser, "predict": predict_command.build_parser}
+MAINS = {"train": train_command.main, "stage2": stage2_command.main, "evaluate": evaluate_command.main,
+         "predict": predict_command.main}
 
 
 @pytest.mark.parametrize("command", list(FLAGS))

@@ -14,8 +14,9 @@ import pytest
 
 pytest.importorskip("torch")
 
-from recon import evaluate as ev  # noqa: E402
-from recon import predict as pr  # noqa: E402
+from recon import evaluation as ev  # noqa: E402
+from recon import prediction as pr  # noqa: E402
+from recon.commands import predict as predict_command  # noqa: E402
 from tests import pix3dfixture as p3  # noqa: E402
 from tests.recon.test_evaluate import build_smoke, train_tiny_runs  # noqa: E402
 
@@ -99,4 +100,4 @@ def test_predict_with_mask_prepares_a_photo_as_the_build(pix3d_build, runs, tmp_
     np.testing.assert_array_equal(res["result"]["mask"], want_mask)
     assert out.is_file() and res["n_points"] > 0
     # without --mask or --resize a photo of another size is refused, naming both ways out
-    assert pr.main([str(img), "--runs", str(runs["coord"]), "--out", str(tmp_path / "x.ply")]) == 2
+    assert predict_command.main([str(img), "--runs", str(runs["coord"]), "--out", str(tmp_path / "x.ply")]) == 2

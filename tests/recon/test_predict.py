@@ -1,7 +1,7 @@
-"""recon.predict: one image file to a PLY and a figure, and its input errors.
+"""recon.prediction and ``recon predict``: one image file to a PLY and a figure, and its input errors.
 
 The runs here are untrained nets written with recon.checkpoint (random weights,
-``resolution`` in their meta); training through recon.train is covered in
+``resolution`` in their meta); training through recon.training is covered in
 test_evaluate.py. The input image is a render of the ``smoke`` build.
 """
 
@@ -15,7 +15,8 @@ torch = pytest.importorskip("torch")
 from PIL import Image  # noqa: E402
 
 from recon import checkpoint as ck  # noqa: E402
-from recon import predict as pr  # noqa: E402
+from recon import prediction as pr  # noqa: E402
+from recon.commands import predict as predict_command  # noqa: E402
 from recon.data import ModelRows  # noqa: E402
 from recon.infer import Reconstructor  # noqa: E402
 from recon.nets import build_net  # noqa: E402
@@ -75,7 +76,7 @@ def sample(smoke, tmp_path_factory):
 
 def test_predict_writes_ply_and_png(runs, sample, tmp_path, capsys):
     out = tmp_path / "out" / "cloud.ply"
-    assert pr.main([str(sample["folder"] / "in.png"), "--runs", *runs, "--out", str(out)]) == 0
+    assert predict_command.main([str(sample["folder"] / "in.png"), "--runs", *runs, "--out", str(out)]) == 0
     assert "S_d+t" in capsys.readouterr().out
     res = pr.predict(sample["folder"] / "in.png", runs, tmp_path / "again.ply")
     header, rec = read_ply(out)
@@ -122,40 +123,40 @@ def test_predict_errors(runs, sample, tmp_path, capsys):
     out = str(tmp_path / "c.ply")
     big = tmp_path / "big.png"
     Image.fromarray(np.zeros((64, 48, 3), np.uint8) + 80).save(big)
-    assert pr.main([str(big), "--runs", *runs, "--out", out]) == 2
+    assert predict_command.main([str(big), "--runs", *runs, "--out", out]) == 2
     err = capsys.readouterr().err
     assert "48x64" in err and "expect 32x32" in err and "--resize" in err and "Traceback" not in err
     # resized: a 64 x 64 upscale of the input works
     up = tmp_path / "up.png"
     Image.fromarray(np.dstack([sample["rgb"], sample["mask"].astype(np.uint8) * 255])).resize(
         (64, 64), Image.NEAREST).save(up)
-    assert pr.main([str(up), "--runs", *runs, "--out", out, "--resize"]) == 0
+    assert predict_command.main([str(up), "--runs", *runs, "--out", out, "--resize"]) == 0
     capsys.readouterr()
 
     text = tmp_path / "notes.png"
     text.write_text("not an image")
-    assert pr.main([str(text), "--runs", *runs, "--out", out]) == 2
+    assert predict_command.main([str(text), "--runs", *runs, "--out", out]) == 2
     err = capsys.readouterr().err
     assert str(text) in err and "not a decodable image" in err
 
     blank = tmp_path / "blank.png"
     Image.fromarray(np.zeros((32, 32), np.uint8)).save(blank)
-    assert pr.main([str(sample["folder"] / "rgb.png"), "--mask", str(blank), "--runs", *runs, "--out", out]) == 2
+    assert predict_command.main([str(sample["folder"] / "rgb.png"), "--mask", str(blank), "--runs", *runs, "--out", out]) == 2
     assert "mask is empty" in capsys.readouterr().err
     plain = tmp_path / "plain.png"
     Image.fromarray(np.full((32, 32, 3), 255, np.uint8)).save(plain)
-    assert pr.main([str(plain), "--runs", *runs, "--out", out]) == 2
+    assert predict_command.main([str(plain), "--runs", *runs, "--out", out]) == 2
     assert "mask is empty" in capsys.readouterr().err
 
     missing = tmp_path / "no-run"
-    assert pr.main([str(sample["folder"] / "in.png"), "--runs", str(missing), "--out", out]) == 2
+    assert predict_command.main([str(sample["folder"] / "in.png"), "--runs", str(missing), "--out", out]) == 2
     err = capsys.readouterr().err
     assert str(missing) in err and "no such run folder" in err
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
-    assert pr.main([str(sample["folder"] / "in.png"), "--runs", str(unfinished), "--out", out]) == 2
+    assert predict_command.main([str(sample["folder"] / "in.png"), "--runs", str(unfinished), "--out", out]) == 2
     assert "no model.ckpt" in capsys.readouterr().err
-    assert pr.main([str(tmp_path / "nothing.png"), "--runs", *runs, "--out", out]) == 2
+    assert predict_command.main([str(tmp_path / "nothing.png"), "--runs", *runs, "--out", out]) == 2
     assert "nothing.png: no such image" in capsys.readouterr().err
-    assert pr.main([str(sample["folder"] / "in.png"), "--runs", runs[1], "--out", out]) == 2
+    assert predict_command.main([str(sample["folder"] / "in.png"), "--runs", runs[1], "--out", out]) == 2
     assert "coord" in capsys.readouterr().err

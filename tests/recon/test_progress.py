@@ -12,7 +12,7 @@ import torch
 
 from datagen.errors import InputError
 from recon import progress as pg
-from recon import train as tr
+from recon import training as tr
 from tests.recon.test_train import TINY, CoordItems
 from tests.shardfixtures import make_fake_build
 
@@ -114,8 +114,8 @@ def test_a_resumed_run_and_a_terminal_and_quiet(tmp_path, coord_data, caplog, mo
 
 
 def test_stage2_and_evaluate_log_their_progress(tmp_path, caplog, monkeypatch, not_a_terminal):
-    from recon import evaluate as ev
-    from recon import stage2 as s2
+    from recon import evaluation as ev
+    from recon import stage2_data as s2
 
     build = make_fake_build(tmp_path / "b", n_models=3, views=2, res=16)
 

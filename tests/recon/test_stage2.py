@@ -1,4 +1,4 @@
-"""recon.stage2 on a fake build, with stand-in 2D-3D nets (an oracle and a noisy oracle)."""
+"""recon.stage2_data on a fake build, with stand-in 2D-3D nets (an oracle and a noisy oracle)."""
 
 import h5py
 import numpy as np
@@ -7,7 +7,9 @@ import torch
 
 from datagen import shards
 from datagen.groundtruth import projection
-from recon import encoding, stage2
+from recon import encoding
+from recon import stage2_data as stage2
+from recon.commands import stage2 as stage2_command
 from recon.data import BuildIndex, ModelRows, make_dataset
 from tests.shardfixtures import make_fake_build
 
@@ -143,18 +145,18 @@ def test_stage2_records_a_corrupt_source_row(build, nets, tmp_path):
 def test_stage2_cli(build, nets, tmp_path, capsys):
     out = tmp_path / "s2"
     argv = ["--data", str(build), "--good", "good", "--bad", "bad", "--out", str(out), "--device", "cpu"]
-    assert stage2.main(argv + ["--U", "5", "--batch-size", "5"]) == 0
+    assert stage2_command.main(argv + ["--U", "5", "--batch-size", "5"]) == 0
     assert "train_bad" in capsys.readouterr().out
-    assert stage2.main(argv) == 2  # refuses to overwrite
+    assert stage2_command.main(argv) == 2  # refuses to overwrite
     assert "already holds" in capsys.readouterr().err
-    assert stage2.main(argv + ["--overwrite", "--eval-views", "all"]) == 0
+    assert stage2_command.main(argv + ["--overwrite", "--eval-views", "all"]) == 0
     n_test = sum(s == "test" for s in BuildIndex(build).splits)
     assert shards.read_manifest(out)["rows"]["test"] == n_test * VIEWS
 
 
 def test_stage2_with_real_runs(tmp_path):
-    """End to end with recon.train: two tiny coord runs (2 steps) loaded by load_run."""
-    train = pytest.importorskip("recon.train")
+    """End to end with recon.training: two tiny coord runs (2 steps) loaded by load_run."""
+    train = pytest.importorskip("recon.training")
     folder = make_fake_build(tmp_path / "b", n_models=6, views=VIEWS, res=32)
     runs = {}
     for name, views in (("good", "all"), ("bad", "one")):

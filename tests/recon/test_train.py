@@ -14,7 +14,8 @@ import torch
 from torch.utils.data import Dataset
 
 from recon import checkpoint as ck
-from recon import train as tr
+from recon import training as tr
+from recon.commands import train as train_command
 
 
 class CoordItems(Dataset):
@@ -284,7 +285,7 @@ def test_cli(tmp_path, monkeypatch, coord_data):
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "manifest.yaml").write_text("schema_version: 1\n")
     run = tmp_path / "cli"
-    rc = tr.main(["coord", "--data", str(tmp_path / "data"), "--out", str(run), "--epochs", "1",
+    rc = train_command.main(["coord", "--data", str(tmp_path / "data"), "--out", str(run), "--epochs", "1",
                   "--decay-epochs", "0", "--batch-size", "5", "--n-down", "2", "--base", "4",
                   "--views", "one", "--seed", "9", "--device", "cpu", "--quiet"])
     assert rc == 0
@@ -293,7 +294,7 @@ def test_cli(tmp_path, monkeypatch, coord_data):
     assert cfg["data_manifest_sha256"] and cfg["net"]["n_down"] == 2 and cfg["config"]["views"] == "one"
     model, meta = tr.load_run(run)
     assert meta["step"] == 2
-    assert tr.main(["coord", "--data", str(tmp_path / "missing"), "--out", str(run), "--quiet"]) == 2
+    assert train_command.main(["coord", "--data", str(tmp_path / "missing"), "--out", str(run), "--quiet"]) == 2
 
 
 def test_load_run_refuses_foreign(tmp_path):

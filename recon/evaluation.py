@@ -1,4 +1,5 @@
-"""``python -m recon evaluate``: the method on the test models, in the paper's tables.
+"""The method on the test models, in the paper's tables (:func:`evaluate`; the command line:
+``python -m recon evaluate``, :mod:`recon.commands.evaluate`).
 
 For every model of the chosen split (``test`` by default) the input view
 ``--view`` (0 by default: the paper evaluates one view per test object) is
@@ -54,12 +55,11 @@ import numpy as np
 
 from dataclasses import dataclass
 
-from datagen.errors import ArgumentParser
 from datagen.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
-from datagen.options import from_args, option
+from datagen.options import option
 
 from . import metrics
-from .cli import device_option, parser_of, run_cli, u_option
+from .cli import device_option, u_option
 from .fusion import FusionConfig
 from .infer import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle
 from .plain import to_plain
@@ -151,16 +151,16 @@ def aggregate(records: list[dict], methods: list[str], names: list[str]) -> dict
 # Markdown
 
 
-def _fmt(x, scale=1.0, digits=2) -> str:
+def format_figure(x, scale=1.0, digits=2) -> str:
     return "–" if x is None or not math.isfinite(x) else f"{x * scale:.{digits}f}"
 
 
 def _cell(fig: dict, key: str, icp: bool, scale=1.0, digits=2) -> str:
-    base = _fmt(fig.get(key), scale, digits)
+    base = format_figure(fig.get(key), scale, digits)
     if not icp:
         return base
     k = key.replace("f@", "f_icp@") if key.startswith("f@") else key + "_icp"
-    return f"{base} ({_fmt(fig.get(k), scale, digits)})"
+    return f"{base} ({format_figure(fig.get(k), scale, digits)})"
 
 
 def _table(group: dict, methods: list[str], key: str, icp: bool, scale=1.0, digits=2) -> list[str]:
@@ -193,7 +193,7 @@ def table3_markdown(report: dict) -> list[str]:
             for g, m, k in cols:
                 grp = by_gt[g].get(group, {})
                 fig = grp.get("mean", {}) if c.startswith("**") else grp.get("categories", {}).get(c, {})
-                cells.append(_fmt((fig.get(m) or {}).get(k)))
+                cells.append(format_figure((fig.get(m) or {}).get(k)))
             rows.append(cells)
     return ["## Table 3 layout: Chamfer distance x 100 on the photographs", "",
             "CD before and after ICP, against 1,024 and 40,000 ground-truth points of each model "
@@ -210,7 +210,7 @@ def coord_error_markdown(report: dict) -> list[str]:
         if group not in ce:
             continue
         named = list(ce[group]["categories"].items()) + [(f"**mean-{group}**", ce[group]["mean"])]
-        rows += [[c, fig["n"], _fmt(fig["coord_error"], digits=4), _fmt(fig["pixels"], digits=0)] for c, fig in named]
+        rows += [[c, fig["n"], format_figure(fig["coord_error"], digits=4), format_figure(fig["pixels"], digits=0)] for c, fig in named]
     return ["## 2D-3D net: coordinate error on the input views", "",
             "Mean distance (object units, bounding-box diagonal 1) of the predicted object coordinates to "
             "the aligned ground truth, over the pixels where the input mask and the ground-truth "
@@ -269,10 +269,10 @@ def _ablation_markdown(abl: dict, icp: bool, thresholds) -> list[str]:
     rows = []
     for name, per_group in abl.items():
         n = _nanmean(per_group[g]["n_pred"] for g in groups if g in per_group)
-        cells = [name, _fmt(n, digits=0)]
+        cells = [name, format_figure(n, digits=0)]
         for g in groups:
             fig = per_group.get(g, {})
-            cells += [_cell(fig, "cd", icp), _fmt(fig.get(f"f@{t:g}"), 100.0, 1)]
+            cells += [_cell(fig, "cd", icp), format_figure(fig.get(f"f@{t:g}"), 100.0, 1)]
         rows.append(cells)
     return ["## Filter ablation on the ground-truth views (oracle)", "",
             "Mean over categories; points: mean fused points per model.", ""] + markdown_table(head, rows)
@@ -587,27 +587,3 @@ def write_report(report: dict, records: list[dict], out, names: list[str] | None
     # metrics.json last: a pipeline takes its presence as "this evaluation is done"
     atomic_json(paths[2], to_plain(body, unknown="keep", non_finite="none"), indent=1, sort_keys=False, allow_nan=False)
     return paths
-
-
-# ----------------------------------------------------------------------------
-# command line
-
-
-def main(argv=None) -> int:
-    """Entry point of ``python -m recon evaluate``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv, quiet=lambda args: not args.progress)
-
-
-def _run(args) -> int:
-    opts = from_args(EvaluateOptions, args)
-    report = evaluate(**dataclasses.asdict(opts))
-    print(f"evaluate: {report['n_models']} models, methods {', '.join(report['methods']) or 'none'}"
-          + (" + filter ablation" if opts.filter_ablation else "") + f" -> {opts.out}")
-    for g, grp in report["groups"].items():
-        print(f"  {g:7s} CD x100 (mean over categories): " + ", ".join(
-            f"{m} {_fmt(grp['mean'][m]['cd'])}" for m in report["methods"]))
-    return 0
-
-
-def build_parser() -> ArgumentParser:
-    return parser_of(EvaluateOptions, "python -m recon evaluate", __doc__)

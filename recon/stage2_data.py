@@ -1,4 +1,5 @@
-"""``python -m recon stage2``: the completion nets' training data from a good and a bad 2D-3D net.
+"""The completion nets' training data from a good and a bad 2D-3D net (:func:`make_stage2`; the
+command line: ``python -m recon stage2``, :mod:`recon.commands.stage2`).
 
 The paper's scheme (supplementary, "two-stage training"): the completion nets are
 trained on partial views made by a 2D-3D net from *training* images, but at test
@@ -40,23 +41,22 @@ from pathlib import Path
 
 import numpy as np
 
-import dataclasses
 from dataclasses import dataclass
 
 from datagen import shards
-from datagen.errors import ArgumentParser, InputError
-from datagen.options import from_args, option
+from datagen.errors import InputError
+from datagen.options import option
 from datagen.shards import STAGE2_COLUMNS, ShardError
 from datagen.files import check_folder, check_writable, folder_lock, remove_temporaries
 from datagen.version import package_version
 
-from .cli import device_option, parser_of, run_cli, u_option
+from .cli import device_option, u_option
 from .data import MODEL_COLUMNS, ModelRows
 from .geometry import MAX_U
 from .infer import partial_views, predict_coords, resolve_device
 from .plain import to_plain
 from .progress import Progress, check_every, progress_option
-from .train import load_run
+from .training import load_run
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +66,7 @@ assert set(_READ) <= set(MODEL_COLUMNS)
 
 
 def load_net(run_dir, device):
-    """The 2D-3D net of a run folder in eval mode and its meta (:func:`recon.train.load_run`
+    """The 2D-3D net of a run folder in eval mode and its meta (:func:`recon.training.load_run`
     with ``kind="coord"``)."""
     return load_run(run_dir, device, kind="coord")
 
@@ -387,24 +387,3 @@ def _gap(figures: dict) -> dict:
         "with_scheme": _difference(ref, figures.get("train_bad")),
         "without_scheme": _difference(ref, figures.get("train_good")),
     }
-
-
-def main(argv=None) -> int:
-    """Entry point of ``python -m recon stage2``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv)
-
-
-def _run(args) -> int:
-    opts = from_args(Stage2Options, args)
-    m = make_stage2(**dataclasses.asdict(opts), progress=True)
-    print(f"stage2: {sum(m['rows'].values())} rows, {len(m['shards'])} shards -> {opts.out}")
-    for k, v in m["gap"]["figures"].items():
-        print(f"  {k:12s} " + "  ".join(f"{n}={v[n]:.4f}" if v[n] is not None else f"{n}=-" for n in
-                                        ("depth_mae", "coverage", "spurious", "coord_l1")))
-    if m["failures"]:
-        print(f"  {len(m['failures'])} source rows failed (see manifest)")
-    return 0
-
-
-def build_parser() -> ArgumentParser:
-    return parser_of(Stage2Options, "python -m recon stage2", __doc__)

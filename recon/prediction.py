@@ -1,4 +1,5 @@
-"""``python -m recon predict IMAGE --runs RUN... --out CLOUD.ply``: one RGB image to a coloured point cloud.
+"""One RGB image to a coloured point cloud (:func:`predict`; the command line:
+``python -m recon predict IMAGE --runs RUN... --out CLOUD.ply``, :mod:`recon.commands.predict`).
 
 The image (PNG or JPEG, RGB or RGBA) must have the nets' resolution (read from
 the runs), or is prepared as a Pix3D photograph is for the build
@@ -24,23 +25,21 @@ completed depth and texture views) in one figure.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser
 from datagen.export import write_ply
 from datagen.files import atomic_path, check_writable
 from datagen.limits import open_image
 from datagen.sources.pix3d_photos import DEFAULT_MARGIN, prepare_photo
 from datagen.preview import colorize_coord, colorize_depth, grid, white_background
 
-from datagen.options import from_args, option
+from datagen.options import option
 
-from .cli import device_option, parser_of, run_cli
+from .cli import device_option
 from .infer import InputError, Reconstructor, render_cloud, render_views
 
 log = logging.getLogger(__name__)
@@ -247,18 +246,3 @@ def predict(image, runs, out, mask=_D.mask, background: str = _D.background, res
         figure(result, rgb, cloud, method).save(tmp, format="PNG")
     return {"ply": out, "png": png, "method": method, "n_points": int(cloud.shape[0]), "cloud": cloud,
             "result": result}
-
-
-def main(argv=None) -> int:
-    """Entry point of ``python -m recon predict``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv)
-
-
-def _run(args) -> int:
-    res = predict(**dataclasses.asdict(from_args(PredictOptions, args)))
-    print(f"predict: {res['n_points']} points ({res['method']}) -> {res['ply']}, figure {res['png']}")
-    return 0
-
-
-def build_parser() -> ArgumentParser:
-    return parser_of(PredictOptions, "python -m recon predict", __doc__)

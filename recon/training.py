@@ -1,4 +1,5 @@
-"""``python -m recon train coord|mdcn|mtdcn``: train the 2D-3D net, MDCN or MTDCN.
+"""Training of the 2D-3D net, MDCN and MTDCN (:func:`train`; the command line:
+``python -m recon train coord|mdcn|mtdcn``, :mod:`recon.commands.train`).
 
 A run folder holds:
 
@@ -51,9 +52,9 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from datagen.errors import ArgumentParser, InputError, run_command
-from datagen.files import atomic_json, atomic_path, check_folder, check_writable, folder_lock, remove_temporaries
-from datagen.options import add_options, flag_of, from_args, marked, option
+from datagen.errors import InputError
+from datagen.files import atomic_json, atomic_path, check_folder, folder_lock, remove_temporaries
+from datagen.options import flag_of, marked, option
 from recon import checkpoint as ck
 from recon.encoding import VALID_THRESHOLD
 from recon.nets import NET_KINDS, NET_SIZES, build_net, check_size
@@ -1020,58 +1021,3 @@ def _check_net_spec(spec: dict, path) -> None:
         lo, hi = NET_SPEC_RANGES[key]
         if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
             raise ck.CheckpointError(f"{path}: net meta {key!r} must be an integer in {lo}..{hi}, got {value!r}")
-
-
-@dataclass(kw_only=True)
-class TrainCommand:
-    """The options of ``python -m recon train`` besides the :class:`TrainConfig` ones."""
-
-    kind: str = option(positional=True, choices=KINDS,
-                       help="coord: the 2D-3D net; mdcn / mtdcn: the completion nets")
-    data: str = option(help="dataset folder (manifest.yaml + shards)")
-    out: str = option(help="run folder")
-    n_down: int | None = option(None, range=NET_SPEC_RANGES["n_down"], unit="layers", default_text="the preset's",
-                                help="override the net's number of down layers")
-    base: int | None = option(None, range=NET_SPEC_RANGES["base"], unit="channels", default_text="the preset's",
-                              help="override the net's first-level channels")
-
-    def net_size(self, preset: str) -> dict | None:
-        """``TrainConfig.net_size``: the preset's net with ``n_down`` / ``base`` replaced (None: neither given)."""
-        if self.n_down is None and self.base is None:
-            return None
-        size = dict(NET_SIZES[preset])
-        for key in ("n_down", "base"):
-            if getattr(self, key) is not None:
-                size[key] = getattr(self, key)
-        return size
-
-
-def _parser() -> ArgumentParser:
-    p = ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0])
-    add_options(p, TrainCommand)
-    add_options(p.add_argument_group("training settings (recon.train.TrainConfig)"), TrainConfig)
-    return p
-
-
-def main(argv=None) -> int:
-    """Entry point of ``python -m recon train``: expected failures are one line, exit status 2
-    (:func:`datagen.errors.run_command`)."""
-    return run_command(_main, argv)
-
-
-def _main(argv) -> int:
-    args = _parser().parse_args(argv)
-    command = from_args(TrainCommand, args)
-    cfg = from_args(TrainConfig, args)
-    cfg.net_size = command.net_size(cfg.preset)
-    logging.basicConfig(level=logging.WARNING if cfg.quiet else logging.INFO,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    check_folder(command.data, what="data folder")
-    check_writable(command.out)
-    if cfg.device == "cuda":
-        from recon.infer import resolve_device
-
-        resolve_device(cfg.device, "--device")
-    res = train(command.kind, command.data, command.out, cfg)
-    print(json.dumps(res, indent=2))
-    return 0
