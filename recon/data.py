@@ -87,10 +87,14 @@ class ShardReader:
     column in ``select``; strings as ``str``). Picklable: open handles are never part of
     the state, and a reader used after a fork drops the handles it inherited and reopens.
     ``rdcc_nbytes``: HDF5's chunk cache per dataset for the reads h5py does (those
-    :mod:`recon.fastread` does not; :func:`datagen.shards.open_shard`'s default).
+    :mod:`recon.fastread` does not). Off by default: an item reads each of its chunks
+    once, and the files stay open here with their datasets, so a cache would keep what
+    was read, up to ``max_open`` x columns x the cache of decompressed chunks per process
+    (with h5py's 8 MiB that doubled the demo's training memory: MTDCN 1,662 against
+    669 MiB peak).
     """
 
-    def __init__(self, folder, max_open: int = 64, rdcc_nbytes: int = 8 << 20):
+    def __init__(self, folder, max_open: int = 64, rdcc_nbytes: int = 0):
         self.folder = Path(folder)
         self.max_open = int(max_open)
         self.rdcc_nbytes = int(rdcc_nbytes)

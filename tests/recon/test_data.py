@@ -143,6 +143,19 @@ def test_handle_lru_is_bounded(build):
     assert reader.read("shard-00000.h5", 1, ["key"])["key"] == BuildIndex(build).keys[1]
 
 
+def test_reader_keeps_no_decompressed_chunks(build):
+    # the reader keeps its files and datasets open: with HDF5's chunk cache each open dataset
+    # would hold the decompressed chunks it read (the memory of a pass over a build)
+    reader = ShardReader(build)
+    for row in range(4):
+        reader.read("shard-00000.h5", row, ["rgb", "view_depth"])
+    f, checked = reader._handles["shard-00000.h5"]
+    assert set(checked) == {"rgb", "view_depth"}
+    assert f.id.get_access_plist().get_cache()[2] == 0
+    for ds, _plan in checked.values():
+        assert ds.id.get_access_plist().get_chunk_cache()[1] == 0
+
+
 def _flip_chunk_byte(path, name, row):
     with h5py.File(path, "r") as f:
         ds = f[name]
