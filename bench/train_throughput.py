@@ -19,17 +19,27 @@ state), of
   backward, Adam; ``recon.training``'s net and loss) on this machine's CPU, over the first
   ``--step-batches`` batches' worth of items (a CPU step at 256 px takes seconds).
 
-Both sources deliver the same tensors (the float32 encodings the training step takes; the
-in-memory items are the reader's own items, decoded once), so the in-memory loop is the
-reader with its work done beforehand: what is left is the DataLoader's own cost (collation
-into shared memory, the batch's trip to this process), and the ratio is the share of it in
-the reader's time. The reader decodes whole chunks itself (``recon.fastread``), without
-HDF5's chunk cache, so later epochs decode every chunk again as an epoch over a large build
-does (HDF5's cache held most of this small build's chunks for the h5py reads it replaced).
+Training reads the shards with ``encoded=False`` (``recon.training``): a worker hands over
+the stored arrays (uint8 colours, float16 coordinates, float32 depth) and the batch is
+encoded on the training device (``recon.data.encode_batch``), 2.5x fewer bytes per coord
+image through the DataLoader's shared memory than the float32 tensors of the encoded items.
+The sources, each through the same DataLoader:
+
+* ``shards``: the shards as training reads them (items as stored);
+* ``memory``: the same stored items, read once and held in memory (the target's baseline:
+  the same loop without the shards, so the ratio is the share of the DataLoader's own cost,
+  collation into shared memory and the batch's trip to this process, in the reader's time);
+* ``shards, encoded in the workers`` and ``memory, encoded``: the float32 items of
+  ``encoded=True`` (the loop before training encoded on its device), for comparison.
+
+The batches-alone loop leaves the encoding to the consumer (a GPU does it in well under a
+millisecond per batch); the training-step loop encodes on this CPU before the step.
+The reader decodes whole chunks itself (``recon.fastread``), without HDF5's chunk cache,
+so later epochs decode every chunk again as an epoch over a large build does.
 
 Prints images per second of each (an MDCN item is 8 views = 8 images), the ratios of the
-batches alone at 2 workers, later epochs, and last ``ratio=<shards / in-memory>`` of the
-coord batches alone at 2 workers, later epochs (target >= 0.8).
+batches alone at 2 workers, later epochs, and last ``ratio=<shards / memory>`` of the coord
+batches alone at 2 workers, later epochs (target >= 0.8).
 """
 
 import argparse
@@ -47,15 +57,16 @@ from datagen import shards
 from datagen.build import build
 from datagen.sources import catalogue_entry
 from recon import training as tr
-from recon.data import CoordDataset, ModelRows, Stage2Dataset
+from recon.data import CoordDataset, ModelRows, Stage2Dataset, encode_batch
 from recon.nets import build_net
 
 
 class InMemory(Dataset):
-    """The items of a dataset, decoded once and held in memory."""
+    """The items of a dataset, read once and held in memory (encoded or as stored, as the dataset)."""
 
     def __init__(self, ds):
         self.items = [ds[i] for i in range(len(ds))]
+        self.encoded = ds.encoded
 
     def __len__(self):
         return len(self.items)
@@ -98,7 +109,9 @@ def _step_fn(kind: str, item: dict, batch_size: int):
     net = build_net(kind, **tr.net_spec(kind, cfg, views))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=cfg.betas)
 
-    def step(batch):
+    def step(batch, encoded):
+        if not encoded:
+            batch = encode_batch(kind, batch)
         loss = tr.loss_fn(kind, net(tr.net_input(kind, batch)), batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -109,10 +122,11 @@ def _step_fn(kind: str, item: dict, batch_size: int):
 
 def _epoch(loader, step=None) -> tuple[int, float]:
     items = 0
+    encoded = getattr(loader.dataset, "encoded", True)
     t = time.perf_counter()
     for batch in loader:
         if step is not None:
-            step(batch)
+            step(batch, encoded)
         items += len(batch["key"])
     return items, time.perf_counter() - t
 
@@ -130,27 +144,41 @@ def _compare(sources: dict, batch_size: int, workers: int, epochs: int, step=Non
     return out
 
 
-def run(kind: str, ds, batch_size: int, workers: list[int], epochs: int, images_per_item: int,
+class Few(Subset):
+    """The first items of a dataset (which says, as the dataset, whether its items are encoded)."""
+
+    def __init__(self, ds, indices):
+        super().__init__(ds, indices)
+        self.encoded = ds.encoded
+
+
+SOURCES = ("shards", "memory", "shards, encoded in the workers", "memory, encoded")
+
+
+def run(kind: str, stored, encoded, batch_size: int, workers: list[int], epochs: int, images_per_item: int,
         step_batches: int, step_workers: list[int]) -> dict:
-    mem = InMemory(ds)
-    step = _step_fn(kind, ds[0], batch_size)
-    step(next(iter(DataLoader(mem, batch_size=batch_size))))  # warm up the net
-    few = list(range(min(len(ds), step_batches * batch_size)))
+    all_sources = dict(zip(SOURCES, (stored, InMemory(stored), encoded, InMemory(encoded))))
+    step = _step_fn(kind, encoded[0], batch_size)
+    step(next(iter(DataLoader(all_sources["memory, encoded"], batch_size=batch_size))), True)  # warm up the net
+    few = list(range(min(len(stored), step_batches * batch_size)))
     out = {}
     for mode, ks in (("loader", workers), ("step", step_workers)):
         for k in ks:
-            sources = {"shards": ds, "memory": mem} if mode == "loader" else \
-                {"shards": Subset(ds, few), "memory": Subset(mem, few)}
+            sources = all_sources if mode == "loader" else {n: Few(d, few) for n, d in all_sources.items()}
             rates = {}
             for name, res in _compare(sources, batch_size, k, epochs, step if mode == "step" else None).items():
                 first = res[0][0] * images_per_item / res[0][1]
                 later = sum(n for n, _ in res[1:]) * images_per_item / max(sum(t for _, t in res[1:]), 1e-9)
                 rates[name] = (first, later)
             out[(k, mode)] = rates
-            (f0, f1), (m0, m1) = rates["shards"], rates["memory"]
-            print(f"{kind:<6} workers={k} {mode:<6} first epoch: shards {f0:7.1f} in memory {m0:7.1f} img/s "
-                  f"({f0 / m0:.3f})   later epochs: shards {f1:7.1f} in memory {m1:7.1f} img/s ({f1 / m1:.3f})",
-                  flush=True)
+            for name in SOURCES:
+                f, ll = rates[name]
+                print(f"{kind:<6} workers={k} {mode:<6} {name:<31} first epoch {f:7.1f} img/s, later epochs "
+                      f"{ll:7.1f} img/s", flush=True)
+            (_, s1), (_, m1), (_, e1), (_, me1) = (rates[n] for n in SOURCES)
+            print(f"{kind:<6} workers={k} {mode:<6} later epochs: shards / memory {s1 / m1:.3f}; shards over the "
+                  f"float32 items: {s1 / e1:.2f}x the shards encoded in the workers, {s1 / me1:.2f}x memory, "
+                  f"encoded", flush=True)
     return out
 
 
@@ -174,15 +202,17 @@ def main():
             _build(data, args.per_category)
             print(f"built {data} in {time.perf_counter() - t:.0f} s")
         _stage2_from(data, tmp / "stage2")
-        coord = CoordDataset(data, split=None, views="all")
-        mdcn = Stage2Dataset(tmp / "stage2", split=None, kind="mdcn")
+        coord = CoordDataset(data, split=None, views="all", encoded=False)
+        mdcn = Stage2Dataset(tmp / "stage2", split=None, kind="mdcn", encoded=False)
+        coord_f32 = CoordDataset(data, split=None, views="all")
+        mdcn_f32 = Stage2Dataset(tmp / "stage2", split=None, kind="mdcn")
         res = coord.index.attrs.get("resolution")
         print(f"{len(coord)} coord items, {len(mdcn)} MDCN items ({res} px); torch threads {torch.get_num_threads()}; "
               f"{args.epochs} epochs per figure; {os.cpu_count()} cores")
         bs = {k: tr.PRESETS["cpu-small"]["batch_size"][k] for k in ("coord", "mdcn")}
-        coord_rates = run("coord", coord, bs["coord"], args.workers, args.epochs, 1, args.step_batches,
+        coord_rates = run("coord", coord, coord_f32, bs["coord"], args.workers, args.epochs, 1, args.step_batches,
                           args.step_workers)
-        mdcn_rates = run("mdcn", mdcn, bs["mdcn"], args.workers, args.epochs, 8, args.step_batches,
+        mdcn_rates = run("mdcn", mdcn, mdcn_f32, bs["mdcn"], args.workers, args.epochs, 8, args.step_batches,
                          args.step_workers)
         k = 2 if 2 in args.step_workers else max(args.step_workers)
         for kind, rates in (("coord", coord_rates), ("mdcn", mdcn_rates)):

@@ -48,7 +48,9 @@ depth is camera z of the 8 fixed views (``view_extrinsic``, OpenCV axes), 0 wher
   ``texture`` (8, H, W, 3) uint8, ``points`` (P, 6) float32, ``key``, ``category``.
 
 A DataLoader's default collation stacks these into batches with a leading batch axis
-(strings into lists). :class:`ModelRows` gives a model's raw arrays (numpy, as stored).
+(strings into lists). ``encoded=False`` (coord, mdcn, mtdcn) gives the items as stored
+instead, and :func:`encode_batch` encodes their batch where it is used (training does so on
+its device: a worker hands over 2.5x fewer bytes per coord image, ``bench/train_throughput.py``). :class:`ModelRows` gives a model's raw arrays (numpy, as stored).
 """
 
 from __future__ import annotations
@@ -69,8 +71,8 @@ from datagen.shards import (ShardError, check_once, decode_strings, open_shard, 
 from . import encoding, fastread
 
 __all__ = ["BuildIndex", "CoordDataset", "GTViewsDataset", "MODEL_COLUMNS", "ModelRows", "ShardReader",
-           "Stage2Dataset", "coord_item", "coord_item_reference", "encode_views", "encode_views_reference",
-           "make_dataset", "split_counts"]
+           "Stage2Dataset", "coord_item", "coord_item_reference", "encode_batch", "encode_views",
+           "encode_views_reference", "make_dataset", "split_counts"]
 
 log = logging.getLogger(__name__)
 
@@ -329,6 +331,11 @@ class CoordDataset(_ShardDataset):
     * ``mask``: (H, W) bool, where ``coord`` is valid (the shard's ``coord_mask``);
     * ``key``: str, the model's key; ``view``: int, the input view.
 
+    With ``encoded=False`` an item holds the stored arrays instead (``rgb`` (H, W, 3) uint8,
+    ``coord`` (H, W, 3) float16, ``mask`` (H, W) bool), 2.5x fewer bytes for a DataLoader
+    worker to hand over; :func:`encode_batch` turns a batch of them into the tensors above,
+    bit for bit (training does it after the batch is on its device).
+
     The view's camera is the shard's ``in_extrinsic[row, view]`` (world-to-camera, OpenCV
     axes) with intrinsics ``index.K``.
 
@@ -337,11 +344,13 @@ class CoordDataset(_ShardDataset):
         views: ``"all"`` (every input view), ``"one"`` (input view 0 of each model),
             ``"random"`` (one view per model, drawn once with ``seed``) or an int view.
         seed: seeds ``views="random"``.
+        encoded: items as above (True) or as stored (False).
     """
 
     def __init__(self, folder, split="train", views="all", seed: int = 0, skip_unreadable: bool = False,
-                 exclude_degraded: bool = False):
+                 exclude_degraded: bool = False, encoded: bool = True):
         super().__init__(folder, split, skip_unreadable, exclude_degraded=exclude_degraded)
+        self.encoded = bool(encoded)
         shape = self.index.column_shape("rgb")
         if shape is None:
             raise ShardError(f"{self.folder}: no readable shard with an 'rgb' dataset")
@@ -366,7 +375,11 @@ class CoordDataset(_ShardDataset):
         g, v = (int(x) for x in self.items[i])
         sel = {c: v for c in ("rgb", "coord", "coord_mask")}
         r = self._read(g, ("rgb", "coord", "coord_mask"), sel)
-        item = coord_item(r["rgb"], r["coord"], r["coord_mask"])
+        if self.encoded:
+            item = coord_item(r["rgb"], r["coord"], r["coord_mask"])
+        else:
+            item = {"rgb": torch.from_numpy(r["rgb"]), "coord": torch.from_numpy(r["coord"]),
+                    "mask": torch.from_numpy(r["coord_mask"])}
         item.update(key=self.index.keys[g] or "", view=v)
         return item
 
@@ -384,13 +397,10 @@ def coord_item(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndarray) -> di
 
 
 def coord_item_reference(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndarray) -> dict:
-    """:func:`coord_item` with numpy and :mod:`recon.encoding` (any dtypes numpy can cast)."""
-    mask = np.asarray(coord_mask, dtype=bool)
-    # (3, H, W) float32 in one pass: the float16 values where the mask is set, 0 elsewhere
-    out = np.zeros((3,) + mask.shape, dtype=np.float32)
-    np.copyto(out, np.asarray(coord).transpose(2, 0, 1), where=mask[None], casting="same_kind")
-    rgb = encoding.encode_rgb(torch.from_numpy(np.ascontiguousarray(np.asarray(rgb).transpose(2, 0, 1))))
-    return {"rgb": rgb, "coord": torch.from_numpy(out), "mask": torch.from_numpy(mask.copy())}
+    """:func:`coord_item` through :func:`encode_batch` (any dtypes torch can convert)."""
+    batch = {"rgb": torch.as_tensor(np.asarray(rgb))[None], "coord": torch.as_tensor(np.asarray(coord))[None],
+             "mask": torch.as_tensor(np.asarray(coord_mask, dtype=bool))[None]}
+    return {k: v[0] for k, v in encode_batch("coord", batch).items()}
 
 
 def encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
@@ -408,12 +418,45 @@ def encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
 
 
 def encode_views_reference(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
-    """:func:`encode_views` with :mod:`recon.encoding`."""
-    d = encoding.encode_depth(torch.from_numpy(np.asarray(depth, dtype=np.float32)))[:, None]
+    """:func:`encode_views` through :func:`encode_batch`'s encoding of views."""
+    d = torch.as_tensor(np.asarray(depth, dtype=np.float32))[None]
+    return _encode_views(d, None if texture is None else torch.as_tensor(np.asarray(texture))[None])[0]
+
+
+def _encode_views(depth: torch.Tensor, texture: torch.Tensor | None) -> torch.Tensor:
+    """(B, V, H, W) camera z and optional (B, V, H, W, 3) texture -> (B, V, 1 or 4, H, W) float32."""
+    d = encoding.encode_depth(depth.float())[:, :, None]
     if texture is None:
-        return d
-    t = encoding.encode_rgb(torch.from_numpy(np.ascontiguousarray(np.asarray(texture).transpose(0, 3, 1, 2))))
-    return torch.cat([t, d], dim=1)
+        return d.contiguous()
+    t = encoding.encode_rgb(texture.permute(0, 1, 4, 2, 3))
+    return torch.cat([t, d], dim=2).contiguous()
+
+
+#: what :func:`encode_batch` replaces, per kind
+_STORED_KEYS = {"coord": ("rgb",), "mdcn": ("part_depth", "view_depth"),
+                "mtdcn": ("part_depth", "view_depth", "part_texture", "view_texture")}
+
+
+def encode_batch(kind: str, batch: dict) -> dict:
+    """A batch of ``encoded=False`` items (:class:`CoordDataset`, :class:`Stage2Dataset`) as the
+    batch of the encoded items would be, bit for bit, on the batch's device: coord ``rgb``
+    (B, H, W, 3) uint8 -> (B, 3, H, W) float32 in [-1, 1], ``coord`` (B, H, W, 3) -> (B, 3, H, W)
+    float32 (0 where ``mask`` is False); mdcn / mtdcn ``part_*`` / ``view_*`` -> ``input`` /
+    ``target`` (B, 8, 1 or 4, H, W) float32. Other keys pass through."""
+    if kind not in _STORED_KEYS:
+        raise ValueError(f"encode_batch: kind must be one of {tuple(_STORED_KEYS)}, got {kind!r}")
+    out = {k: v for k, v in batch.items() if k not in _STORED_KEYS[kind]}
+    if kind == "coord":
+        m = batch["mask"]
+        out["rgb"] = encoding.encode_rgb(batch["rgb"].permute(0, 3, 1, 2)).contiguous()
+        c = batch["coord"].permute(0, 3, 1, 2).float()
+        out["coord"] = torch.where(m[:, None], c, torch.zeros((), dtype=c.dtype, device=c.device)).contiguous()
+        out["mask"] = m
+        return out
+    tex = kind == "mtdcn"
+    out["input"] = _encode_views(batch["part_depth"], batch["part_texture"] if tex else None)
+    out["target"] = _encode_views(batch["view_depth"], batch["view_texture"] if tex else None)
+    return out
 
 
 class Stage2Dataset(_ShardDataset):
@@ -432,16 +475,21 @@ class Stage2Dataset(_ShardDataset):
 
     each with ``key`` (str) and ``view`` (int, the input view the partial shape was made
     from). The views' cameras are ``index.view_extrinsic`` (8, 4, 4) and ``index.K``.
+
+    With ``encoded=False`` an ``"mdcn"`` / ``"mtdcn"`` item holds the raw maps it is
+    encoded from instead of ``input`` / ``target`` (``part_depth``, ``view_depth`` and, for
+    mtdcn, ``part_texture``, ``view_texture``, as in ``"views"``), for :func:`encode_batch`.
     """
 
     KINDS = ("mdcn", "mtdcn", "views")
 
     def __init__(self, folder, split="train", kind: str = "mdcn", skip_unreadable: bool = False,
-                 exclude_degraded: bool = False):
+                 exclude_degraded: bool = False, encoded: bool = True):
         if kind not in self.KINDS:
             raise ValueError(f"kind must be one of {self.KINDS}, got {kind!r}")
         super().__init__(folder, split, skip_unreadable, exclude_degraded=exclude_degraded)
         self.kind = kind
+        self.encoded = bool(encoded) or kind == "views"
 
     def __getitem__(self, i: int) -> dict:
         g = int(self.rows[i])
@@ -460,6 +508,10 @@ class Stage2Dataset(_ShardDataset):
                 "key": key, "category": self.index.categories[g] or "", "view": view,
             }
         tex = self.kind == "mtdcn"
+        if not self.encoded:
+            item = {c: torch.from_numpy(r[c]) for c in cols if c != "view"}
+            item.update(key=key, view=view)
+            return item
         return {
             "input": encode_views(r["part_depth"], r["part_texture"] if tex else None),
             "target": encode_views(r["view_depth"], r["view_texture"] if tex else None),
@@ -545,7 +597,8 @@ def make_dataset(kind: str, folder, split="train", views="all", seed: int = 0, *
         views: for ``"coord"``: ``"all"``, ``"one"`` (view 0), ``"random"`` or an int.
         seed: for ``views="random"``.
         kw: ``skip_unreadable`` (drop rows of shards unreadable at indexing time),
-            ``exclude_degraded`` (drop models rendered with a default material).
+            ``exclude_degraded`` (drop models rendered with a default material), and for
+            coord, mdcn and mtdcn ``encoded=False`` (items as stored, :func:`encode_batch`).
     """
     if kind == "coord":
         return CoordDataset(folder, split, views, seed, **kw)

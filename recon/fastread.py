@@ -16,7 +16,7 @@ every value stay h5py's; only the time changes (``bench/train_throughput.py``).
 
 Item encodings. :func:`coord_tensors` and :func:`encode_views_into` write the tensors
 of a coord or completion item in one pass. RGB and float16 go through tables made
-with :mod:`recon.encoding` and numpy's float16 cast, depth through the formula of
+with :mod:`recon.encoding` and torch's float16 conversion, depth through the formula of
 :func:`recon.encoding.encode_depth` in float32 (torch's arithmetic: true division in
 float32, checked over every float32 depth from 1 to 4). tests/recon/test_fastread.py
 checks each against its reference.
@@ -263,7 +263,9 @@ def _tables():
         from . import encoding
 
         _TABLES["rgb"] = encoding.encode_rgb(torch.arange(256, dtype=torch.uint8)).numpy().astype(np.float32)
-        _TABLES["f16"] = np.arange(1 << 16, dtype=np.uint16).view(np.float16).astype(np.float32)
+        # torch's conversion (it makes signalling NaNs quiet; numpy's cast keeps them)
+        f16 = torch.from_numpy(np.arange(1 << 16, dtype=np.uint16).view(np.float16))
+        _TABLES["f16"] = f16.float().numpy()
     return _TABLES["rgb"], _TABLES["f16"]
 
 

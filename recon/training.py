@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset, Sampler, default_collate
 
 from datagen.errors import InputError
 from datagen.files import atomic_json, atomic_path, check_folder, folder_lock, remove_temporaries
@@ -320,8 +320,20 @@ def net_input(kind: str, batch: dict) -> torch.Tensor:
     return batch["rgb"] if kind == "coord" else batch["input"]
 
 
-def _to_device(batch: dict, device: torch.device) -> dict:
-    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+def _on_device(kind: str, batch: dict, device: torch.device, encoded: bool = True) -> dict:
+    """``batch`` moved to ``device``, and encoded there when its dataset's items are as stored
+    (``encoded=False``, :func:`recon.data.encode_batch`)."""
+    batch = {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+    if encoded:
+        return batch
+    from recon.data import encode_batch
+
+    return encode_batch(kind, batch)
+
+
+def _encoded(ds) -> bool:
+    """Whether ``ds`` gives encoded items (every dataset but ours made with ``encoded=False``)."""
+    return getattr(ds, "encoded", True)
 
 
 def _sha256(path: Path) -> str | None:
@@ -345,11 +357,12 @@ def _open_datasets(kind: str, data, config: TrainConfig) -> tuple[Dataset, Datas
         raise InputError(folder, "holds no manifest.yaml (not a dataset folder)")
     from recon.data import make_dataset  # the shard reader; imported only when reading folders
 
-    train_set = make_dataset(kind, folder, "train", config.views, config.seed)
+    # items as stored: their batches are encoded on the training device (_on_device)
+    train_set = make_dataset(kind, folder, "train", config.views, config.seed, encoded=False)
     test_set = None
     if config.evaluate:
         try:
-            test_set = make_dataset(kind, folder, "test", config.views, config.seed)
+            test_set = make_dataset(kind, folder, "test", config.views, config.seed, encoded=False)
         except (ValueError, KeyError, FileNotFoundError) as e:
             log.info("no test split in %s (%s): not evaluating", folder, e)
         if test_set is not None and len(test_set) == 0:
@@ -357,7 +370,11 @@ def _open_datasets(kind: str, data, config: TrainConfig) -> tuple[Dataset, Datas
     return train_set, test_set, str(folder.resolve()), _sha256(folder / "manifest.yaml")
 
 
-def _item_shape(kind: str, item: dict) -> tuple[tuple[int, int], int | None]:
+def _item_shape(kind: str, item: dict, encoded: bool = True) -> tuple[tuple[int, int], int | None]:
+    if not encoded:
+        from recon.data import encode_batch
+
+        item = {k: v[0] for k, v in encode_batch(kind, default_collate([item])).items()}
     x = net_input(kind, item)
     want = NET_KINDS[kind][0]
     if kind == "coord":
@@ -475,7 +492,7 @@ def evaluate(kind: str, model: nn.Module, loader: DataLoader, config: TrainConfi
     model.eval()
     tot_loss = tot_items = err_sum = err_cnt = 0.0
     for batch in loader:
-        batch = _to_device(batch, device)
+        batch = _on_device(kind, batch, device, _encoded(loader.dataset))
         pred = model(net_input(kind, batch)).float()
         n = pred.shape[0]
         tot_loss += float(loss_fn(kind, pred, batch, config.coord_loss, config.background_weight)) * n
@@ -665,7 +682,7 @@ def _prepare(kind: str, data, out: Path, config: TrainConfig, dist: _Dist) -> _S
     train_set, test_set, data_desc, manifest_sha = _open_datasets(kind, data, config)
     if len(train_set) == 0:
         raise ValueError(f"train: the train split of {data_desc} is empty")
-    resolution, views = _item_shape(kind, train_set[0])
+    resolution, views = _item_shape(kind, train_set[0], _encoded(train_set))
     cfg = resolve_config(kind, config, resolution)
     if cfg.batch_size % dist.world:
         raise ValueError(f"train: batch size {cfg.batch_size} is not divisible by WORLD_SIZE={dist.world}")
@@ -887,7 +904,7 @@ class _Trainer:
     def _step(self, batch: dict) -> float:
         """One optimizer step on ``batch``; its loss."""
         cfg, p, kind = self.cfg, self.pos, self.s.kind
-        batch = _to_device(batch, self.device)
+        batch = _on_device(kind, batch, self.device, _encoded(self.s.train_set))
         with torch.autocast(device_type=self.device.type, dtype=self.amp_dtype, enabled=self.s.use_amp):
             pred = self.net(net_input(kind, batch))
         loss = loss_fn(kind, pred.float(), batch, cfg.coord_loss, cfg.background_weight, self.dist.count_share)

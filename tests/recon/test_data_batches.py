@@ -9,7 +9,7 @@ import torch
 from torch.utils.data import DataLoader, RandomSampler, default_collate
 
 from datagen import shards
-from recon.data import coord_item_reference, encode_views_reference, make_dataset
+from recon.data import coord_item_reference, encode_batch, encode_views_reference, make_dataset
 
 
 def _stage2(folder, n=5, H=12, W=10):
@@ -89,3 +89,31 @@ def test_batches_equal_the_slow_reference(folders, kind):
         assert len(got) == len(want)
         for a, b in zip(got, want):
             _same_batch(a, b)
+
+
+@pytest.mark.parametrize("kind", ["coord", "mdcn", "mtdcn"])
+def test_stored_items_encode_to_the_same_batches(folders, kind):
+    """``encoded=False`` items, collated by the DataLoader and encoded by encode_batch (as
+    training does after moving them to its device), give the encoded items' batches bit for bit:
+    the torch encoding against the compiled one of the workers."""
+    folder = folders["model" if kind == "coord" else "stage2"]
+    batch_size = 4 if kind == "coord" else 2
+
+    def batches(encoded, workers):
+        ds = make_dataset(kind, folder, None, encoded=encoded)
+        sampler = RandomSampler(ds, generator=torch.Generator().manual_seed(5))
+        return list(DataLoader(ds, batch_size=batch_size, sampler=sampler, num_workers=workers))
+
+    want = batches(True, 0)
+    for workers in (0, 2):
+        got = batches(False, workers)
+        stored = got[0]["rgb"] if kind == "coord" else got[0]["part_depth"]
+        assert stored.dtype == (torch.uint8 if kind == "coord" else torch.float32)
+        assert len(got) == len(want)
+        for a, b in zip(got, want):
+            _same_batch(encode_batch(kind, a), b)
+
+
+def test_encode_batch_refuses_other_kinds():
+    with pytest.raises(ValueError, match="encode_batch: kind must be one of"):
+        encode_batch("views", {})

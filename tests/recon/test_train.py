@@ -275,8 +275,8 @@ def test_multiview_training_learns(tmp_path, kind, c):
 def test_cli(tmp_path, monkeypatch, coord_data):
     calls = []
 
-    def make_dataset(kind, folder, split, views, seed):
-        calls.append((kind, split, views, seed))
+    def make_dataset(kind, folder, split, views, seed, encoded=True):
+        calls.append((kind, split, views, seed, encoded))
         if split == "test":
             raise ValueError("no test split")
         return coord_data["train"]
@@ -289,7 +289,7 @@ def test_cli(tmp_path, monkeypatch, coord_data):
                   "--decay-epochs", "0", "--batch-size", "5", "--n-down", "2", "--base", "4",
                   "--views", "one", "--seed", "9", "--device", "cpu", "--quiet"])
     assert rc == 0
-    assert calls == [("coord", "train", "one", 9), ("coord", "test", "one", 9)]
+    assert calls == [("coord", "train", "one", 9, False), ("coord", "test", "one", 9, False)]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["data_manifest_sha256"] and cfg["net"]["n_down"] == 2 and cfg["config"]["views"] == "one"
     model, meta = tr.load_run(run)
