@@ -235,6 +235,24 @@ class RenderCommand:
     force: bool = option(False, help="replace an output folder that render wrote (refused for any other folder)")
 
 
+# the build workers' options, declared once for every command that builds (each says in
+# its own words what the workers do there)
+def jobs_option(default: int = 1, help: str = "worker processes"):
+    return option(default, range=(1, 1024), unit="processes", help=help)
+
+
+def backend_option(help: str = "how the workers run: joblib's loky or Dask"):
+    return option("loky", choices=("loky", "dask"), help=help)
+
+
+def scheduler_option(help: str = "address of a dask.distributed scheduler (tcp://host:8786)"):
+    return option(None, default_text="none: a local cluster", help=help)
+
+
+def limit_option(help: str = "at most N models per category"):
+    return option(None, range=(1, None), unit="models per category", default_text="no limit", help=help)
+
+
 @dataclass(kw_only=True)
 class BuildOptions:
     """``python -m datagen build``'s options (and those :func:`datagen.build.build` checks)."""
@@ -243,12 +261,10 @@ class BuildOptions:
     out: str = option(help="the dataset folder (a rerun into it resumes the build)")
     source_root: str | None = option(None, default_text="the entry's source.root",
                                      help="ShapeNetCore / Pix3D / mesh folder root")
-    jobs: int = option(1, range=(1, 1024), unit="processes", help="worker processes")
-    backend: str = option("loky", choices=("loky", "dask"), help="how the workers run: joblib's loky or Dask")
-    scheduler: str | None = option(None, default_text="none: a local cluster",
-                                   help="address of a dask.distributed scheduler (tcp://host:8786)")
-    limit: int | None = option(None, range=(1, None), unit="models per category", default_text="no limit",
-                               help="at most N models per category")
+    jobs: int = jobs_option()
+    backend: str = backend_option()
+    scheduler: str | None = scheduler_option()
+    limit: int | None = limit_option()
     catalogue: str | None = option(None, default_text="data_manifest.yaml",
                                    help="another catalogue file instead of data_manifest.yaml")
     quiet: bool = option(False, help="no progress bar")

@@ -45,6 +45,7 @@ import numpy as np
 from datagen.errors import ArgumentParser, run_command
 from datagen.files import atomic_json, atomic_write, check_folder, check_writable
 from datagen.options import add_options, from_args, option
+from datagen.settings import backend_option, jobs_option, limit_option, scheduler_option
 
 from .steps import Step, check_steps, run_steps
 from .task import Build, Dataset, Measured, Task, resolve_device, task_steps
@@ -164,12 +165,11 @@ class PaperConfig:
     shapenet: str = option(help="ShapeNetCore root (v1 or v2 layout)")
     out: str = option(help="output folder (A/, B/, C/, paper.md, state.json)")
     pix3d: str | None = option(None, default_text="no task C", help="Pix3D root (holding pix3d.json): adds task C")
-    jobs: int = option(1, range=(1, 1024), unit="processes", help="parallel render workers of the builds")
-    backend: str = option("loky", choices=("loky", "dask"), help="how the build workers run: joblib's loky or Dask")
-    scheduler: str | None = option(None, default_text="none: a local cluster",
-                                   help="address of a dask.distributed scheduler (with --backend dask)")
-    limit: int | None = option(None, range=(1, None), unit="models per category", default_text="no limit",
-                               help="at most N models per category in every build (a stable subset), for trial runs")
+    jobs: int = jobs_option(help="parallel render workers of the builds")
+    backend: str = backend_option(help="how the build workers run: joblib's loky or Dask")
+    scheduler: str | None = scheduler_option(help="address of a dask.distributed scheduler (with --backend dask)")
+    limit: int | None = limit_option(
+        help="at most N models per category in every build (a stable subset), for trial runs")
     epochs: int | None = option(None, range=(1, 10**6), unit="epochs", default_text="the preset's; 1 with --tiny",
                                 help="override the preset's epochs (the LR then decays over the second half), "
                                      "for trial runs")
