@@ -5,8 +5,9 @@ Same variant, same spp, same views, in the same run. "Ours" is everything
 8 input views, sample the points, project the ground-truth maps, object
 coordinates, the ray-traced check, write the shard, manifest and preview);
 the baseline is ``render_rgb_bare`` of the same 8 views. The ratio's target
-is at most 1.3. Prints both times, the variant, and last ``ratio=<value>`` (the
-largest over the ``--model`` list).
+is at most 1.3. Prints both times (wall, and the CPU seconds of all threads, which
+other load disturbs less), the variant, and last ``ratio=<value>`` (the wall-time
+ratio, the largest over the ``--model`` list).
 """
 
 import argparse
@@ -29,14 +30,14 @@ def measure(model: str, args, variant: str) -> float:
     from datagen import cli
 
     tmp = Path(tempfile.mkdtemp())
-    t_ours, t_bare, t_steps = [], [], []
+    t_ours, t_bare, t_steps, c_ours, c_bare = [], [], [], [], []
     for r in range(args.repeat + 1):  # the first round warms up (compilation, caches)
         out = tmp / f"r{r}"
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         rc = cli.main(["render", model, "--out", str(out), "--res", str(args.res), "--spp", str(args.spp),
                        "--sampler", args.sampler,
                        "--seed", "0"])
-        dt = time.perf_counter() - t
+        dt, dc = time.perf_counter() - t, time.process_time() - c
         assert rc == 0
         steps = yaml.safe_load((out / "manifest.yaml").read_text())["raycast_agreement"]["timings"]
         # the same 8 views, bare
@@ -44,22 +45,29 @@ def measure(model: str, args, variant: str) -> float:
         ss = np.random.SeedSequence(0)
         s_views, _, _, s_render = (int(s.generate_state(1)[0]) for s in ss.spawn(4))
         E = camera.random_views(8, s_views)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         render_rgb_bare(mesh, E, args.res, args.spp, s_render % (2**31), sampler=args.sampler)
-        db = time.perf_counter() - t
+        db, dcb = time.perf_counter() - t, time.process_time() - c
         if r > 0:
             t_ours.append(dt)
             t_bare.append(db)
             t_steps.append(steps)
+            c_ours.append(dc)
+            c_bare.append(dcb)
     shutil.rmtree(tmp, ignore_errors=True)
     ours, bare = float(np.median(t_ours)), float(np.median(t_bare))
     print(f"model {model}, 8 views at {args.res} x {args.res}, {args.sampler} {args.spp} spp, variant {variant}")
     print(f"  bare Mitsuba RGB render of the 8 views: {bare:.3f} s (median of {args.repeat})")
     print(f"  whole render command:                   {ours:.3f} s (median of {args.repeat})")
     print(f"  everything beyond the RGB render:       {ours - bare:.3f} s")
+    cpu_ours, cpu_bare = float(np.median(c_ours)), float(np.median(c_bare))
+    # CPU seconds of this process (every thread): less disturbed than wall time by other load
+    print(f"  CPU time, all threads: bare {cpu_bare:.3f} s, whole {cpu_ours:.3f} s, beyond the RGB render "
+          f"{cpu_ours - cpu_bare:.3f} s (CPU/wall: bare {cpu_bare / bare:.2f}, whole {cpu_ours / ours:.2f})")
     med = {k: float(np.median([s[k] for s in t_steps])) for k in t_steps[0]}
     print("    inside render_model (medians): " + ", ".join(f"{k} {med[k]:.3f} s" for k in med if k not in ("rgb", "total"))
-          + f"; scene set-up and close, mesh loading, shard, manifest and preview: {ours - med['total']:.3f} s")
+          + f"; scene set-up and close, mesh loading, shard, manifest and preview: {ours - med['total']:.3f} s"
+          + f" (its RGB render: {med['rgb']:.3f} s)")
     print(f"  {model}: ratio {ours / bare:.3f}", flush=True)
     return ours / bare
 

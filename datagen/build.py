@@ -272,8 +272,10 @@ def run_shard(task: ShardTask) -> dict:
     for k, v in task.env.items():
         os.environ.setdefault(k, v)
     from .mitsuba import select_variant
+    from .mitsuba.scene import freeze_long_lived
 
     select_variant(task.variant)
+    freeze_long_lived()
     if task.threads and not task.variant.startswith("scalar"):
         set_worker_threads(task.threads)
     cfg = RenderConfig.from_dict(task.render)

@@ -61,6 +61,7 @@ def cmd_render(args) -> int:
     from .build import add_mesh_columns, mesh_for_ref, parse_model_spec
     from .mitsuba import select_variant, variant_info
     from .preview import sample_preview
+    from .mitsuba.scene import freeze_long_lived
     from .render import add_check_columns, render_model
 
     out = Path(args.out)
@@ -94,6 +95,7 @@ def cmd_render(args) -> int:
     mesh = mesh_for_ref(ref, args.strict_materials)
     variant = select_variant()
     log.info("Mitsuba variant %s (%s)", variant, variant_info().get("reason", ""))
+    freeze_long_lived()  # this process renders and exits
     row, stats = render_model(mesh, cfg, args.seed)
     add_mesh_columns(add_check_columns(row, stats), mesh)
 

@@ -53,34 +53,9 @@ _ORDER = (_FILTER_SHUFFLE, _FILTER_DEFLATE, _FILTER_FLETCHER32)  # h5py's pipeli
 _LITTLE = sys.byteorder == "little"
 
 if _numba is not None:
-    # module-level kernels, so that numba's on-disk cache serves every process
+    from datagen.shards.chunks import _fletcher32_nb as _fletcher32  # the writer's: one copy of HDF5's checksum
 
-    @_numba.njit(cache=True, nogil=True)
-    def _fletcher32(b, n):  # pragma: no cover - compiled
-        """HDF5's H5_checksum_fletcher32 of the first ``n`` bytes of uint8 ``b`` (big-endian
-        16-bit words, end-around-carry reductions every 360 words, a last odd byte as the
-        high byte of a word). No intermediate exceeds 2**32, so int64 gives the C result."""
-        sum1 = 0
-        sum2 = 0
-        words = n // 2
-        i = 0
-        while words > 0:
-            t = 360 if words > 360 else words
-            words -= t
-            for _ in range(t):
-                sum1 += (np.int64(b[i]) << 8) | np.int64(b[i + 1])
-                i += 2
-                sum2 += sum1
-            sum1 = (sum1 & 0xFFFF) + (sum1 >> 16)
-            sum2 = (sum2 & 0xFFFF) + (sum2 >> 16)
-        if n % 2:
-            sum1 += np.int64(b[i]) << 8
-            sum2 += sum1
-            sum1 = (sum1 & 0xFFFF) + (sum1 >> 16)
-            sum2 = (sum2 & 0xFFFF) + (sum2 >> 16)
-        sum1 = (sum1 & 0xFFFF) + (sum1 >> 16)
-        sum2 = (sum2 & 0xFFFF) + (sum2 >> 16)
-        return (sum2 << 16) | sum1
+    # module-level kernels, so that numba's on-disk cache serves every process
 
     @_numba.njit(cache=True, nogil=True)
     def _unshuffle(src, size, dst):  # pragma: no cover - compiled

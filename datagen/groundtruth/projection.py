@@ -76,35 +76,67 @@ if _numba is not None:
                 if key < buf[lin]:
                     buf[lin] = key
 
-    @_numba.njit(cache=True, nogil=True)
-    def _centred_view_nb(pts, E, v, K, H, W, U, tol, buf, zout):  # pragma: no cover - compiled
+    @_numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _camera_tile_nb(cx, cy, cz, s0, m, E, v, K, U, tz, tu, tw, tsu, tsv):  # pragma: no cover - compiled
+        """:func:`_locate_nb`'s arithmetic for points ``s0 .. s0 + m`` (coordinate columns
+        ``cx``, ``cy``, ``cz``) in view ``v``, without its branches, so that the loop runs in
+        SIMD lanes: camera z, u, w and the sub-pixel indices floor(U u), floor(U w). Where
+        z <= NEAR the values are meaningless (a division by z); the caller skips them, as
+        :func:`_locate_nb` does (the numpy error model only lets those divisions through)."""
+        e00, e01, e02, e03 = E[v, 0, 0], E[v, 0, 1], E[v, 0, 2], E[v, 0, 3]
+        e10, e11, e12, e13 = E[v, 1, 0], E[v, 1, 1], E[v, 1, 2], E[v, 1, 3]
+        e20, e21, e22, e23 = E[v, 2, 0], E[v, 2, 1], E[v, 2, 2], E[v, 2, 3]
+        k00, k01, k02, k11, k12 = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
+        for j in range(m):
+            px, py, pz = cx[s0 + j], cy[s0 + j], cz[s0 + j]
+            z = e20 * px + e21 * py + e22 * pz + e23
+            x = e00 * px + e01 * py + e02 * pz + e03
+            y = e10 * px + e11 * py + e12 * pz + e13
+            yn = y / z
+            u = k00 * x / z + k01 * yn + k02
+            w = k11 * yn + k12
+            tz[j] = z
+            tu[j] = u
+            tw[j] = w
+            tsu[j] = np.floor(U * u)
+            tsv[j] = np.floor(U * w)
+
+    @_numba.njit(cache=True, nogil=True, error_model="numpy")
+    def _centred_view_nb(cx, cy, cz, E, v, K, H, W, U, tol, buf, zout, zb, pix, zs, d2s, tile):  # pragma: no cover
         """Both passes of :func:`project_points_centred` for view ``v``.
 
-        Pass 1 locates every point once, fills the view's z-buffer (float32 nearest depth,
-        +inf where empty) and keeps each point's pixel, float32 depth and squared distance
-        to the pixel centre; pass 2 reads them back.
+        Pass 1 locates every point once (:func:`_camera_tile_nb` by tiles, then
+        :func:`_locate_nb`'s tests and pixel), fills the view's z-buffer ``zb`` (float32
+        nearest depth, +inf where empty) and keeps each point's pixel, float32 depth and
+        squared distance to the pixel centre (in ``pix``, ``zs``, ``d2s``: scratch of P
+        entries, reused from view to view; ``tile``: (5, B) scratch); pass 2 reads them back.
         """
         HW = H * W
-        P = pts.shape[0]
-        zb = np.full(HW, np.inf, np.float32)
-        pix = np.empty(P, np.int64)
-        zs = np.empty(P, np.float32)
-        d2s = np.empty(P, np.float32)
+        P = cx.shape[0]
+        zb[:] = np.inf
         base = v * HW
-        for i in range(P):
-            qx, qy, z, u, w = _locate_nb(pts, i, E, v, K, H, W, U)
-            if qx < 0:
-                pix[i] = -1
-                continue
-            r = qy * W + qx
-            zf = np.float32(z)
-            pix[i] = r
-            zs[i] = zf
-            du = u - (qx + 0.5)
-            dv = w - (qy + 0.5)
-            d2s[i] = np.float32(du * du + dv * dv)
-            if zf < zb[r]:
-                zb[r] = zf
+        B = tile.shape[1]
+        tz, tu, tw, tsu, tsv = tile[0], tile[1], tile[2], tile[3], tile[4]
+        UW, UH = U * W, U * H
+        for s0 in range(0, P, B):
+            m = min(B, P - s0)
+            _camera_tile_nb(cx, cy, cz, s0, m, E, v, K, U, tz, tu, tw, tsu, tsv)
+            for j in range(m):
+                i = s0 + j
+                z, su, sv = tz[j], tsu[j], tsv[j]
+                if not z > NEAR or su < 0 or su >= UW or sv < 0 or sv >= UH:
+                    pix[i] = -1
+                    continue
+                qx, qy = np.int64(su / U), np.int64(sv / U)  # the integer division (see _locate_nb)
+                r = qy * W + qx
+                zf = np.float32(z)
+                pix[i] = r
+                zs[i] = zf
+                du = tu[j] - (qx + 0.5)
+                dv = tw[j] - (qy + 0.5)
+                d2s[i] = np.float32(du * du + dv * dv)
+                if zf < zb[r]:
+                    zb[r] = zf
         for i in range(P):
             r = pix[i]
             if r < 0:
@@ -117,11 +149,23 @@ if _numba is not None:
                 zout[base + r] = zs[i]
 
     @_numba.njit(cache=True, nogil=True, parallel=True)
-    def _centred_nb(pts, E, K, H, W, U, tol, buf, zout):  # pragma: no cover - compiled
-        """:func:`_centred_view_nb` for every view; gives what :func:`project_points` followed
-        by :func:`_centre_numpy` gives (tested)."""
-        for v in _numba.prange(E.shape[0]):  # views write disjoint parts of buf
-            _centred_view_nb(pts, E, v, K, H, W, U, tol, buf, zout)
+    def _centred_nb(pts, E, K, H, W, U, tol, buf, zout, threads):  # pragma: no cover - compiled
+        """:func:`_centred_view_nb` for every view, the views dealt to ``threads`` threads, each
+        with its own scratch; gives what :func:`project_points` followed by
+        :func:`_centre_numpy` gives (tested)."""
+        V, P = E.shape[0], pts.shape[0]
+        cx = np.ascontiguousarray(pts[:, 0])
+        cy = np.ascontiguousarray(pts[:, 1])
+        cz = np.ascontiguousarray(pts[:, 2])
+        T = max(min(threads, V), 1)
+        for t in _numba.prange(T):  # views write disjoint parts of buf
+            zb = np.empty(H * W, np.float32)
+            pix = np.empty(P, np.int32)
+            zs = np.empty(P, np.float32)
+            d2s = np.empty(P, np.float32)
+            tile = np.empty((5, 512))
+            for v in range(t, V, T):
+                _centred_view_nb(cx, cy, cz, E, v, K, H, W, U, tol, buf, zout, zb, pix, zs, d2s, tile)
 else:  # pragma: no cover - exercised where numba is absent
     _scatter_nb = _centred_nb = None
 
@@ -179,7 +223,8 @@ def project_points_centred(points: np.ndarray, K: np.ndarray, extrinsics: np.nda
         raise RuntimeError("numba is not importable; use backend='numpy'")
     if compiled:  # both passes in one kernel, which also writes the winner's camera z
         zout = np.zeros(V * height * width + 1, np.float32)
-        _centred_nb(pts, E, K, int(height), int(width), U, np.float32(front_tolerance), buf, zout)
+        _centred_nb(pts, E, K, int(height), int(width), U, np.float32(front_tolerance), buf, zout,
+                    _numba.get_num_threads())
     elif len(pts):
         zmin, _ = project_points(pts, K, E, height, width, U, backend)
         zbuf = np.where(zmin > 0, zmin, np.inf).astype(np.float32).ravel()

@@ -52,6 +52,68 @@ else:  # pragma: no cover
     _interp_nb = None
 
 
+if _numba is not None:
+
+    @_numba.njit(cache=True, nogil=True)
+    def _surface_nb(fo, r, a, e1, e2, normal, c0, c1, c2, r1, r2, pos, nrm, col):  # pragma: no cover - compiled
+        """One pass of :func:`sample_surface`'s numpy steps per point: the barycentric flip of
+        ``r`` into ``r1``, ``r2``, then position (float64), normal and colour (float32, the
+        weights cast first), each in :func:`_interp`'s order of operations."""
+        for i in range(len(fo)):
+            k = fo[i]
+            w1, w2 = r[i, 0], r[i, 1]
+            if w1 + w2 > 1.0:
+                w1, w2 = 1.0 - w1, 1.0 - w2
+            r1[i, 0], r2[i, 0] = w1, w2
+            f1, f2 = np.float32(w1), np.float32(w2)
+            for j in range(3):
+                pos[i, j] = (a[k, j] + e1[k, j] * w1) + e2[k, j] * w2
+                nrm[i, j] = normal[k, j]
+                col[i, j] = (c0[k, j] + c1[k, j] * f1) + c2[k, j] * f2
+
+    @_numba.njit(cache=True, nogil=True)
+    def _texture_rows_nb(image, rows, local, r1, r2, ua, ub, uc, out):  # pragma: no cover - compiled
+        """:func:`sample_texture` (compiled path) of the uv interpolated per sample, written to
+        ``out[rows]``: the same float64 and float32 steps per point, without the arrays between."""
+        h, w = image.shape[0], image.shape[1]
+        for q in range(len(rows)):
+            i, k = rows[q], local[q]
+            w1, w2 = r1[i, 0], r2[i, 0]
+            u = (ua[k, 0] + ub[k, 0] * w1) + uc[k, 0] * w2
+            v = (ua[k, 1] + ub[k, 1] * w1) + uc[k, 1] * w2
+            x = u * w - 0.5
+            y = (1.0 - v) * h - 0.5
+            if not (np.isfinite(x) and np.isfinite(y)):
+                x, y = 0.0, 0.0
+            x0f = np.floor(x)
+            y0f = np.floor(y)
+            fx = np.float32(x - x0f)
+            fy = np.float32(y - y0f)
+            x0 = np.int64(x0f)  # the wrap (what either branch of sample_texture gives)
+            if x0 < 0 or x0 >= w:
+                x0 %= w
+            y0 = np.int64(y0f)
+            if y0 < 0 or y0 >= h:
+                y0 %= h
+            x1 = x0 + 1
+            if x1 == w:
+                x1 = 0
+            y1 = y0 + 1
+            if y1 == h:
+                y1 = 0
+            for ch in range(3):
+                c00 = np.float32(image[y0, x0, ch])
+                c10 = np.float32(image[y0, x1, ch])
+                c01 = np.float32(image[y1, x0, ch])
+                c11 = np.float32(image[y1, x1, ch])
+                top = c00 + fx * (c10 - c00)
+                bot = c01 + fx * (c11 - c01)
+                val = (top + fy * (bot - top)) * np.float32(1.0 / 255.0)
+                out[i, ch] = min(max(val, np.float32(0.0)), np.float32(1.0))
+else:  # pragma: no cover
+    _surface_nb = _texture_rows_nb = None
+
+
 def _interp(base, d1, d2, w1, w2, idx, backend: str = "auto"):
     """``base[idx] + d1[idx] * w1 + d2[idx] * w2`` (rows; w1, w2 (n, 1)), in that order of operations.
 
@@ -74,6 +136,13 @@ def _interp(base, d1, d2, w1, w2, idx, backend: str = "auto"):
     return out
 
 
+def _check_image(image) -> np.ndarray:
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] < 3 or image.shape[0] == 0 or image.shape[1] == 0:
+        raise ValueError(f"image must be (h, w, 3), got shape {image.shape}")
+    return image
+
+
 def sample_texture(image: np.ndarray, uv: np.ndarray, backend: str = "auto") -> np.ndarray:
     """Bilinear, wrapped (repeat) texture lookup.
 
@@ -88,9 +157,7 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, backend: str = "auto") -> 
     Returns:
         (n, 3) float32 colours in [0, 1].
     """
-    image = np.asarray(image)
-    if image.ndim != 3 or image.shape[2] < 3 or image.shape[0] == 0 or image.shape[1] == 0:
-        raise ValueError(f"image must be (h, w, 3), got shape {image.shape}")
+    image = _check_image(image)
     uv = np.asarray(uv, dtype=np.float64)
     if uv.ndim != 2 or uv.shape[1] != 2:
         raise ValueError(f"uv must be (n, 2), got shape {uv.shape}")
@@ -145,7 +212,7 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, backend: str = "auto") -> 
     return out
 
 
-def sample_surface(mesh: Mesh, n: int, seed_or_rng=0):
+def sample_surface(mesh: Mesh, n: int, seed_or_rng=0, backend: str = "auto"):
     """Area-weighted uniform samples of the surface with colours and normals.
 
     Every point picks a triangle with probability proportional to its area
@@ -158,6 +225,9 @@ def sample_surface(mesh: Mesh, n: int, seed_or_rng=0):
         n: number of points (>= 0).
         seed_or_rng: int seed or ``numpy.random.Generator``; the same seed
             gives the same points.
+        backend: "auto" (one compiled pass per point, and one per textured part, when numba
+            is available) or "numpy" (the same steps as array operations); both give the same
+            bits (tested).
 
     Returns:
         positions (n, 3) float64 object frame, colors (n, 3) float32 in [0, 1],
@@ -182,15 +252,22 @@ def sample_surface(mesh: Mesh, n: int, seed_or_rng=0):
     perm = rng.permutation(n)
     fo = np.take(fi_sorted, perm)
     r = rng.random((n, 2))
-    flip = (r[:, 0] + r[:, 1]) > 1.0
-    np.subtract(1.0, r, out=r, where=flip[:, None])
-    r1 = np.ascontiguousarray(r[:, 0:1])
-    r2 = np.ascontiguousarray(r[:, 1:2])
-    positions = _interp(faces.a, faces.e1, faces.e2, r1, r2, fo)
-    normals = np.take(faces.normal, fo, axis=0)
-    colors = _interp(faces.c0, faces.c1, faces.c2, r1.astype(np.float32), r2.astype(np.float32), fo)
+    compiled = backend == "auto" and _surface_nb is not None
+    if compiled:
+        r1, r2 = np.empty((n, 1)), np.empty((n, 1))
+        positions, normals, colors = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3), np.float32)
+        _surface_nb(fo, r, faces.a, faces.e1, faces.e2, faces.normal, faces.c0, faces.c1, faces.c2,
+                    r1, r2, positions, normals, colors)
+    else:
+        flip = (r[:, 0] + r[:, 1]) > 1.0
+        np.subtract(1.0, r, out=r, where=flip[:, None])
+        r1 = np.ascontiguousarray(r[:, 0:1])
+        r2 = np.ascontiguousarray(r[:, 1:2])
+        positions = _interp(faces.a, faces.e1, faces.e2, r1, r2, fo, backend)
+        normals = np.take(faces.normal, fo, axis=0)
+        colors = _interp(faces.c0, faces.c1, faces.c2, r1.astype(np.float32), r2.astype(np.float32), fo, backend)
     if faces.textured:
-        _texture_colours(colors, faces.textured, counts, perm, fi_sorted, r1, r2)
+        _texture_colours(colors, faces.textured, counts, perm, fi_sorted, r1, r2, compiled, backend)
     np.clip(colors, 0.0, 1.0, out=colors)
     return positions, colors, normals
 
@@ -254,9 +331,9 @@ def _face_table(mesh: Mesh) -> _FaceTable:
     return _FaceTable(**joined, textured=textured)
 
 
-def _texture_colours(colors, textured, counts, perm, fi_sorted, r1, r2) -> None:
+def _texture_colours(colors, textured, counts, perm, fi_sorted, r1, r2, compiled=False, backend="auto") -> None:
     """Overwrite the rows of ``colors`` sampled on textured parts with their texture's colour at
-    the interpolated uv."""
+    the interpolated uv (``compiled``: :func:`_texture_rows_nb`, else :func:`sample_texture`)."""
     n = len(perm)
     inv = np.empty(n, dtype=np.int64)
     inv[perm] = np.arange(n)
@@ -271,8 +348,13 @@ def _texture_colours(colors, textured, counts, perm, fi_sorted, r1, r2) -> None:
         ua = np.take(uv, f[:, 0], axis=0)
         ub = np.take(uv, f[:, 1], axis=0) - ua
         uc = np.take(uv, f[:, 2], axis=0) - ua
-        uvs = _interp(ua, ub, uc, np.take(r1, rows, axis=0), np.take(r2, rows, axis=0), local)
-        colors[rows] = sample_texture(p.texture, uvs)
+        if compiled:
+            if uv.ndim != 2 or uv.shape[1] != 2:
+                raise ValueError(f"uv must be (n, 2), got shape {uv.shape}")
+            _texture_rows_nb(_check_image(p.texture), rows, local, r1, r2, ua, ub, uc, colors)
+            continue
+        uvs = _interp(ua, ub, uc, np.take(r1, rows, axis=0), np.take(r2, rows, axis=0), local, backend)
+        colors[rows] = sample_texture(p.texture, uvs, backend)
 
 
 def sample_points(mesh: Mesh, n: int = 100_000, seed=0) -> np.ndarray:

@@ -22,6 +22,27 @@ HEADLIGHT_DIRECTION_CAM = (0.6, 0.8, 0.7)
 MAX_DEPTH = 3
 
 
+_FROZEN = False
+
+
+def freeze_long_lived() -> None:
+    """Once per process, before its first scene: move every object alive now (the modules of
+    numpy, numba, Mitsuba, ... and what the caller holds) out of the cyclic collector's reach
+    (``gc.freeze``), so that the collection of each :meth:`MitsubaScene.close` scans only what
+    was made since (about 140,000 objects fewer). Frozen objects are still freed when their
+    last reference goes; only a reference cycle among them, were it to become garbage later,
+    would stay: a bounded, one-time amount, so a long build's memory stays flat
+    (``bench/soak.py``). It acts on the whole process, so only the processes datagen runs
+    call it (``datagen render`` and the build's workers, :func:`datagen.build.run_shard`),
+    never the library functions a caller's own program uses."""
+    global _FROZEN
+    if not _FROZEN:
+        import gc
+
+        _FROZEN = True
+        gc.freeze()
+
+
 def _check_extrinsics(extrinsics) -> np.ndarray:
     E = np.asarray(extrinsics, dtype=np.float64)
     if E.ndim == 2:
@@ -143,7 +164,8 @@ class MitsubaScene:
         offsets of that mesh) and stay resident in its in-memory kernel cache: a
         worker rendering model after model grew by about 0.07 MiB per model until
         the cache was flushed here. Kernels used again come back from Dr.Jit's disk
-        cache (measured: no slower over 120 models).
+        cache (measured: no slower over 120 models). The collection scans only the objects
+        made since the first scene of the process (:func:`freeze_long_lived`, where datagen runs the process).
         """
         import gc
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from . import chunks as _chunks
 from .checksums import _array_digest, _attrs_digests, _raw, _strings_digest, checksum_problems, sha256_file
 from .reader import open_shard
 from .schema import (CHECKSUMS_ATTR, CHECKSUMS_VERSION, COMPRESSION, LIBVER, PARTIAL_SUFFIX, SCHEMA_VERSION,
@@ -45,7 +46,7 @@ def _is_string_column(arr) -> bool:
 def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: dict | None = None,
                 compression: str | None = COMPRESSION["filter"], compression_level: int = COMPRESSION["level"],
                 shuffle: bool | None = None,
-                replace: bool = True) -> dict:
+                replace: bool = True, encoder: str = "auto") -> dict:
     """Write one shard atomically and return ``{"file", "rows", "sha256", "bytes"}``.
 
     Args:
@@ -64,6 +65,12 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
             twice), the file is published only if ``path`` is absent; when it exists with the
             same contents (per-dataset checksums) the new copy is dropped and the existing
             file's info returned, and with other contents ShardError is raised.
+        encoder: who applies the gzip filters to the chunks: "hdf5" (HDF5's pipeline, zlib) or
+            "auto" (:mod:`datagen.shards.chunks` when it is available: the same filters, the
+            deflate stream from libdeflate, the chunks compressed by as many threads as numba's
+            pool of this process has, stored with ``write_direct_chunk``). Either way the
+            datasets have the same creation properties (chunks, filters) and read back to the
+            same values; only the compressed bytes differ.
 
     The attribute ``checksums`` (:mod:`datagen.shards`) is added to ``attrs``.
     """
@@ -76,14 +83,19 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
         elif m != n:
             raise ValueError(f"{path}: column {name!r} has {m} rows, expected {n}")
     n = n or 0
+    if encoder not in ("auto", "hdf5"):
+        raise ValueError(f"{path}: encoder must be 'auto' or 'hdf5', got {encoder!r}")
     fd, tmp_name = tempfile.mkstemp(prefix=path.name + PARTIAL_SUFFIX + "-", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp_name)
     try:
         digests, pending = {}, {}
-        # the arrays' checksums are computed in a second thread while h5py compresses and writes
-        # (hashlib lets other threads run while it hashes a large buffer)
-        with ThreadPoolExecutor(1) as hasher, h5py.File(tmp, "w", libver=LIBVER) as f:
+        # the arrays' checksums are computed in a second thread while the chunks are compressed
+        # and written (hashlib lets other threads run while it hashes a large buffer)
+        direct = encoder == "auto" and compression == "gzip" and _chunks.AVAILABLE
+        written = []  # [dataset, chunk offset, chunk values, filters, future of the stored bytes]
+        with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(_encode_threads() if direct else 1) as coder, \
+                h5py.File(tmp, "w", libver=LIBVER) as f:
             for name, arr in columns.items():
                 if _is_string_column(arr):
                     values = list(arr)
@@ -106,7 +118,19 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
                     kw["shuffle"] = (compression == "gzip" and COMPRESSION["shuffle"]) if shuffle is None \
                         else bool(shuffle)
                     kw["fletcher32"] = True
-                f.create_dataset(name, data=a, **kw)
+                offsets = _chunks.chunk_offsets(a.shape, kw["chunks"]) if direct and "chunks" in kw else None
+                if offsets is None:
+                    f.create_dataset(name, data=a, **kw)
+                    continue
+                ds = f.create_dataset(name, shape=a.shape, dtype=a.dtype, **kw)
+                enc = (kw["shuffle"], int(compression_level), True)
+                written += [[ds, o, a[tuple(slice(i, i + c) for i, c in zip(o, kw["chunks"]))], enc, None]
+                            for o in offsets]
+            # compressed largest first, so that the threads finish together; written in order
+            for job in sorted(written, key=lambda j: -j[2].nbytes):
+                job[4] = coder.submit(_chunks.encode_chunk, job[2], *job[3])
+            for ds, offset, _, _, coded in written:
+                ds.id.write_direct_chunk(offset, coded.result())
             digests.update({name: d.result() for name, d in pending.items()})
             for k, v in (attrs or {}).items():
                 f.attrs[k] = v
@@ -129,6 +153,17 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
         if tmp.exists():
             tmp.unlink()
     return info
+
+
+def _encode_threads() -> int:
+    """Threads that compress a shard's chunks: those of this process's numba pool (all cores
+    for a one-model render, the worker's share in a build: :func:`datagen.build.set_worker_threads`)."""
+    try:
+        import numba
+
+        return max(int(numba.get_num_threads()), 1)
+    except Exception:  # pragma: no cover - numba is a dependency
+        return 1
 
 
 def _publish_once(tmp: Path, path: Path, info: dict) -> dict:
