@@ -37,18 +37,23 @@ millisecond per batch); the training-step loop encodes on this CPU before the st
 The reader decodes whole chunks itself (``recon.fastread``), without HDF5's chunk cache,
 so later epochs decode every chunk again as an epoch over a large build does.
 
+``--uncompressed`` adds the coord batches alone from an uncompressed copy of the same shards
+(same chunks and values), beside the gzip shards and memory: what inflating costs the reader.
+
 Prints images per second of each (an MDCN item is 8 views = 8 images), the ratios of the
 batches alone at 2 workers, later epochs, and last ``ratio=<shards / memory>`` of the coord
 batches alone at 2 workers, later epochs (target >= 0.8).
 """
 
 import argparse
+import copy
 import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
@@ -100,6 +105,22 @@ def _stage2_from(data: Path, out: Path, rows_per_shard: int = 4) -> None:
         entries.append(shards.write_shard(out / shards.shard_name(len(entries)), cols, attrs))
     shards.write_manifest(out, {"schema_version": shards.SCHEMA_VERSION, "kind": "stage2", "shards": entries,
                                 "compression": dict(shards.COMPRESSION)})
+
+
+def _uncompressed_copy(src: Path, out: Path) -> None:
+    """``src`` (a model build) rewritten without compression: the same rows, chunks and values."""
+    manifest = copy.deepcopy(shards.read_manifest(src))
+    out.mkdir()
+    entries = []
+    for entry in manifest["shards"]:
+        with h5py.File(src / entry["file"], "r") as f:
+            cols = {k: ([v.decode() if isinstance(v, bytes) else v for v in f[k][()]] if f[k].dtype.kind == "O"
+                        else f[k][()]) for k in f}
+            attrs = {k: v for k, v in f.attrs.items() if k not in ("checksums", "schema_version", "rows", "complete")}
+        entries.append({**entry, **shards.write_shard(out / entry["file"], cols, attrs, compression=None)})
+    manifest["shards"] = entries
+    manifest["compression"] = {"filter": None}
+    shards.write_manifest(out, manifest)
 
 
 def _step_fn(kind: str, item: dict, batch_size: int):
@@ -191,6 +212,8 @@ def main():
     ap.add_argument("--step-batches", type=int, default=3, help="batches per epoch of the training-step runs")
     ap.add_argument("--step-workers", type=int, nargs="+", default=[2])
     ap.add_argument("--threads", type=int, default=0, help="torch threads of the training step (0: torch's default)")
+    ap.add_argument("--uncompressed", action="store_true",
+                    help="also the coord batches alone from an uncompressed copy of the shards (what the filter costs)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -221,6 +244,13 @@ def main():
         k = 2 if 2 in args.workers else max(args.workers)
         r = mdcn_rates[(k, "loader")]
         print(f"mdcn batches alone, {k} workers, later epochs: {r['shards'][1] / r['memory'][1]:.3f}")
+        if args.uncompressed:
+            _uncompressed_copy(data, tmp / "plain")
+            plain = CoordDataset(tmp / "plain", split=None, views="all", encoded=False)
+            for name, r in _compare({"gzip shards": coord, "uncompressed shards": plain, "memory": InMemory(coord)},
+                                    bs["coord"], k, args.epochs).items():
+                rate = sum(n for n, _ in r[1:]) / max(sum(t for _, t in r[1:]), 1e-9)
+                print(f"coord workers={k} loader {name:<20} later epochs {rate:7.1f} img/s", flush=True)
         r = coord_rates[(k, "loader")]
         print(f"coord batches alone, {k} workers, later epochs: ratio={r['shards'][1] / r['memory'][1]:.3f}")
     finally:
