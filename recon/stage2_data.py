@@ -362,6 +362,7 @@ def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, devi
         "rows": passes.counts,
         "gap": _gap({k: m.figures() for k, m in sorted(passes.meters.items())}),
         "shards": writer.entries,
+        "compression": dict(shards.COMPRESSION),
         "failures": failures,
     }
     shards.write_manifest(out, manifest)

@@ -72,6 +72,10 @@ def test_stage2_oracle_writes_a_valid_folder(build, nets, tmp_path):
         with h5py.File(out / s["file"], "r") as f:
             assert np.array_equal(f.attrs["K"], src.K) and f.attrs["U"] == 5
             assert np.array_equal(f.attrs["view_extrinsic"], src.view_extrinsic)
+            # the manifest names the filters its shards were written with
+            dcpl = f["part_depth"].id.get_create_plist()
+            assert disk["compression"]["filter"] == "gzip" and f["part_depth"].compression == "gzip"
+            assert f["part_depth"].compression_opts == disk["compression"]["level"] and dcpl.get_nfilters() == 3
     assert not list(out.glob("*.partial"))
     # every row equals the numpy projection of the masked ground-truth cloud
     s2 = ModelRows(out)
