@@ -555,6 +555,28 @@ def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs
     return shards.read_manifest(out)
 
 
+#: what each worker of an external cluster evaluates before a build: this package's version,
+#: or the error of importing it (run through the builtin ``eval``, which every worker can
+#: unpickle: a worker that cannot unpickle a task breaks its connection and is restarted, so a
+#: build whose tasks no worker can import would wait forever)
+_WORKER_PROBE = "__import__('datagen.version', fromlist=['package_version']).package_version()"
+
+
+def check_dask_workers(client) -> None:
+    """Raise BuildError naming the first worker of ``client``'s cluster that cannot import this
+    package or runs another version of it."""
+    from .version import package_version
+
+    ours = package_version()
+    for address, got in sorted(client.run(eval, _WORKER_PROBE, on_error="return").items()):
+        if isinstance(got, BaseException):
+            raise BuildError(f"Dask worker {address} cannot import datagen ({type(got).__name__}: "
+                             f"{' '.join(str(got).split())[:200]}); install this package on every worker")
+        if got != ours:
+            raise BuildError(f"Dask worker {address} runs datagen {got}, this build {ours}; "
+                             "install the same version on every worker")
+
+
 def _restart_dask_workers(client) -> None:
     """Restart the workers of a Dask cluster through their nannies (a worker without a nanny
     cannot be restarted: it is left running and the log says so)."""
@@ -610,6 +632,7 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
                 # an external cluster: between batches of `recycle` shards per worker its workers
                 # are restarted by their nannies (a lost worker's tasks go to the others)
                 with Client(scheduler) as client:
+                    check_dask_workers(client)
                     i = 0
                     while i < len(todo):
                         workers = list(client.scheduler_info(n_workers=-1)["workers"])

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from datagen import shards
-from datagen.build import build
+from datagen.build import BuildError, build
 from tests.datagen.test_build import assert_same_dataset
 
 distributed = pytest.importorskip("distributed")
@@ -28,9 +28,9 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _start(args, log: Path) -> subprocess.Popen:
+def _start(args, log: Path, **env) -> subprocess.Popen:
     return subprocess.Popen([str(DASK), *args], stdout=open(log, "w"), stderr=subprocess.STDOUT,
-                            start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+                            start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1", **env})
 
 
 def _stop(p: subprocess.Popen) -> None:
@@ -80,6 +80,34 @@ def test_external_cluster_with_a_killed_worker_gives_the_local_dataset(tmp_path,
             after = client.run(os.getpid)
         assert len(after) == 1  # the killed worker stays gone
         assert not set(after.values()) & set(before.values())  # the survivor was restarted (recycled)
+    finally:
+        for p in reversed(procs):
+            _stop(p)
+
+
+@pytest.mark.skipif(not DASK.exists(), reason=f"{DASK} (the dask command of this environment) is missing")
+def test_a_worker_that_cannot_import_the_package_stops_the_build_in_one_line(tmp_path, catalogue):
+    """A worker whose Python finds another ``datagen`` (here one that fails to import) could never
+    unpickle a task: the build names it before sending any, instead of waiting for ever."""
+    shadow = tmp_path / "shadow" / "datagen"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("raise ImportError('not the datagen of the build')\n")
+    address = f"tcp://127.0.0.1:{_port()}"
+    procs = [_start(["scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+                    tmp_path / "scheduler.log")]
+    try:
+        procs.append(_start(["worker", address, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1",
+                             "--name", "elsewhere"], tmp_path / "worker.log", PYTHONPATH=str(shadow.parent)))
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(1, timeout=60)
+        t = time.monotonic()
+        with pytest.raises(BuildError, match=r"Dask worker tcp://127\.0\.0\.1:\d+ cannot import datagen "
+                                             r"\(ImportError: not the datagen of the build\)"):
+            build("tiny", tmp_path / "out", catalogue=catalogue, backend="dask", scheduler=address, progress=False)
+        assert time.monotonic() - t < 60
+        assert not list((tmp_path / "out").glob("shard-*.h5"))
     finally:
         for p in reversed(procs):
             _stop(p)
