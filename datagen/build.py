@@ -288,13 +288,16 @@ def run_shard(task: ShardTask) -> dict:
     attrs["planned_keys"] = json.dumps([printable(r.key) for r in task.refs])
     attrs["failures"] = json.dumps(failures)
     attrs["degraded"] = json.dumps(degraded)
+    agreement = _summarise(stats)
+    # kept with the shard, so that a resumed build's manifest still sums every shard's figures
+    attrs["raycast_agreement"] = json.dumps(agreement, sort_keys=True)
     with shards.ShardWriter(task.out, len(task.refs), attrs, first_index=task.index, replace=False,
                             empty_shapes={**empty_shapes(cfg), **(photo_shapes() if task.photo is not None else {})}) as w:
         for r, row in zip(kept, rows):
             w.add(printable(r.key), printable(r.category), r.split, **row)
     info = w.entries[0]
     info.update(index=task.index, failures=failures, degraded=degraded, seconds=time.perf_counter() - t0,
-                agreement=_summarise(stats), models=len(task.refs))
+                agreement=agreement, models=len(task.refs))
     return info
 
 
@@ -343,6 +346,7 @@ def _existing_shard(path: Path, plan_hash: str, keys: list[str], recorded: dict 
                 stored = shards.decode_strings(f["key"][()]) if "key" in f else None
                 failures = json.loads(f.attrs.get("failures", "[]"))
                 degraded = json.loads(f.attrs.get("degraded", "[]"))  # (absent from older shards)
+                agreement = json.loads(f.attrs.get("raycast_agreement", "{}"))  # (absent from older shards)
                 rows = int(f.attrs.get("rows", -1))
                 if f.attrs.get("plan_hash") != plan_hash:
                     why = "it was built with other settings (plan_hash)"
@@ -357,7 +361,8 @@ def _existing_shard(path: Path, plan_hash: str, keys: list[str], recorded: dict 
         path.unlink()
         return None
     return {"file": path.name, "rows": rows, "sha256": recorded["sha256"], "bytes": path.stat().st_size,
-            "failures": [tuple(x) for x in failures], "degraded": [tuple(x) for x in degraded], "resumed": True}
+            "failures": [tuple(x) for x in failures], "degraded": [tuple(x) for x in degraded], "resumed": True,
+            "agreement": agreement}
 
 
 def plan(entry: dict, source_root=None, limit: int | None = None, name: str = "", skipped: list | None = None):

@@ -128,9 +128,13 @@ def test_sigkill_and_resume_gives_the_same_dataset(tmp_path, catalogue, referenc
 
 def test_rerun_of_a_complete_build_renders_nothing(reference, catalogue):
     before = {p.name: p.stat().st_mtime_ns for p in reference.glob("shard-*.h5")}
+    figures = shards.read_manifest(reference)["raycast_agreement"]
     build("tiny", reference, catalogue=catalogue, progress=False)
     after = {p.name: p.stat().st_mtime_ns for p in reference.glob("shard-*.h5")}
     assert before == after
+    # the kept shards carry their ray-cast figures, so the rewritten manifest still sums them all
+    assert figures["silhouette_iou"]["n"] == 7
+    assert shards.read_manifest(reference)["raycast_agreement"] == figures
 
 
 def test_broken_meshes_are_recorded_and_good_ones_built(tmp_path):
