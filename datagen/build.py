@@ -629,9 +629,13 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
         elif backend == "dask":
             from dask.distributed import Client, LocalCluster
 
-            def dask_batch(tasks):
-                with parallel_config(backend="dask", n_jobs=-1 if scheduler else max(jobs, 1)):
-                    consume(Parallel(return_as="generator_unordered")(delayed(run_shard)(t) for t in tasks))
+            from dask.distributed import as_completed
+
+            def dask_batch(client, tasks):
+                # the tasks go to the cluster's workers as they are (joblib's dask backend runs them
+                # in this process when the cluster has a single thread); a lost worker's tasks are
+                # rerun by the scheduler on the others
+                consume(f.result() for f in as_completed(client.map(run_shard, tasks, pure=False)))
 
             if scheduler:
                 # an external cluster: between batches of `recycle` shards per worker its workers
@@ -642,7 +646,7 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
                     while i < len(todo):
                         workers = list(client.scheduler_info(n_workers=-1)["workers"])
                         step = max(len(workers), 1) * max(int(recycle), 1)
-                        dask_batch(todo[i:i + step])
+                        dask_batch(client, todo[i:i + step])
                         i += step
                         if i < len(todo):
                             _restart_dask_workers(client)
@@ -652,8 +656,8 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
                 step = max(jobs, 1) * max(int(recycle), 1)
                 for i in range(0, len(todo), step):
                     with LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, processes=True,
-                                      dashboard_address=None) as cluster, Client(cluster):
-                        dask_batch(todo[i:i + step])
+                                      dashboard_address=None) as cluster, Client(cluster) as client:
+                        dask_batch(client, todo[i:i + step])
         else:
             raise BuildError(f"unknown backend {backend!r} (loky, dask)")
     finally:

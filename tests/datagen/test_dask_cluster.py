@@ -78,6 +78,8 @@ def test_external_cluster_with_a_killed_worker_gives_the_local_dataset(tmp_path,
         assert_same_dataset(reference, out)
         with Client(address, timeout=60) as client:
             after = client.run(os.getpid)
+            rendered = client.run(lambda: "datagen.render" in sys.modules)
+        assert all(rendered.values()), rendered  # the shards were rendered on the workers, not here
         assert len(after) == 1  # the killed worker stays gone
         assert not set(after.values()) & set(before.values())  # the survivor was restarted (recycled)
     finally:
