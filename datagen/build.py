@@ -567,11 +567,22 @@ def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs
 _WORKER_PROBE = "__import__('datagen.version', fromlist=['package_version']).package_version()"
 
 
+#: seconds a build on an external cluster waits for its first worker
+WORKER_WAIT = 30
+
+
 def check_dask_workers(client) -> None:
-    """Raise BuildError naming the first worker of ``client``'s cluster that cannot import this
-    package or runs another version of it."""
+    """Raise BuildError when no worker joins ``client``'s cluster within :data:`WORKER_WAIT`
+    seconds, or naming the first worker that cannot import this package or runs another
+    version of it."""
     from .version import package_version
 
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT)
+    except TimeoutError:
+        address = getattr(client.scheduler, "address", "the scheduler")
+        raise BuildError(f"no Dask worker joined {address} within {WORKER_WAIT} s; start the workers "
+                         f"first (dask worker {address})") from None
     ours = package_version()
     for address, got in sorted(client.run(eval, _WORKER_PROBE, on_error="return").items()):
         if isinstance(got, BaseException):

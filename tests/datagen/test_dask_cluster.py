@@ -113,3 +113,23 @@ def test_a_worker_that_cannot_import_the_package_stops_the_build_in_one_line(tmp
     finally:
         for p in reversed(procs):
             _stop(p)
+
+
+@pytest.mark.skipif(not DASK.exists(), reason=f"{DASK} (the dask command of this environment) is missing")
+def test_a_cluster_without_workers_stops_the_build_in_one_line(tmp_path, catalogue, monkeypatch):
+    import datagen.build as build_module
+
+    monkeypatch.setattr(build_module, "WORKER_WAIT", 2)
+    address = f"tcp://127.0.0.1:{_port()}"
+    procs = [_start(["scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+                    tmp_path / "scheduler.log")]
+    try:
+        from distributed import Client
+
+        with Client(address, timeout=60):
+            pass  # the scheduler is up
+        with pytest.raises(BuildError, match=r"no Dask worker joined tcp://127\.0\.0\.1:\d+ within 2 s"):
+            build("tiny", tmp_path / "out", catalogue=catalogue, backend="dask", scheduler=address, progress=False)
+    finally:
+        for p in reversed(procs):
+            _stop(p)
