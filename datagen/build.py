@@ -638,9 +638,7 @@ def _run(todo, jobs, backend, scheduler, progress, done, write, already, total, 
                     if i + step < len(todo):
                         get_reusable_executor().shutdown(wait=True, kill_workers=True)
         elif backend == "dask":
-            from dask.distributed import Client, LocalCluster
-
-            from dask.distributed import as_completed
+            from dask.distributed import Client, LocalCluster, as_completed
 
             def dask_batch(client, tasks):
                 # the tasks go to the cluster's workers as they are (joblib's dask backend runs them
