@@ -50,7 +50,8 @@ depth is camera z of the 8 fixed views (``view_extrinsic``, OpenCV axes), 0 wher
 A DataLoader's default collation stacks these into batches with a leading batch axis
 (strings into lists). ``encoded=False`` (coord, mdcn, mtdcn) gives the items as stored
 instead, and :func:`encode_batch` encodes their batch where it is used (training does so on
-its device: a worker hands over 2.5x fewer bytes per coord image, ``bench/train_throughput.py``). :class:`ModelRows` gives a model's raw arrays (numpy, as stored).
+its device: a worker hands over 2.5x fewer bytes per coord image, ``bench/train_throughput.py``).
+:class:`ModelRows` gives a model's raw arrays (numpy, as stored).
 """
 
 from __future__ import annotations
