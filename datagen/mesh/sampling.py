@@ -23,21 +23,48 @@ except Exception:  # pragma: no cover - exercised where numba is absent
 if _numba is not None:
 
     @_numba.njit(cache=True, nogil=True)
-    def _bilinear_nb(image, x0, y0, x1, y1, fx, fy, out):  # pragma: no cover - compiled
-        """The numpy path's float32 arithmetic per point, reading the image directly (no packing)."""
-        for i in range(len(x0)):
-            a, b, c, d = (y0[i], x0[i]), (y0[i], x1[i]), (y1[i], x0[i]), (y1[i], x1[i])
-            for ch in range(3):
-                c00 = np.float32(image[a[0], a[1], ch])
-                c10 = np.float32(image[b[0], b[1], ch])
-                c01 = np.float32(image[c[0], c[1], ch])
-                c11 = np.float32(image[d[0], d[1], ch])
-                top = c00 + fx[i] * (c10 - c00)
-                bot = c01 + fx[i] * (c11 - c01)
-                v = (top + fy[i] * (bot - top)) * np.float32(1.0 / 255.0)
-                out[i, ch] = min(max(v, np.float32(0.0)), np.float32(1.0))
+    def _texel_nb(image, u, v, out, i):  # pragma: no cover - compiled
+        """:func:`sample_texture`'s numpy steps for one uv, written to ``out[i]``: the float64
+        pixel position (0 for a non-finite uv), floor, the float32 fractions, the wrap (what
+        either branch of the numpy path gives) and the float32 blend of the four texels."""
+        h, w = image.shape[0], image.shape[1]
+        x = u * w - 0.5
+        y = (1.0 - v) * h - 0.5
+        if not (np.isfinite(x) and np.isfinite(y)):
+            x, y = 0.0, 0.0
+        x0f = np.floor(x)
+        y0f = np.floor(y)
+        fx = np.float32(x - x0f)
+        fy = np.float32(y - y0f)
+        x0 = np.int64(x0f)
+        if x0 < 0 or x0 >= w:
+            x0 %= w
+        y0 = np.int64(y0f)
+        if y0 < 0 or y0 >= h:
+            y0 %= h
+        x1 = x0 + 1
+        if x1 == w:
+            x1 = 0
+        y1 = y0 + 1
+        if y1 == h:
+            y1 = 0
+        for ch in range(3):
+            c00 = np.float32(image[y0, x0, ch])
+            c10 = np.float32(image[y0, x1, ch])
+            c01 = np.float32(image[y1, x0, ch])
+            c11 = np.float32(image[y1, x1, ch])
+            top = c00 + fx * (c10 - c00)
+            bot = c01 + fx * (c11 - c01)
+            val = (top + fy * (bot - top)) * np.float32(1.0 / 255.0)
+            out[i, ch] = min(max(val, np.float32(0.0)), np.float32(1.0))
+
+    @_numba.njit(cache=True, nogil=True)
+    def _texture_nb(image, uv, out):  # pragma: no cover - compiled
+        """:func:`sample_texture`'s compiled path: every uv row, reading the image in place."""
+        for i in range(uv.shape[0]):
+            _texel_nb(image, uv[i, 0], uv[i, 1], out, i)
 else:  # pragma: no cover
-    _bilinear_nb = None
+    _texel_nb = _texture_nb = None
 
 
 if _numba is not None:
@@ -73,43 +100,14 @@ if _numba is not None:
 
     @_numba.njit(cache=True, nogil=True)
     def _texture_rows_nb(image, rows, local, r1, r2, ua, ub, uc, out):  # pragma: no cover - compiled
-        """:func:`sample_texture` (compiled path) of the uv interpolated per sample, written to
+        """:func:`sample_texture` (:func:`_texel_nb`) of the uv interpolated per sample, written to
         ``out[rows]``: the same float64 and float32 steps per point, without the arrays between."""
-        h, w = image.shape[0], image.shape[1]
         for q in range(len(rows)):
             i, k = rows[q], local[q]
             w1, w2 = r1[i, 0], r2[i, 0]
             u = (ua[k, 0] + ub[k, 0] * w1) + uc[k, 0] * w2
             v = (ua[k, 1] + ub[k, 1] * w1) + uc[k, 1] * w2
-            x = u * w - 0.5
-            y = (1.0 - v) * h - 0.5
-            if not (np.isfinite(x) and np.isfinite(y)):
-                x, y = 0.0, 0.0
-            x0f = np.floor(x)
-            y0f = np.floor(y)
-            fx = np.float32(x - x0f)
-            fy = np.float32(y - y0f)
-            x0 = np.int64(x0f)  # the wrap (what either branch of sample_texture gives)
-            if x0 < 0 or x0 >= w:
-                x0 %= w
-            y0 = np.int64(y0f)
-            if y0 < 0 or y0 >= h:
-                y0 %= h
-            x1 = x0 + 1
-            if x1 == w:
-                x1 = 0
-            y1 = y0 + 1
-            if y1 == h:
-                y1 = 0
-            for ch in range(3):
-                c00 = np.float32(image[y0, x0, ch])
-                c10 = np.float32(image[y0, x1, ch])
-                c01 = np.float32(image[y1, x0, ch])
-                c11 = np.float32(image[y1, x1, ch])
-                top = c00 + fx * (c10 - c00)
-                bot = c01 + fx * (c11 - c01)
-                val = (top + fy * (bot - top)) * np.float32(1.0 / 255.0)
-                out[i, ch] = min(max(val, np.float32(0.0)), np.float32(1.0))
+            _texel_nb(image, u, v, out, i)
 else:  # pragma: no cover
     _surface_nb = _texture_rows_nb = None
 
@@ -161,6 +159,10 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, backend: str = "auto") -> 
     uv = np.asarray(uv, dtype=np.float64)
     if uv.ndim != 2 or uv.shape[1] != 2:
         raise ValueError(f"uv must be (n, 2), got shape {uv.shape}")
+    if backend == "auto" and _texture_nb is not None:
+        out = np.empty((len(uv), 3), np.float32)
+        _texture_nb(image, uv, out)
+        return out
     h, w = image.shape[:2]
     x = uv[:, 0] * w - 0.5
     y = (1.0 - uv[:, 1]) * h - 0.5
@@ -184,10 +186,6 @@ def sample_texture(image: np.ndarray, uv: np.ndarray, backend: str = "auto") -> 
     x1[x1 == w] = 0
     y1 = y0 + 1
     y1[y1 == h] = 0
-    if backend == "auto" and _bilinear_nb is not None:
-        out = np.empty((len(x0), 3), np.float32)
-        _bilinear_nb(image, x0, y0, x1, y1, fx, fy, out)
-        return out
     # One 32-bit word per texel (RGB + pad) so that each corner is one gather.
     rgba = np.zeros((h * w, 4), dtype=np.uint8)
     rgba[:, :3] = image[:, :, :3].reshape(h * w, 3)
