@@ -53,7 +53,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
@@ -113,9 +112,8 @@ def _uncompressed_copy(src: Path, out: Path) -> None:
     out.mkdir()
     entries = []
     for entry in manifest["shards"]:
-        with h5py.File(src / entry["file"], "r") as f:
-            cols = {k: ([v.decode() if isinstance(v, bytes) else v for v in f[k][()]] if f[k].dtype.kind == "O"
-                        else f[k][()]) for k in f}
+        with shards.open_shard(src / entry["file"]) as f:
+            cols = {k: shards.decode_strings(f[k][()]) if f[k].dtype.kind == "O" else f[k][()] for k in f}
             attrs = {k: v for k, v in f.attrs.items() if k not in ("checksums", "schema_version", "rows", "complete")}
         entries.append({**entry, **shards.write_shard(out / entry["file"], cols, attrs, compression=None)})
     manifest["shards"] = entries

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datagen.shards.chunks import fletcher32  # the writer's: one copy of HDF5's checksum
+
 try:  # optional compiled kernels (a dependency of the package; guarded as datagen does)
     import numba as _numba
 except Exception:  # pragma: no cover - exercised where numba is absent
@@ -53,8 +55,6 @@ _ORDER = (_FILTER_SHUFFLE, _FILTER_DEFLATE, _FILTER_FLETCHER32)  # h5py's pipeli
 _LITTLE = sys.byteorder == "little"
 
 if _numba is not None:
-    from datagen.shards.chunks import _fletcher32_nb as _fletcher32  # the writer's: one copy of HDF5's checksum
-
     # module-level kernels, so that numba's on-disk cache serves every process
 
     @_numba.njit(cache=True, nogil=True)
@@ -181,7 +181,7 @@ def _decode(raw, p: ChunkPlan, dst: np.ndarray) -> bool:
     n = len(b)
     if p.fletcher:
         n -= 4
-        if n < 0 or _fletcher32(np.frombuffer(b, np.uint8), n) != int.from_bytes(b[n:], "little"):
+        if n < 0 or fletcher32(memoryview(b)[:n]) != int.from_bytes(b[n:], "little"):
             return False
     payload = memoryview(b)[:n]
     if p.deflate:
