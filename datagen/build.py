@@ -129,6 +129,10 @@ def _resumed(**values) -> dict:
 
 def _plan_hash(render: dict, build_seed: int, keys: list[str], strict_materials: bool = False,
                photo: dict | None = None) -> str:
+    gt = render.get("gt")
+    if isinstance(gt, dict) and gt.get("fixed_edges") == "centre":
+        # the rule of every build before the setting existed: those shards keep their hash
+        render = {**render, "gt": {k: v for k, v in gt.items() if k not in ("fixed_edges", "coverage_rays")}}
     plan = {"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION}
     for name, value in _resumed(strict_materials=strict_materials).items():
         if value != declared_option(BuildOptions, name)[0].default:

@@ -218,8 +218,12 @@ def pixel_rays(extrinsic: np.ndarray, K: np.ndarray, height: int, width: int, st
 
 
 def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                  views: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  views: np.ndarray | None = None, offsets: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Rays through the centres of the pixels ``(rows[i], cols[i])``.
+
+    ``offsets`` (N, 2) (x, y) in [0, 1): rays through those points of each pixel instead of
+    its centre (0.5, 0.5); the supersampled rays of the fixed views' coverage rule.
 
     ``extrinsic`` is one view's (4, 4), or (N, 4, 4), one per pixel; or, with ``views``
     (N,) indices, (V, 4, 4) and pixel i is in view ``views[i]`` (the same rays as
@@ -232,7 +236,8 @@ def pixel_rays_at(extrinsic: np.ndarray, K: np.ndarray, rows: np.ndarray, cols: 
     E = np.asarray(extrinsic, dtype=np.float64)
     R = E[..., :3, :3]
     K = np.asarray(K, dtype=np.float64)
-    x, y = image_to_plane(K, np.asarray(cols) + 0.5, np.asarray(rows) + 0.5)
+    ox, oy = (0.5, 0.5) if offsets is None else (np.asarray(offsets)[:, 0], np.asarray(offsets)[:, 1])
+    x, y = image_to_plane(K, np.asarray(cols) + ox, np.asarray(rows) + oy)
     if views is None:
         def r(a, b):
             return R[..., a, b]

@@ -72,9 +72,10 @@ def render_model(mesh, config: RenderConfig, seed: int, scene=None) -> tuple[dic
 
 
 def _pixel_cast(scene, extrinsics):
-    """``cast(views, rows, cols) -> (z, hit)``: the scene's rays through those pixel centres."""
-    def cast(v, y, x):
-        z, hit, _, _ = scene.cast_pixels(extrinsics, v, y, x)
+    """``cast(views, rows, cols, offsets=None) -> (z, hit)``: the scene's rays through those pixel
+    centres (or through the points ``offsets`` of those pixels)."""
+    def cast(v, y, x, offsets=None):
+        z, hit, _, _ = scene.cast_pixels(extrinsics, v, y, x, offsets=offsets)
         return z, hit
     return cast
 
@@ -115,8 +116,10 @@ def _render(mesh, config: RenderConfig, scene, in_E, seeds, t0):
         cast = _pixel_cast(scene, all_E)
         hint = np.concatenate([np.zeros((len(fixed_E),) + mask.shape[1:], bool), mask])
         hint_views = np.arange(len(all_E)) >= len(fixed_E)
+    # the fixed views keep what covers any part of a pixel (gt.fixed_edges), the input views follow the centre
     depth, texture, _ = project_maps(proj_xyz, proj_rgb, K, all_E, res, res, gt, normals=proj_nrm, texture_views=8,
-                                     cast=cast, hint_mask=hint, hint_views=hint_views, stats=edge_stats)
+                                     cast=cast, hint_mask=hint, hint_views=hint_views,
+                                     coverage_views=np.arange(len(all_E)) < len(fixed_E), stats=edge_stats)
     view_depth, view_texture = depth[:8], texture[:8]
     in_depth = depth[8:]
     timings["project"] = time.perf_counter() - t

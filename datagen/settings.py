@@ -40,6 +40,10 @@ REQUIRED = "required"
 RESUME = "resume"
 
 GT_METHODS = ("dense", "paper", "raycast")
+#: What a fixed-view edge pixel is (docs/DESIGN.md, "What a map means at an edge"): object where the
+#: ray through its centre hits (``centre``, the rule of the input views and of builds before this
+#: setting), or where any of ``coverage_rays`` x ``coverage_rays`` rays through it hits (``coverage``).
+FIXED_EDGE_RULES = ("coverage", "centre")
 _OBJECT_UNITS = "object units"
 
 
@@ -82,6 +86,12 @@ class GTConfig:
         "alpha) by the ray through their centres (dense; datagen.groundtruth.resolve_edges)"))
     edge_tolerance: float = option(0.02, cli=False, range=(0, None), unit=_OBJECT_UNITS,
                                    help="depth step that makes a pixel an edge pixel")
+    fixed_edges: str = option("coverage", cli=False, choices=FIXED_EDGE_RULES, help=(
+        "the 8 fixed views' edge pixels (dense, with edge_rays): coverage (object when any of coverage_rays^2 "
+        "rays through the pixel hits: a part thinner than a pixel stays connected) or centre (object when the "
+        "centre ray hits, as the input views; builds before this setting)"))
+    coverage_rays: int = option(4, cli=False, range=(1, 16), unit="rays per pixel side",
+                                help="supersampled rays per pixel side of the coverage rule")
 
     def __post_init__(self):
         if self.method not in GT_METHODS:

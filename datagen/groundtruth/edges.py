@@ -1,5 +1,6 @@
 """Edge pixels (silhouette, depth steps, disagreement with the RGB alpha) and their decision by
-the ray through their centres, the pixel-centre rule (:func:`edge_pixels`, :func:`resolve_edges`)."""
+the ray through their centres, the pixel-centre rule (:func:`edge_pixels`, :func:`resolve_edges`),
+or, for the fixed views, by supersampled rays, the coverage rule (:func:`cover_edges`)."""
 
 from __future__ import annotations
 
@@ -22,9 +23,9 @@ def _edge_pixels_numpy(depth, tolerance, hint, hint_views):
     return edge
 
 
-def _resolve_numpy(depth, index, v, y, x, z_ray, hit, points, normals, K, E, tolerance, max_correction, min_cos):
+def _resolve_numpy(index, v, y, x, z_ray, hit, points, normals, K, E, tolerance, max_correction, min_cos):
     """Plain numpy version of :func:`_resolve_nb`: (new index, per-pixel flags) of the listed pixels."""
-    V, H, W = depth.shape
+    V, H, W = index.shape
     offs = [(0, 0)] + _NEIGHBOURS
     cand = np.full((len(v), len(offs)), -1, np.int64)
     for k, (dy, dx) in enumerate(offs):
@@ -160,6 +161,23 @@ def edge_pixels(depth: np.ndarray, tolerance: float, hint_mask: np.ndarray | Non
     return _edge_pixels_numpy(depth, np.float32(tolerance), hint, views)
 
 
+def _choose(index, v, y, x, z_ray, hit, points, normals, K, extrinsics, tolerance, max_correction, min_cos,
+            backend="auto"):
+    """(new index, flags) of the listed pixels whose surface is at ``z_ray`` where ``hit``: the
+    candidate among the pixel's own and its 8 neighbours' winners of ``index`` (:func:`resolve_edges`)."""
+    pts = np.ascontiguousarray(points, np.float64)
+    nrm = None if normals is None else np.ascontiguousarray(normals, np.float64)
+    K = np.asarray(K, np.float64)
+    E = np.ascontiguousarray(extrinsics, np.float64)
+    if backend == "auto" and _resolve_nb is not None:
+        new_index = np.empty(len(v), np.int64)
+        flags = np.empty(len(v), np.int64)
+        _resolve_nb(index, v, y, x, z_ray, hit, pts, pts if nrm is None else nrm, nrm is not None, K, E,
+                    float(tolerance), float(max_correction), float(min_cos), new_index, flags)
+        return new_index, flags
+    return _resolve_numpy(index, v, y, x, z_ray, hit, pts, nrm, K, E, tolerance, max_correction, min_cos)
+
+
 def resolve_edges(depth: np.ndarray, index: np.ndarray, edge: np.ndarray, cast, points: np.ndarray,
                   normals: np.ndarray | None, K: np.ndarray, extrinsics: np.ndarray, tolerance: float,
                   max_correction: float = 0.02, min_cos: float = 0.02, backend: str = "auto"
@@ -188,21 +206,59 @@ def resolve_edges(depth: np.ndarray, index: np.ndarray, edge: np.ndarray, cast, 
     z_ray, hit = cast(v, y, x)
     z_ray = np.asarray(z_ray, np.float64)
     hit = np.asarray(hit, bool)
-    pts = np.ascontiguousarray(points, np.float64)
-    nrm = None if normals is None else np.ascontiguousarray(normals, np.float64)
-    K = np.asarray(K, np.float64)
-    E = np.ascontiguousarray(extrinsics, np.float64)
-    if backend == "auto" and _resolve_nb is not None:
-        new_index = np.empty(len(v), np.int64)
-        flags = np.empty(len(v), np.int64)
-        _resolve_nb(index, v, y, x, z_ray, hit, pts, pts if nrm is None else nrm, nrm is not None, K, E,
-                    float(tolerance), float(max_correction), float(min_cos), new_index, flags)
-    else:
-        new_index, flags = _resolve_numpy(depth, index, v, y, x, z_ray, hit, pts, nrm, K, E, tolerance,
-                                          max_correction, min_cos)
+    new_index, flags = _choose(index, v, y, x, z_ray, hit, points, normals, K, extrinsics, tolerance,
+                               max_correction, min_cos, backend)
     depth[v, y, x] = np.where(hit, z_ray, 0).astype(np.float32)
     index[v, y, x] = new_index
     stats["cleared"] = int(((flags & 1) > 0).sum())
     stats["repointed"] = int(((flags & 2) > 0).sum())
     stats["unmatched"] = int(((flags & 4) > 0).sum())
+    return depth, index, stats
+
+
+def subpixel_offsets(n: int) -> np.ndarray:
+    """(n * n, 2) (x, y) points of an n x n grid over a pixel, at the centres of its cells."""
+    c = (np.arange(n) + 0.5) / n
+    x, y = np.meshgrid(c, c)
+    return np.stack([x.ravel(), y.ravel()], axis=1)
+
+
+def cover_edges(depth: np.ndarray, index: np.ndarray, before: np.ndarray, pixels: np.ndarray, cast,
+                points: np.ndarray, normals: np.ndarray | None, K: np.ndarray, extrinsics: np.ndarray,
+                rays: int, tolerance: float, max_correction: float = 0.02, min_cos: float = 0.02,
+                backend: str = "auto") -> tuple[np.ndarray, np.ndarray, dict]:
+    """The coverage rule for the edge pixels whose centre ray misses: object when any of
+    ``rays`` x ``rays`` rays through the pixel (:func:`subpixel_offsets`) hits.
+
+    ``pixels`` (V, H, W) bool: the pixels to decide (edge pixels of the coverage views that
+    :func:`resolve_edges` left empty). ``cast(views, rows, cols, offsets) -> (z, hit)`` casts
+    through the points ``offsets`` (N, 2) of the listed pixels. A covered pixel takes the depth
+    of its hitting ray nearest the pixel centre (the first such ray of equal distance), and as
+    its point the candidate among its own and its 8 neighbours' winners of the projection
+    (``before``, the index before the edge decisions) whose surface lies nearest that depth, as
+    :func:`resolve_edges` chooses. So a part thinner than a pixel keeps every pixel it touches.
+
+    Returns:
+        depth, index (new arrays) and counts: ``covered`` (pixels made object), ``uncovered``.
+    """
+    depth = depth.copy()
+    index = index.copy()
+    v, y, x = np.nonzero(pixels)
+    stats = {"covered": 0, "uncovered": 0}
+    if not len(v):
+        return depth, index, stats
+    offs = subpixel_offsets(rays)
+    m = len(offs)
+    z, hit = cast(np.repeat(v, m), np.repeat(y, m), np.repeat(x, m), np.tile(offs, (len(v), 1)))
+    z = np.asarray(z, np.float64).reshape(len(v), m)
+    hit = np.asarray(hit, bool).reshape(len(v), m)
+    covered = hit.any(axis=1)
+    near = np.where(hit, ((offs - 0.5) ** 2).sum(1)[None], np.inf)
+    z_sub = np.where(covered, z[np.arange(len(v)), np.argmin(near, axis=1)], 0.0)
+    new_index, _ = _choose(np.ascontiguousarray(before, np.int64), v, y, x, z_sub, covered, points, normals, K,
+                           extrinsics, tolerance, max_correction, min_cos, backend)
+    depth[v, y, x] = z_sub.astype(np.float32)
+    index[v, y, x] = new_index
+    stats["covered"] = int(covered.sum())
+    stats["uncovered"] = int((~covered).sum())
     return depth, index, stats

@@ -7,7 +7,7 @@ import numpy as np
 
 from .. import camera
 from .config import GTConfig
-from .edges import edge_pixels, resolve_edges
+from .edges import cover_edges, edge_pixels, resolve_edges
 from .filters import see_through_filter
 from .planes import plane_depth
 from .projection import gather, project_points, project_points_centred
@@ -16,7 +16,7 @@ from .projection import gather, project_points, project_points_centred
 def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsics: np.ndarray,
                  height: int, width: int, gt: GTConfig | None = None, *, normals: np.ndarray | None = None,
                  texture_views: int | None = None, cast=None, hint_mask: np.ndarray | None = None,
-                 hint_views=None, stats: dict | None = None):
+                 hint_views=None, coverage_views=None, stats: dict | None = None):
     """Depth, texture and winning index of coloured points in V views.
 
     Args:
@@ -28,9 +28,13 @@ def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsi
         normals: (P, 3) unit normals; when given, depth is taken at the pixel centre on the
             winning point's tangent plane (:func:`plane_depth`).
         texture_views: gather the texture of the first ``texture_views`` views only (None: all).
-        cast: ``cast(views, rows, cols) -> (z, hit)``, a ray cast through pixel centres; when
-            given, the edge pixels (:func:`edge_pixels` with ``gt.edge_tolerance``, ``hint_mask``
-            and ``hint_views``) are decided by it (:func:`resolve_edges`).
+        cast: ``cast(views, rows, cols, offsets=None) -> (z, hit)``, a ray cast through pixel
+            centres (or through the points ``offsets`` (N, 2) of the pixels); when given, the edge
+            pixels (:func:`edge_pixels` with ``gt.edge_tolerance``, ``hint_mask`` and
+            ``hint_views``) are decided by it (:func:`resolve_edges`), and, with
+            ``gt.fixed_edges == "coverage"``, those of the views ``coverage_views`` ((V,) bool)
+            that their centre ray leaves empty by ``gt.coverage_rays`` squared rays each
+            (:func:`cover_edges`).
         stats: a dict that receives the counts of :func:`resolve_edges`.
     Returns:
         depth (V, H, W) float32, texture (V or texture_views, H, W, 3) uint8, index (V, H, W) int64.
@@ -48,8 +52,15 @@ def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsi
                             np.asarray(extrinsics, np.float64), gt.max_correction)
     if cast is not None:
         edge = edge_pixels(depth, gt.edge_tolerance, hint_mask, hint_views)
+        before = index
         depth, index, counts = resolve_edges(depth, index, edge, cast, points, normals, K, extrinsics,
                                              gt.edge_tolerance, gt.max_correction)
+        if gt.fixed_edges == "coverage" and coverage_views is not None:
+            views = np.asarray(coverage_views, bool)[:, None, None]
+            depth, index, covered = cover_edges(depth, index, before, edge & (depth <= 0) & views, cast, points,
+                                                normals, K, extrinsics, gt.coverage_rays, gt.edge_tolerance,
+                                                gt.max_correction)
+            counts.update(covered)
         if stats is not None:
             stats.update(counts)
     rgb = np.clip(np.round(np.asarray(colors, dtype=np.float32) * 255.0), 0, 255).astype(np.uint8)

@@ -254,9 +254,10 @@ class MitsubaScene:
                 part.reshape(V, H, W) if with_part else None)
 
     def cast_pixels(self, extrinsics: np.ndarray, views: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                    with_part: bool = False, K: np.ndarray | None = None
+                    with_part: bool = False, K: np.ndarray | None = None, offsets: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """Exact hits of the rays through the centres of the listed pixels ``(views[i], rows[i], cols[i])``.
+        """Exact hits of the rays through the centres of the listed pixels ``(views[i], rows[i], cols[i])``
+        (through the points ``offsets`` (N, 2) of each pixel instead, :func:`datagen.camera.pixel_rays_at`).
 
         ``K``: intrinsics of the views (default the scene's, ``camera.intrinsics(resolution)``);
         another one casts through the pixels of another camera (a cropped photograph's).
@@ -269,7 +270,7 @@ class MitsubaScene:
         self._check_open()
         _ensure_variant(self.variant)
         views = np.asarray(views, dtype=np.int64)
-        origins, dirs = camera.pixel_rays_at(E, self.K if K is None else K, rows, cols, views)
+        origins, dirs = camera.pixel_rays_at(E, self.K if K is None else K, rows, cols, views, offsets)
         t, idx = self._intersect(origins, dirs, with_part)
         ok = np.isfinite(t)
         pts = origins + np.where(ok, t, 0.0)[:, None] * dirs  # the camera centre where the ray misses
