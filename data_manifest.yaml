@@ -10,7 +10,9 @@
 #   source       type: procedural | shapenet | folder | pix3d
 #                procedural: seed (library seed, make_shape(category, index, seed)),
 #                  per_category (int, or mapping category -> int) for seen categories,
-#                  per_category_unseen (int) for unseen ones.
+#                  per_category_unseen (int) for unseen ones, optional split_models (int: only
+#                  the first split_models models of a seen category are split by rank, the
+#                  models from that index on are train).
 #                shapenet: version (auto | v1 | v2), root (null: given at build time
 #                  with --source-root), optional denylist (text file, one key per line)
 #                  and split_file (ShapeNet's official split CSV, or key,split).

@@ -5,8 +5,8 @@ A run folder holds:
 
 * ``config.json``: the resolved :class:`TrainConfig`, the net kind and size,
   the data folder and the sha256 of its ``manifest.yaml``;
-* ``loss.csv``: one row per epoch (``scope=epoch``: mean train loss, test loss
-  when a ``test`` split exists) and, with ``--log-every N``, one row every N
+* ``loss.csv``: one row per epoch (``scope=epoch``: mean train loss, and as
+  ``test_loss`` the loss on ``--eval-split`` (``test``, or ``val``) when the data has it) and, with ``--log-every N``, one row every N
   steps (``scope=step``: mean train loss since the previous row);
 * ``checkpoints/last.ckpt``: everything needed to resume (weights, Adam state,
   scheduler, RNG states, position in the epoch), written at every epoch end
@@ -148,7 +148,10 @@ class TrainConfig:
                                   "decides which pixels are object (off: the paper's nets, where empty pixels "
                                   "are a depth value)")
     evaluate: bool = option(True, flag="--no-eval", negate=True,
-                            help="compute the loss on the test split (when there is one) after every epoch")
+                            help="compute the loss on the --eval-split (when the data has one) after every epoch")
+    eval_split: str = option("test", choices=("test", "val"), help=(
+        "the split whose loss is loss.csv's test_loss (val: a validation split carved from the training "
+        "models, which settings may be chosen on)"))
     quiet: bool = option(False, help="no progress bar or progress lines (the command then logs warnings only)")
     progress_every: float = progress_option()
 
@@ -362,9 +365,9 @@ def _open_datasets(kind: str, data, config: TrainConfig) -> tuple[Dataset, Datas
     test_set = None
     if config.evaluate:
         try:
-            test_set = make_dataset(kind, folder, "test", config.views, config.seed, encoded=False)
+            test_set = make_dataset(kind, folder, config.eval_split, config.views, config.seed, encoded=False)
         except (ValueError, KeyError, FileNotFoundError) as e:
-            log.info("no test split in %s (%s): not evaluating", folder, e)
+            log.info("no %s split in %s (%s): not evaluating", config.eval_split, folder, e)
         if test_set is not None and len(test_set) == 0:
             test_set = None
     return train_set, test_set, str(folder.resolve()), _sha256(folder / "manifest.yaml")

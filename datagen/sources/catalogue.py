@@ -107,6 +107,8 @@ def validate_entry(name: str, entry: Mapping, where: str = "catalogue") -> None:
                 raise bad("source.per_category values must be ints >= 0")
         else:
             raise bad("source.per_category must be an int or a mapping category -> int")
+        if "split_models" in src and not (_is_int(src["split_models"]) and src["split_models"] >= 1):
+            raise bad("source.split_models must be an int >= 1")
         pu = src.get("per_category_unseen", pc if _is_int(pc) else None)
         lacking = [c for c in unseen if not (isinstance(pc, Mapping) and c in pc)]
         if lacking and not (_is_int(pu) and pu >= 0):
@@ -281,7 +283,7 @@ def resolve_source(
             counts.setdefault(c, pu)
         _check_procedural_names(seen + unseen, name)
         refs = list_procedural(seen + unseen, counts, src["seed"], test_fraction=tf, val_fraction=vf,
-                               test_only=test_only, denylist=denylist)
+                               test_only=test_only, denylist=denylist, split_models=src.get("split_models"))
     elif stype == "shapenet":
         refs = list_shapenet(root, seen + unseen, denylist, src.get("version", "auto"), test_fraction=tf,
                              val_fraction=vf, split_overrides=split_file, test_only=test_only, skipped=skipped)

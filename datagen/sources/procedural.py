@@ -19,6 +19,7 @@ def list_procedural(
     val_fraction: float = DEFAULT_VAL_FRACTION,
     test_only: Iterable[str] = (),
     denylist: Iterable[str] | str | os.PathLike | None = None,
+    split_models: int | None = None,
 ) -> list[ModelRef]:
     """References to procedural shapes ``make_shape(category, index, seed)``.
 
@@ -32,6 +33,9 @@ def list_procedural(
             category when it has two or more.
         test_only: categories whose models are all ``test`` (unseen categories).
         denylist: keys to skip.
+        split_models: split only the first ``split_models`` models of a category by rank; the
+            models from index ``split_models`` on are ``train``. So a set grows by training
+            models while its val and test models stay those of ``split_models`` models.
 
     Returns:
         ModelRefs sorted by (category, index), ``key = "procedural/<category>/<index>"``,
@@ -43,6 +47,9 @@ def list_procedural(
     _check_fractions(test_fraction, val_fraction)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise SourceError(f"seed must be an int, got {seed!r}")
+    if split_models is not None and (isinstance(split_models, bool) or not isinstance(split_models, int)
+                                     or split_models < 1):
+        raise SourceError(f"split_models must be an int >= 1, got {split_models!r}")
     test_cats = set(test_only)
     deny = resolve_denylist(denylist)
     refs = []
@@ -56,7 +63,9 @@ def list_procedural(
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise SourceError(f"per_category[{cat!r}] must be a non-negative int, got {n!r}")
         keys = [f"procedural/{cat}/{i}" for i in range(n)]
-        splits = ["test"] * n if cat in test_cats else _rank_splits(keys, test_fraction, val_fraction)
+        pool = n if split_models is None else min(n, split_models)
+        splits = ["test"] * n if cat in test_cats else \
+            _rank_splits(keys[:pool], test_fraction, val_fraction) + ["train"] * (n - pool)
         for i, (key, split) in enumerate(zip(keys, splits)):
             if key in deny:
                 continue
