@@ -4,7 +4,9 @@ Each mesh file under DIR (OBJ, OFF, PLY, STL, GLB, GLTF) goes through
 ``python -m datagen render`` (in this process); its shard is read back and its
 maps are checked through the shard's own cameras against an Embree ray cast
 (``datagen.groundtruth.fidelity``): worst view of the RGB mask IoU, the coordinate mask IoU,
-the mean coordinate error, the fixed-view depth median error and off fraction,
+the mean coordinate error, the fixed-view mask IoU (against 4 x 4 supersampled rays under the build's
+``gt.fixed_edges: coverage``, the centre rays under ``centre``), the fixed-view depth
+median error and off fraction,
 and the stored points' distance to the surface. One line per mesh, then
 ``ratio=<share of the rendered meshes meeting every target>`` last.
 
@@ -39,7 +41,8 @@ from datagen.groundtruth import fidelity
 from datagen.render import RenderConfig
 
 COLUMNS = [("rgb_mask_iou", "rgbIoU", "{:.4f}"), ("coord_mask_iou", "crdIoU", "{:.4f}"),
-           ("coord_mean_error", "crdErr", "{:.4f}"), ("depth_median_error", "dMed", "{:.4f}"),
+           ("coord_mean_error", "crdErr", "{:.4f}"), ("fixed_mask_iou", "fxIoU", "{:.4f}"),
+           ("depth_median_error", "dMed", "{:.4f}"),
            ("depth_off_fraction", "dOff", "{:.4f}"), ("points_off_surface", "ptsOff", "{:.0e}")]
 
 
@@ -61,7 +64,10 @@ def render_and_check(path: Path, out: Path, args, gt: str) -> tuple[dict | None,
         K = np.asarray(f.attrs["K"])
         view_E = np.asarray(f.attrs["view_extrinsic"])
     manifest = yaml.safe_load((out / "manifest.yaml").read_text())
-    figures = fidelity.check_row(mesh_for_ref(parse_model_spec(str(path))), row, K, view_E)
+    gt_cfg = manifest.get("config", {}).get("render", {}).get("gt", {})
+    figures = fidelity.check_row(mesh_for_ref(parse_model_spec(str(path))), row, K, view_E,
+                                 fixed_edges=fidelity.fixed_rule(gt_cfg),
+                                 coverage_rays=int(gt_cfg.get("coverage_rays", 4)))
     edges = manifest.get("raycast_agreement", {}).get("edge_rays", {}).get("edge_pixels", 0)
     figures["edge_share"] = edges / float((8 + args.views) * args.res * args.res)
     figures["seconds"] = dt

@@ -9,15 +9,25 @@ pixel centres at ``(u + 0.5, v + 0.5)``; ``tests/datagen/test_camera.py`` checks
 those rays against ``K^-1``), takes depth as camera z, and reports the worst view
 of every figure.
 
+The fixed views follow the row's edge rule (``gt.fixed_edges``, docs/DESIGN.md "What a map
+means at an edge"): under ``coverage`` a fixed-view pixel is object when any of 4 x 4 rays
+through it hits (the rays through the centres ``((i + 0.5) / 4, (j + 0.5) / 4)`` of a 4 x 4
+grid over the pixel, built here from ``K^-1``; :func:`coverage`), under ``centre`` when the
+centre ray hits. Depth is compared where the centre ray hits, under either rule.
+
 Figures (worst over views):
 
 - ``rgb_mask_iou``: IoU of ``mask`` and the ray-cast hit mask of the input views.
 - ``coord_mask_iou``: the same for ``coord_mask``.
 - ``coord_mean_error``: mean distance between ``coord`` and the ray's hit point over
   the pixels both mark.
-- ``depth_median_error``: median |view_depth - ray z| over the pixels both mark (fixed views).
-- ``depth_off_fraction``: share of the ray's object pixels of a fixed view where
+- ``fixed_mask_iou``: IoU of ``view_depth > 0`` and the exact silhouette of the row's rule
+  (fixed views): the supersampled coverage (:func:`coverage`), or the centre-ray hit mask.
+- ``depth_median_error``: median |view_depth - ray z| over the pixels both mark (fixed views;
+  the centre ray's hits).
+- ``depth_off_fraction``: share of the centre ray's object pixels of a fixed view where
   ``view_depth`` is empty or off by more than 0.02.
+- ``depth_mask_iou`` (no target): IoU of ``view_depth > 0`` and the centre-ray hit mask.
 - ``points_off_surface``: largest distance of a sample of the stored points to the mesh.
 """
 
@@ -34,12 +44,15 @@ TARGETS: dict[str, tuple[str, float]] = {
     "rgb_mask_iou": (">=", 0.98),
     "coord_mask_iou": (">=", 0.98),
     "coord_mean_error": ("<=", 0.0045),
+    "fixed_mask_iou": (">=", 0.98),
     "depth_median_error": ("<=", 0.003),
     "depth_off_fraction": ("<=", 0.02),
     "points_off_surface": ("<=", 1e-4),
 }
 #: A fixed-view depth pixel further than this from the ray's depth is off.
 DEPTH_OFF = 0.02
+#: The fixed-view edge rules the referee knows (``datagen.settings.FIXED_EDGE_RULES``).
+FIXED_RULES = ("coverage", "centre")
 
 
 def _trimesh_of(mesh):
@@ -75,6 +88,65 @@ def reference(tm, K: np.ndarray, extrinsics: np.ndarray, res: int) -> tuple[np.n
     return depth.reshape(V, res, res), hit.reshape(V, res, res), pos.reshape(V, res, res, 3)
 
 
+def coverage(tm, K: np.ndarray, extrinsics: np.ndarray, res: int, rays: int = 4,
+             centre_hit: np.ndarray | None = None) -> np.ndarray:
+    """(V, H, W) bool: pixels of which any of ``rays`` x ``rays`` rays hits ``tm`` (Embree).
+
+    The rays go through the points ``(col + (i + 0.5) / rays, row + (j + 0.5) / rays)``,
+    ``R^T K^-1 [u, v, 1]`` from the camera centre. ``centre_hit`` (V, H, W), the centre rays'
+    hits when known: those pixels are covered and are not cast again. The others are cast
+    where the projected bounding box of some triangle overlaps them (:func:`_touched`, a
+    superset of the pixels any ray can hit), so a part between the centres of all its pixels
+    is found too.
+    """
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    caster = RayMeshIntersector(tm)
+    K = np.asarray(K, np.float64)
+    K_inv = np.linalg.inv(K)
+    c = (np.arange(rays) + 0.5) / rays
+    sx, sy = (a.ravel() for a in np.meshgrid(c, c))
+    m = len(sx)
+    V = len(extrinsics)
+    out = np.zeros((V, res, res), bool) if centre_hit is None else np.asarray(centre_hit, bool).copy()
+    tri = np.asarray(tm.vertices, np.float64)[np.asarray(tm.faces, np.int64)]  # (F, 3, 3)
+    for i, E in enumerate(np.asarray(extrinsics, np.float64)):
+        rows, cols = np.nonzero(~out[i] & _touched(tri, K, E, res))
+        if not len(rows):
+            continue
+        u = (np.repeat(cols, m) + np.tile(sx, len(cols)))
+        v = (np.repeat(rows, m) + np.tile(sy, len(rows)))
+        d_cam = np.stack([u, v, np.ones_like(u)], axis=1) @ K_inv.T
+        R, t = E[:3, :3], E[:3, 3]
+        d = d_cam @ R  # R^T d_cam, row-wise
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        o = np.broadcast_to(-R.T @ t, d.shape)
+        any_hit = np.asarray(caster.intersects_any(o, d), bool).reshape(len(rows), m).any(1)
+        out[i, rows, cols] = any_hit
+    return out
+
+
+def _touched(tri: np.ndarray, K: np.ndarray, E: np.ndarray, res: int) -> np.ndarray:
+    """(res, res) bool: pixels that the image-plane bounding box of some triangle ``tri``
+    (F, 3, 3) overlaps in view ``E`` (every pixel where a triangle reaches behind the camera)."""
+    cam = tri @ E[:3, :3].T + E[:3, 3]
+    z = cam[..., 2]
+    if not (z > 1e-9).all():
+        return np.ones((res, res), bool)
+    uvw = cam @ K.T
+    u, v = uvw[..., 0] / z, uvw[..., 1] / z
+    c0, c1 = np.floor(u.min(1)), np.floor(u.max(1))
+    r0, r1 = np.floor(v.min(1)), np.floor(v.max(1))
+    keep = (c1 >= 0) & (c0 < res) & (r1 >= 0) & (r0 < res)
+    c0, c1, r0, r1 = (np.clip(a[keep], 0, res - 1).astype(np.int64) for a in (c0, c1, r0, r1))
+    acc = np.zeros((res + 1, res + 1), np.int64)  # 2D difference array of the boxes
+    np.add.at(acc, (r0, c0), 1)
+    np.add.at(acc, (r0, c1 + 1), -1)
+    np.add.at(acc, (r1 + 1, c0), -1)
+    np.add.at(acc, (r1 + 1, c1 + 1), 1)
+    return acc.cumsum(0).cumsum(1)[:res, :res] > 0
+
+
 def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     inter = (a & b).reshape(len(a), -1).sum(1)
     union = (a | b).reshape(len(a), -1).sum(1)
@@ -82,18 +154,23 @@ def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_points: int = 512,
-              seed: int = 0) -> dict:
+              seed: int = 0, fixed_edges: str = "coverage", coverage_rays: int = 4) -> dict:
     """Worst-view figures of one row (arrays without the N axis) against an Embree ray cast.
 
     Args:
         mesh: the normalised datagen Mesh the row was rendered from.
         row: ``mask``, ``in_extrinsic``, ``coord``, ``coord_mask``, ``view_depth``, ``points``.
         K: (3, 3) intrinsics of the row's resolution. view_extrinsic: (8, 4, 4) fixed views.
+        fixed_edges: the rule the row's fixed views were made by (the build's
+            ``config.render.gt.fixed_edges``; :func:`fixed_rule`): ``coverage`` (any of
+            ``coverage_rays`` x ``coverage_rays`` rays through a pixel hits) or ``centre``.
     Returns:
         figures (see the module docstring), each a float, plus ``per_view`` lists.
     """
     import trimesh
 
+    if fixed_edges not in FIXED_RULES:
+        raise ValueError(f"fixed_edges must be one of {FIXED_RULES}, got {fixed_edges!r}")
     tm = _trimesh_of(mesh)
     res = int(row["mask"].shape[-1])
     n_in = len(row["in_extrinsic"])
@@ -117,6 +194,10 @@ def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_poin
     off = fx_hit & ((vd <= 0) | (derr > DEPTH_OFF))
     off_frac = off.reshape(len(vd), -1).sum(1) / np.maximum(fx_hit.reshape(len(vd), -1).sum(1), 1)
     depth_iou = _iou(vd > 0, fx_hit)
+    if fixed_edges == "coverage":
+        fixed_iou = _iou(vd > 0, coverage(tm, K, view_extrinsic, res, coverage_rays, centre_hit=fx_hit))
+    else:
+        fixed_iou = depth_iou
 
     pts = np.asarray(row["points"])[:, :3].astype(np.float64)
     rng = np.random.default_rng(seed)
@@ -127,6 +208,7 @@ def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_poin
         "rgb_mask_iou": float(rgb_iou.min()),
         "coord_mask_iou": float(coord_iou.min()),
         "coord_mean_error": float(coord_err.max()),
+        "fixed_mask_iou": float(fixed_iou.min()),
         "depth_median_error": float(med.max()),
         "depth_off_fraction": float(off_frac.max()),
         "points_off_surface": float(np.max(dist)),
@@ -135,10 +217,27 @@ def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_poin
             "rgb_mask_iou": [round(float(x), 5) for x in rgb_iou],
             "coord_mask_iou": [round(float(x), 5) for x in coord_iou],
             "coord_mean_error": [round(float(x), 6) for x in coord_err],
+            "fixed_mask_iou": [round(float(x), 5) for x in fixed_iou],
             "depth_median_error": [round(float(x), 6) for x in med],
             "depth_off_fraction": [round(float(x), 5) for x in off_frac],
         },
     }
+
+
+def fixed_rule(gt: dict | None) -> str:
+    """The fixed-view edge rule a build's recorded ``config.render.gt`` made its rows by.
+
+    ``coverage`` only where the dense method decided edge pixels by rays (``edge_rays``) and
+    ``fixed_edges`` says so; ``centre`` for the raycast method, and for builds whose record
+    lacks ``fixed_edges`` (those before the setting). The paper method has no edge rule of
+    its own; it is judged here by its recorded setting.
+    """
+    gt = gt or {}
+    rule = gt.get("fixed_edges", "centre")
+    method = gt.get("method", "dense")
+    if method == "raycast" or (method == "dense" and not gt.get("edge_rays", True)):
+        return "centre"
+    return rule
 
 
 def failed_targets(figures: dict) -> list[str]:
