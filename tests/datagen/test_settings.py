@@ -37,8 +37,13 @@ OLD_DEFAULT = {
 }
 
 
-def _with(changes: dict, base: dict = OLD_DEFAULT) -> dict:
-    out = json.loads(json.dumps(base))
+#: What the fixed-view edge rule (``gt.fixed_edges``, ``gt.coverage_rays``, added after that code)
+#: adds to its defaults; ``fixed_edges: centre`` is the rule of that code, and keeps its plan hashes.
+FIXED_EDGES = {"fixed_edges": "coverage", "coverage_rays": 4}
+
+
+def _with(changes: dict, base: dict | None = None) -> dict:
+    out = json.loads(json.dumps(DEFAULT if base is None else base))
     for k, v in changes.items():
         if isinstance(v, dict):
             out[k].update(v)
@@ -47,8 +52,19 @@ def _with(changes: dict, base: dict = OLD_DEFAULT) -> dict:
     return out
 
 
+#: ``RenderConfig().to_dict()`` now: the previous code's, with the fixed-view edge rule.
+DEFAULT = _with({"gt": FIXED_EDGES}, OLD_DEFAULT)
+
+
+def _centre(d: dict) -> dict:
+    """A settings dict (or catalogue render block) with ``gt.fixed_edges: centre``, the previous code's rule."""
+    return {**d, "gt": {**(d.get("gt") or {}), "fixed_edges": "centre"}}
+
+
 def test_render_config_is_what_it_was():
-    assert RenderConfig().to_dict() == OLD_DEFAULT
+    assert RenderConfig().to_dict() == DEFAULT
+    centre = RenderConfig(gt=GTConfig(fixed_edges="centre")).to_dict()
+    assert {**centre, "gt": {k: v for k, v in centre["gt"].items() if k not in FIXED_EDGES}} == OLD_DEFAULT
     assert RENDER_KEYS == ("views", "resolution", "spp", "points", "elevation_range", "U", "shard_size", "seed")
 
 
@@ -105,7 +121,7 @@ def capture(monkeypatch):
     return run
 
 
-# argv after ``render procedural/chair/0 --out OUT``, the settings changed from OLD_DEFAULT, the seed
+# argv after ``render procedural/chair/0 --out OUT``, the settings changed from DEFAULT, the seed
 RENDER_ACCEPTED = [
     ([], {}, 0),
     (["--views", "2", "--res", "64", "--spp", "8", "--points", "5000"],
@@ -187,9 +203,10 @@ def test_command_refusals(tmp_path, capture, capsys, argv, line):
     assert not (tmp_path / "o").exists()
 
 
-# the smoke dataset of data_manifest.yaml as the previous code planned it
+# the smoke dataset of data_manifest.yaml as the previous code planned it, with the fixed-view edge rule
+# (coverage) since; the previous code's hashes, which fixed_edges: centre keeps, are PACKAGE_PLANS'
 SMOKE = {"cfg_dict": _with({"views": 2, "resolution": 32, "spp": 4, "points": 2000}), "build_seed": 0, "shard_size": 4,
-         "hashes": ["7bc6f8849de13628", "91205c0e7657c31c"]}
+         "hashes": ["1f57ad8a96a1d13a", "8e163f5d2a5592a8"]}
 BUILD_DEFAULTS = {"jobs": 1, "backend": "loky", "scheduler": None, "progress": True, "recycle": 8,
                   "strict_materials": False}
 
@@ -200,7 +217,7 @@ def test_build_command(tmp_path, capture):
     got = capture(["build", "smoke", "--out", tmp_path / "o", "--jobs", "3", "--backend", "dask", "--scheduler",
                    "tcp://x:1", "--limit", "2", "--quiet", "--strict-materials"])
     assert got == {**SMOKE, **BUILD_DEFAULTS, "jobs": 3, "backend": "dask", "scheduler": "tcp://x:1",
-                   "progress": False, "strict_materials": True, "hashes": ["b7f6df71d61c0db0", "5b2a357f353d032a"]}
+                   "progress": False, "strict_materials": True, "hashes": ["291da40e7f5560a9", "c292e249ce5c3c52"]}
 
 
 BASE_BLOCK = {"views": 2, "resolution": 32, "spp": 4, "sampler": "multijitter", "points": 2000, "U": 50,
@@ -208,22 +225,24 @@ BASE_BLOCK = {"views": 2, "resolution": 32, "spp": 4, "sampler": "multijitter", 
 BASE_CFG = _with({"views": 2, "resolution": 32, "spp": 4, "points": 2000})
 _DROP = "drop"
 
-# changes to BASE_BLOCK, then what the previous code gave: (settings changed from BASE_CFG, build seed, plan hash)
+# changes to BASE_BLOCK, then what the previous code gave: (settings changed from BASE_CFG, build seed, plan
+# hash; the block with gt.fixed_edges: centre still gives it), and the plan hash of the default rule (coverage)
 CATALOGUE_ACCEPTED = [
-    ({}, {}, 0, "32fe9ac6cff70d2d"),
-    ({"U": 30, "gt": {"U": 20}}, {"gt": {"U": 30}}, 0, "3e5c99cc161893b5"),  # the top-level U wins
-    ({"elevation_range": [-30, 60.5]}, {"elevation_range": [-30.0, 60.5]}, 0, "250991c8e438dcab"),
+    ({}, {}, 0, "32fe9ac6cff70d2d", "33e3d2aed3e4a385"),
+    ({"U": 30, "gt": {"U": 20}}, {"gt": {"U": 30}}, 0, "3e5c99cc161893b5", "1146bd06625aec21"),  # the top-level U wins
+    ({"elevation_range": [-30, 60.5]}, {"elevation_range": [-30.0, 60.5]}, 0, "250991c8e438dcab", "e4db5b06141bbe33"),
     ({"gt": {"votes": 5, "density": 4, "tolerance": 0.02, "centre_tolerance": None}},
-     {"gt": {"votes": 5, "density": 4, "tolerance": 0.02, "centre_tolerance": None}}, 0, "77360eb960521228"),
-    ({"gt_method": _DROP}, {}, 0, "32fe9ac6cff70d2d"),
-    ({"sampler": _DROP}, {}, 0, "32fe9ac6cff70d2d"),
-    ({"gt": None}, {}, 0, "32fe9ac6cff70d2d"),
-    ({"gt_method": "paper"}, {"gt": {"method": "paper"}}, 0, "3edf98c5fb57b51c"),
-    ({"gt_method": "raycast"}, {"gt": {"method": "raycast"}}, 0, "9af3dde68ef19d83"),
-    ({"sampler": "independent"}, {"sampler": "independent"}, 0, "49289ef4e1be07b6"),
-    ({"raycast_check": False}, {"raycast_check": False}, 0, "c1bbd81665a75b40"),
-    ({"check_stride": 2}, {"check_stride": 2}, 0, "d73e670eb4a934aa"),
-    ({"seed": 5}, {}, 5, "9fb12306f381b74a"),
+     {"gt": {"votes": 5, "density": 4, "tolerance": 0.02, "centre_tolerance": None}}, 0, "77360eb960521228",
+     "52649743436f510f"),
+    ({"gt_method": _DROP}, {}, 0, "32fe9ac6cff70d2d", "33e3d2aed3e4a385"),
+    ({"sampler": _DROP}, {}, 0, "32fe9ac6cff70d2d", "33e3d2aed3e4a385"),
+    ({"gt": None}, {}, 0, "32fe9ac6cff70d2d", "33e3d2aed3e4a385"),
+    ({"gt_method": "paper"}, {"gt": {"method": "paper"}}, 0, "3edf98c5fb57b51c", "58a46c267231a073"),
+    ({"gt_method": "raycast"}, {"gt": {"method": "raycast"}}, 0, "9af3dde68ef19d83", "d66f8014ac139ae7"),
+    ({"sampler": "independent"}, {"sampler": "independent"}, 0, "49289ef4e1be07b6", "846b08e61f5dfddc"),
+    ({"raycast_check": False}, {"raycast_check": False}, 0, "c1bbd81665a75b40", "592a65e0b10a230b"),
+    ({"check_stride": 2}, {"check_stride": 2}, 0, "d73e670eb4a934aa", "3d355dbf36751fc9"),
+    ({"seed": 5}, {}, 5, "9fb12306f381b74a", "ebffe9cc3cf507df"),
 ]
 
 # changes to BASE_BLOCK, the field the error names and the rest of the line (the previous code's line
@@ -274,10 +293,14 @@ def _catalogue(tmp_path, changes) -> str:
     return str(path)
 
 
-@pytest.mark.parametrize("changes, settings, seed, plan_hash", CATALOGUE_ACCEPTED)
-def test_catalogue_render_blocks(tmp_path, capture, changes, settings, seed, plan_hash):
+@pytest.mark.parametrize("changes, settings, seed, plan_hash, coverage_hash", CATALOGUE_ACCEPTED)
+def test_catalogue_render_blocks(tmp_path, capture, changes, settings, seed, plan_hash, coverage_hash):
     got = capture(["build", "c", "--catalogue", _catalogue(tmp_path, changes), "--out", tmp_path / "o"])
     assert got["cfg_dict"] == _with(settings, BASE_CFG)
+    assert (got["build_seed"], got["shard_size"], got["hashes"]) == (seed, 4, [coverage_hash])
+    # the previous code's rule, written in the block: the previous code's plan hash
+    got = capture(["build", "c", "--catalogue", _catalogue(tmp_path, _centre(changes)), "--out", tmp_path / "o"])
+    assert got["cfg_dict"] == _with(_centre(settings), BASE_CFG)
     assert (got["build_seed"], got["shard_size"], got["hashes"]) == (seed, 4, [plan_hash])
 
 
@@ -291,32 +314,36 @@ def test_catalogue_render_block_refusals(tmp_path, capture, capsys, changes, key
     assert not (tmp_path / "o").exists()
 
 
-# plan hashes of the package catalogue's procedural datasets, as the previous code gave them (first and last shard)
+# plan hashes of the package catalogue's procedural datasets, as the previous code gave them (first and last shard;
+# the settings with gt.fixed_edges: centre, the rule of that code, still give them), and with the default rule
 PACKAGE_PLANS = {
-    "smoke": (8, ["7bc6f8849de13628", "91205c0e7657c31c"]),
-    "demo": (1284, ["f877e07c1e98042f", "027ad2143aaee62d"]),
-    "procedural": (5680, ["381270d6ed80dede", "78ebca4f17867fee"]),
+    "smoke": (8, ["7bc6f8849de13628", "91205c0e7657c31c"], ["1f57ad8a96a1d13a", "8e163f5d2a5592a8"]),
+    "demo": (1284, ["f877e07c1e98042f", "027ad2143aaee62d"], ["1992b5dacb67c044", "158ad0e30f11c522"]),
+    "procedural": (5680, ["381270d6ed80dede", "78ebca4f17867fee"], ["d9f0b20e5c7966b3", "a772c145913ba59d"]),
 }
 
 
 @pytest.mark.parametrize("name", sorted(PACKAGE_PLANS))
 def test_the_package_catalogue_keeps_its_plan_hashes(name):
-    """A resumed build of a folder the previous code wrote keeps its shards: the same settings, the same hashes."""
+    """A resumed build of a folder the previous code wrote keeps its shards: the same settings (its rule,
+    fixed_edges: centre), the same hashes. The default rule (coverage) makes other maps, hence other hashes."""
     from datagen.sources import catalogue_entry
 
     cfg, seed, size, refs = B.plan(catalogue_entry(name), name=name)
     chunks = [refs[i:i + size] for i in range(0, len(refs), size)]
-    hashes = [B._plan_hash(cfg, seed, [r.key for r in c]) for c in (chunks[0], chunks[-1])]
-    assert (len(refs), hashes) == PACKAGE_PLANS[name]
+    centre = [B._plan_hash(_centre(cfg), seed, [r.key for r in c]) for c in (chunks[0], chunks[-1])]
+    coverage = [B._plan_hash(cfg, seed, [r.key for r in c]) for c in (chunks[0], chunks[-1])]
+    assert (len(refs), centre, coverage) == PACKAGE_PLANS[name]
 
 
 def test_a_strict_build_keeps_its_plan_hash():
     """strict_materials enters the hash only when set (the previous code's rule, now by the ``resume`` mark):
-    the first shard of smoke built with strict materials, as the previous code hashed it."""
+    the first shard of smoke built with strict materials, as the previous code hashed it (its rule, centre)."""
     from datagen.sources import catalogue_entry
 
     cfg, seed, size, refs = B.plan(catalogue_entry("smoke"), name="smoke")
-    assert B._plan_hash(cfg, seed, [r.key for r in refs[:size]], True) == "b0808d9cc1bbf064"
+    assert B._plan_hash(_centre(cfg), seed, [r.key for r in refs[:size]], True) == "b0808d9cc1bbf064"
+    assert B._plan_hash(cfg, seed, [r.key for r in refs[:size]], True) == "046434f4c4535227"
 
 
 # ----------------------------------------------------------------------------
