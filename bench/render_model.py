@@ -8,9 +8,15 @@ the baseline is ``render_rgb_bare`` of the same 8 views. The ratio's target
 is at most 1.3. Prints both times (wall, and the CPU seconds of all threads, which
 other load disturbs less), the variant, and last ``ratio=<value>`` (the wall-time
 ratio, the largest over the ``--model`` list).
+
+``--fixed-edges centre|coverage`` renders the fixed views by that edge rule (``gt.fixed_edges``,
+which has no command-line option; default: the setting's default), to measure what the coverage
+rule costs: run it once with each.
 """
 
 import argparse
+import contextlib
+import dataclasses
 import shutil
 import tempfile
 import time
@@ -23,6 +29,28 @@ from datagen import camera
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.mitsuba import render_rgb_bare, select_variant
 from datagen.render import RenderConfig
+from datagen.settings import FIXED_EDGE_RULES, GTConfig
+
+
+@contextlib.contextmanager
+def fixed_edges(rule: str | None):
+    """``datagen render`` (in this process) with the fixed views' edge rule ``rule`` (None: as configured)."""
+    import datagen.render as R
+
+    if rule is None:
+        yield
+        return
+    real = R.render_model
+
+    def render_model(mesh, config, seed, scene=None):
+        return real(mesh, dataclasses.replace(config, gt=dataclasses.replace(config.gt, fixed_edges=rule)), seed,
+                    scene)
+
+    R.render_model = render_model
+    try:
+        yield
+    finally:
+        R.render_model = real
 
 
 def measure(model: str, args, variant: str) -> float:
@@ -34,9 +62,10 @@ def measure(model: str, args, variant: str) -> float:
     for r in range(args.repeat + 1):  # the first round warms up (compilation, caches)
         out = tmp / f"r{r}"
         t, c = time.perf_counter(), time.process_time()
-        rc = cli.main(["render", model, "--out", str(out), "--res", str(args.res), "--spp", str(args.spp),
-                       "--sampler", args.sampler,
-                       "--seed", "0"])
+        with fixed_edges(args.fixed_edges):
+            rc = cli.main(["render", model, "--out", str(out), "--res", str(args.res), "--spp", str(args.spp),
+                           "--sampler", args.sampler,
+                           "--seed", "0"])
         dt, dc = time.perf_counter() - t, time.process_time() - c
         assert rc == 0
         steps = yaml.safe_load((out / "manifest.yaml").read_text())["raycast_agreement"]["timings"]
@@ -56,7 +85,9 @@ def measure(model: str, args, variant: str) -> float:
             c_bare.append(dcb)
     shutil.rmtree(tmp, ignore_errors=True)
     ours, bare = float(np.median(t_ours)), float(np.median(t_bare))
-    print(f"model {model}, 8 views at {args.res} x {args.res}, {args.sampler} {args.spp} spp, variant {variant}")
+    rule = args.fixed_edges or GTConfig().fixed_edges
+    print(f"model {model}, 8 views at {args.res} x {args.res}, {args.sampler} {args.spp} spp, variant {variant}, "
+          f"fixed views by the {rule} rule")
     print(f"  bare Mitsuba RGB render of the 8 views: {bare:.3f} s (median of {args.repeat})")
     print(f"  whole render command:                   {ours:.3f} s (median of {args.repeat})")
     print(f"  everything beyond the RGB render:       {ours - bare:.3f} s")
@@ -80,6 +111,8 @@ def main():
     ap.add_argument("--spp", type=int, default=RenderConfig.spp)
     ap.add_argument("--sampler", default=RenderConfig.sampler)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--fixed-edges", choices=FIXED_EDGE_RULES, default=None,
+                    help=f"the fixed views' edge rule (gt.fixed_edges; default {GTConfig().fixed_edges})")
     args = ap.parse_args()
     variant = select_variant()
     ratios = [measure(m, args, variant) for m in args.model]
