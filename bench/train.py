@@ -8,6 +8,12 @@ implies for the paper's dataset (about 35,000 training models: 8 input views
 each for the coord net, one 8-view set each for MDCN / MTDCN). The last line
 is ``ratio=<paper-size / cpu-small images per second of the coord net on CPU>``.
 
+``python bench/train.py --stage2 BEFORE AFTER``: seconds per MDCN training step of the demo
+(cpu-small, mask head, 4 sets of 8 views, read from the folder's shards and encoded as
+:func:`recon.training.train` does) on two stage-2 folders, e.g. of ground truth made by two
+rules, alternating ``--repeat`` times; the last line is ``ratio=<AFTER / BEFORE>`` of the
+median step times.
+
 ``python bench/train.py --compare-coord-loss``: trains the cpu-small coord net
 with the ``masked`` and the ``plain`` loss on the same synthetic scenes
 (ray-cast ellipsoids, the project's camera) and prints the masked L1 of each
@@ -175,6 +181,28 @@ def compare_coord_loss(n_train: int, n_test: int, res: int, epochs: int, seeds: 
         print(f"{loss:6s}: mean test masked L1 over {len(v)} seeds = {np.mean(v):.5f}")
 
 
+def stage2_steps(folders: list[str], steps: int, repeat: int, kind: str = "mdcn") -> float:
+    """Median seconds per training step on each stage-2 folder (the demo's settings); AFTER / BEFORE."""
+    from recon.training import TrainConfig, train
+
+    per: dict[str, list[float]] = {f: [] for f in folders}
+    for r in range(repeat):
+        for f in folders:
+            with tempfile.TemporaryDirectory() as tmp:
+                cfg = TrainConfig(preset="cpu-small", epochs=1, batch_size=4, mask_head=True, max_steps=steps,
+                                  evaluate=False, quiet=True, device="cpu")
+                train(kind, f, Path(tmp) / "warm", TrainConfig(**{**cfg.__dict__, "max_steps": 2}))
+                t = time.perf_counter()
+                out = train(kind, f, Path(tmp) / "run", cfg)
+                per[f].append((time.perf_counter() - t) / out["step"])
+            print(f"{kind} repeat {r + 1}: {f}: {per[f][-1] * 1000:.1f} ms/step", flush=True)
+    med = [float(np.median(per[f])) for f in folders]
+    for f, m in zip(folders, med):
+        print(f"{kind} {f}: median {m * 1000:.1f} ms per step of 4 sets of 8 views")
+    print(f"ratio={med[-1] / med[0]:.4f}")
+    return med[-1] / med[0]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
@@ -183,6 +211,10 @@ def main(argv=None) -> int:
     p.add_argument("--steps-small", type=int, default=6, help="timed steps at the cpu-small size")
     p.add_argument("--amp", action="store_true", help="bfloat16 autocast on CUDA")
     p.add_argument("--compare-coord-loss", action="store_true", help="masked vs plain coord loss instead")
+    p.add_argument("--stage2", nargs=2, metavar=("BEFORE", "AFTER"),
+                   help="seconds per MDCN training step on two stage-2 folders instead")
+    p.add_argument("--repeat", type=int, default=3, help="--stage2: alternations")
+    p.add_argument("--stage2-steps", type=int, default=40, help="--stage2: timed steps per run")
     p.add_argument("--n-train", type=int, default=256)
     p.add_argument("--n-test", type=int, default=64)
     p.add_argument("--epochs", type=int, default=6)
@@ -192,6 +224,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.stage2:
+        stage2_steps(args.stage2, args.stage2_steps, args.repeat)
+        return 0
     if args.compare_coord_loss:
         compare_coord_loss(args.n_train, args.n_test, 64, args.epochs, args.seeds)
         return 0

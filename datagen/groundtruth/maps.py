@@ -32,7 +32,8 @@ def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsi
             centres (or through the points ``offsets`` (N, 2) of the pixels); when given, the edge
             pixels (:func:`edge_pixels` with ``gt.edge_tolerance``, ``hint_mask`` and
             ``hint_views``) are decided by it (:func:`resolve_edges`), and, with
-            ``gt.fixed_edges == "coverage"``, those of the views ``coverage_views`` ((V,) bool)
+            ``gt.fixed_edges == "coverage"``, every object pixel of the views ``coverage_views``
+            ((V,) bool) is decided by its centre ray as well, and the edge pixels of those views
             that their centre ray leaves empty by ``gt.coverage_rays`` squared rays each
             (:func:`cover_edges`).
         stats: a dict that receives the counts of :func:`resolve_edges`.
@@ -52,11 +53,16 @@ def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsi
                             np.asarray(extrinsics, np.float64), gt.max_correction)
     if cast is not None:
         edge = edge_pixels(depth, gt.edge_tolerance, hint_mask, hint_views)
+        cover = gt.fixed_edges == "coverage" and coverage_views is not None
+        if cover:
+            views = np.asarray(coverage_views, bool)[:, None, None]
+            # every object pixel of a coverage view is decided by its centre ray too: a hole a pixel wide
+            # (a window) leaves no depth step among the projected points around it
+            edge = edge | ((depth > 0) & views)
         before = index
         depth, index, counts = resolve_edges(depth, index, edge, cast, points, normals, K, extrinsics,
                                              gt.edge_tolerance, gt.max_correction)
-        if gt.fixed_edges == "coverage" and coverage_views is not None:
-            views = np.asarray(coverage_views, bool)[:, None, None]
+        if cover:
             depth, index, covered = cover_edges(depth, index, before, edge & (depth <= 0) & views, cast, points,
                                                 normals, K, extrinsics, gt.coverage_rays, gt.edge_tolerance,
                                                 gt.max_correction)
