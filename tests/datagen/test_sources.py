@@ -277,6 +277,41 @@ def test_procedural_val_and_test_only():
     assert [r.split for r in list_procedural(["chair"], 1, seed=0)] == ["train"]
 
 
+def test_procedural_split_models_grows_the_train_split_only():
+    base = list_procedural(["chair", "lamp", "bed"], 20, seed=0, test_fraction=0.1, val_fraction=0.1,
+                           test_only=["bed"])
+    grown = list_procedural(["chair", "lamp", "bed"], 30, seed=0, test_fraction=0.1, val_fraction=0.1,
+                            test_only=["bed"], split_models=20)
+    first = {r.key: r.split for r in grown if int(r.key.rsplit("/", 1)[1]) < 20}
+    assert first == {r.key: r.split for r in base if r.category != "bed"} | \
+        {r.key: "test" for r in grown if r.category == "bed" and int(r.key.rsplit("/", 1)[1]) < 20}
+    extra = [r for r in grown if r.category != "bed" and int(r.key.rsplit("/", 1)[1]) >= 20]
+    assert len(extra) == 20 and {r.split for r in extra} == {"train"}
+    assert {r.split for r in grown if r.category == "bed"} == {"test"}  # unseen: all test, however many
+    for cat in ("chair", "lamp"):
+        splits = [r.split for r in grown if r.category == cat]
+        assert (splits.count("test"), splits.count("val"), splits.count("train")) == (2, 2, 26)
+    with pytest.raises(ValueError, match="split_models must be an int >= 1"):
+        list_procedural(["chair"], 5, seed=0, split_models=0)
+
+
+def test_catalogue_split_models(tmp_path):
+    defaults = yaml.safe_load(Path(catalogue._DEFAULT_CATALOGUE).read_text())["defaults"]
+    for value, ok in ((4, True), (0, False), ("4", False)):
+        p = tmp_path / f"cat{value}.yaml"
+        p.write_text(yaml.safe_dump({"defaults": defaults, "datasets": {"m": {
+            "description": "grown",
+            "source": {"type": "procedural", "seed": 0, "per_category": 6, "split_models": value},
+            "categories": {"seen": ["chair"]}, "splits": {"test_fraction": 0.25}}}}))
+        if ok:
+            refs = resolve_source(catalogue_entry("m", p))
+            assert [r.split for r in refs if int(r.key.rsplit("/", 1)[1]) >= 4] == ["train", "train"]
+            assert [r.split for r in refs].count("test") == 1
+        else:
+            with pytest.raises(ValueError, match="split_models must be an int >= 1"):
+                resolve_source(catalogue_entry("m", p))
+
+
 # ------------------------------------------------------------------- Pix3D
 
 

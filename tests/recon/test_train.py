@@ -308,3 +308,22 @@ def test_progress_bar_path(tmp_path, monkeypatch, coord_data, capsys):
     res = tr.train("coord", coord_data, tmp_path / "bar", _cfg(quiet=False, epochs=1, decay_epochs=0))
     assert res["finished"]
     assert "coord epoch 1/1" in capsys.readouterr().err
+
+
+def test_held_out_loss_on_the_eval_split(tmp_path):
+    """``eval_split="val"``: loss.csv's test_loss is the val split's (a split settings may be chosen on)."""
+    from tests.shardfixtures import make_fake_build
+
+    data = make_fake_build(tmp_path / "data", n_models=6, views=1, res=32,
+                           splits=["train", "train", "val", "test", "train", "val"])
+    losses = {}
+    for split in ("val", "test"):
+        res = tr.train("coord", data, tmp_path / split, _cfg(epochs=1, eval_split=split))
+        model, _ = tr.load_run(tmp_path / split)
+        from recon.data import make_dataset
+
+        loader = torch.utils.data.DataLoader(make_dataset("coord", data, split, "all", 3), batch_size=4)
+        ev = tr.evaluate("coord", model, loader, tr.resolve_config("coord", _cfg()), torch.device("cpu"))
+        assert res["test_loss"] == pytest.approx(ev["test_loss"], rel=1e-6)
+        losses[split] = res["test_loss"]
+    assert losses["val"] != losses["test"]
