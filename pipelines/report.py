@@ -483,13 +483,22 @@ def _section_ablation(groups: dict, methods: list[str]) -> list[str]:
             ["ratio P_d / S_d+t"] + [_f(_ratio(_mean_cd(groups, g, "P_d"), _mean_cd(groups, g, "S_d+t")))
                                      for g in gs]]
     lines += markdown_table([""] + [f"{g} (mean)" for g in gs], rows)
-    rows = []
+    rows, counts = [], []
     for g in gs:
+        ratios = {}
         for c, figs in (groups[g].get("categories") or {}).items():
             p, s = (figs.get("P_d") or {}).get("cd"), (figs.get("S_d+t") or {}).get("cd")
-            rows.append([c, g, _f(p), _f(s), _f(_ratio(p, s))])
+            ratios[c] = _ratio(p, s)
+            rows.append([c, g, _f(p), _f(s), _f(ratios[c])])
+        known = {c: r for c, r in ratios.items() if r is not None}
+        if known:
+            halved = [c for c, r in known.items() if r >= 2]
+            low = min(known, key=known.get)
+            counts.append(f"- {g}: {len(halved)} of {len(ratios)} categories at 2x or more"
+                          + (f" ({', '.join(halved)})" if halved else "")
+                          + f"; the smallest ratio {_f(known[low])} ({low})")
     lines += ["Per category:", ""] + markdown_table(["category", "group", "P_d", "Ours-S_d+t", "ratio"], rows)
-    return lines
+    return lines + counts + ([""] if counts else [])
 
 
 def _section_oracle(out: Path, groups: dict) -> list[str]:

@@ -86,6 +86,12 @@ def test_numbers_come_from_the_artefacts(out, written):
     ratio = seen["P_d"]["cd"] / seen["S_d+t"]["cd"]
     line = next(ln for ln in text.splitlines() if ln.startswith("| ratio P_d / S_d+t"))
     assert f"{ratio:.2f}" in line
+    cats = ev["groups"]["seen"]["categories"]
+    ratios = {c: f["P_d"]["cd"] / f["S_d+t"]["cd"] for c, f in cats.items()}
+    halved = sum(r >= 2 for r in ratios.values())
+    assert f"- seen: {halved} of {len(cats)} categories at 2x or more" in text
+    low = min(ratios, key=ratios.get)
+    assert f"the smallest ratio {ratios[low]:.2f} ({low})" in text
     orc = json.loads((out / "oracle" / "metrics.json").read_text())
     assert f"{orc['groups']['unseen']['mean']['oracle']['cd']:.2f}" in text
     abl = orc["filter_ablation"]["vote+box+radius"]["seen"]
