@@ -15,17 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import limits
-from .errors import ArgumentParser, InputError, run_command
+from .errors import ArgumentParser, InputError, run_command, setup_logging
 from .files import check_folder, check_owned_folder, check_writable, publish_folder, remove_owned_folder
 from .options import add_options, from_args, option
 from .settings import BuildOptions, CapsOptions, GTConfig, RenderCommand, RenderConfig
 
 log = logging.getLogger("datagen")
-
-
-def _setup_logging(verbose: bool) -> None:
-    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
 
 
 def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, stats: dict, degraded) -> None:
@@ -221,7 +216,7 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
-    _setup_logging(args.verbose)
+    setup_logging(logging.DEBUG if args.verbose else logging.INFO)
     if hasattr(args, "max_faces"):
         caps = from_args(CapsOptions, args)
         limits.raise_caps(faces=caps.max_faces, image_pixels=caps.max_texture_pixels, mesh_bytes=caps.max_mesh_bytes)

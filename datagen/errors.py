@@ -12,6 +12,7 @@ the traceback instead. Anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import logging
 import re
 import sys
 from typing import Callable, Sequence
@@ -52,6 +53,15 @@ def one_line(exc: BaseException) -> str:
         text = str(exc)
     text = " ".join(text.split())
     return text or type(exc).__name__
+
+
+#: The one log line format of every command (datagen, recon, pipelines).
+LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
+
+
+def setup_logging(level: int = logging.INFO) -> None:
+    """The log set-up of every command: ``LOG_FORMAT`` on stderr at ``level``."""
+    logging.basicConfig(level=level, format=LOG_FORMAT)
 
 
 def run_command(fn: Callable[[list[str]], int | None], argv: Sequence[str] | None = None) -> int:

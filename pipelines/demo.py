@@ -24,7 +24,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from datagen.errors import ArgumentParser, run_command
+from datagen.errors import ArgumentParser, run_command, setup_logging
 from datagen.options import add_options, from_args, option
 from datagen.settings import backend_option, jobs_option
 from recon.progress import LOGGER as PROGRESS_LOGGER
@@ -159,7 +159,7 @@ def build_parser() -> ArgumentParser:
 
 def _main(argv) -> int:
     o = from_args(DemoOptions, build_parser().parse_args(argv))
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    setup_logging(logging.WARNING)
     # the long steps' progress lines (training, stage 2, evaluation), also into a log file
     logging.getLogger(PROGRESS_LOGGER).setLevel(logging.INFO)
     out = Path(o.out)

@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser, run_command
+from datagen.errors import ArgumentParser, run_command, setup_logging
 from datagen.files import atomic_json, atomic_write, check_folder, check_writable
 from datagen.options import add_options, from_args, option
 from datagen.settings import backend_option, jobs_option, limit_option, scheduler_option
@@ -743,7 +743,7 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    setup_logging(logging.INFO)
     cfg = from_args(PaperConfig, args)
     for name, path in (("--shapenet", cfg.shapenet), ("--pix3d", cfg.pix3d)):
         if path is not None:

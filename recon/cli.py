@@ -7,13 +7,12 @@ from __future__ import annotations
 import logging
 from typing import Callable
 
-from datagen.errors import ArgumentParser, run_command
+from datagen.errors import ArgumentParser, run_command, setup_logging
 from datagen.options import add_options, option
 
 from .geometry import MAX_U
 from .infer import resolve_device
 
-LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
 
 
 def device_option(default: str = "cpu"):
@@ -43,7 +42,7 @@ def run_cli(build_parser: Callable[[], ArgumentParser], work: Callable, argv=Non
 
     def body(argv) -> int:
         args = build_parser().parse_args(argv)
-        logging.basicConfig(level=logging.WARNING if quiet(args) else logging.INFO, format=LOG_FORMAT)
+        setup_logging(logging.WARNING if quiet(args) else logging.INFO)
         if hasattr(args, "device"):
             args.device = resolve_device(args.device, "--device")
         return work(args)

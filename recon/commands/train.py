@@ -10,7 +10,7 @@ import json
 import logging
 from dataclasses import dataclass
 
-from datagen.errors import ArgumentParser, run_command
+from datagen.errors import ArgumentParser, run_command, setup_logging
 from datagen.files import check_folder, check_writable
 from datagen.options import add_options, from_args, option
 from recon.nets import NET_SIZES
@@ -59,8 +59,7 @@ def _main(argv) -> int:
     command = from_args(TrainCommand, args)
     cfg = from_args(TrainConfig, args)
     cfg.net_size = command.net_size(cfg.preset)
-    logging.basicConfig(level=logging.WARNING if cfg.quiet else logging.INFO,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging(logging.WARNING if cfg.quiet else logging.INFO)
     check_folder(command.data, what="data folder")
     check_writable(command.out)
     if cfg.device == "cuda":
