@@ -82,17 +82,18 @@ datasets:
 
   demo:
     description: >-
-      The demo's procedural set: the paper's 13 seen categories x 160 models (the
-      first 96 split by hash rank: 10 test, 10 val, 76 train; the other 64 train:
-      140 train models each) and its 6 unseen categories x 6 test models; 64 x 64
-      images so that the nets train on 2 CPU cores, 4 input views, 16 spp, 10,000
-      stored points.
-    source: {type: procedural, seed: 0, per_category: 160, split_models: 96, per_category_unseen: 6}
-    splits: {test_fraction: 0.1, val_fraction: 0.1}
+      The demo's procedural set: the paper's 13 seen categories x 96 models (90/10
+      split by hash rank: 86 train, 10 test each) and its 6 unseen categories x 6
+      test models; 64 x 64 images so that the nets train on 2 CPU cores, 4 input
+      views, 16 spp, 10,000 stored points. Builds in under 3 minutes on 2 cores.
+      Its fixed views keep the centre rule (gt.fixed_edges: centre; docs/benchmarks.md,
+      "The demo with the coverage rule").
+    source: {type: procedural, seed: 0, per_category: 96, per_category_unseen: 6}
+    splits: {test_fraction: 0.1}
     categories:
       seen: [airplane, bench, cabinet, car, chair, display, lamp, loudspeaker, rifle, sofa, table, telephone, vessel]
       unseen: [bed, bookshelf, guitar, laptop, motorcycle, train]
-    render: {views: 4, resolution: 64, spp: 16, points: 10000, shard_size: 32}
+    render: {views: 4, resolution: 64, spp: 16, points: 10000, shard_size: 32, gt: {fixed_edges: centre}}
 
   procedural:
     description: >-
