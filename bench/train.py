@@ -23,6 +23,7 @@ on held-out scenes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import tempfile
 import time
@@ -191,7 +192,7 @@ def stage2_steps(folders: list[str], steps: int, repeat: int, kind: str = "mdcn"
             with tempfile.TemporaryDirectory() as tmp:
                 cfg = TrainConfig(preset="cpu-small", epochs=1, batch_size=4, mask_head=True, max_steps=steps,
                                   evaluate=False, quiet=True, device="cpu")
-                train(kind, f, Path(tmp) / "warm", TrainConfig(**{**cfg.__dict__, "max_steps": 2}))
+                train(kind, f, Path(tmp) / "warm", dataclasses.replace(cfg, max_steps=2))
                 t = time.perf_counter()
                 out = train(kind, f, Path(tmp) / "run", cfg)
                 per[f].append((time.perf_counter() - t) / out["step"])

@@ -59,18 +59,9 @@ class DemoSize:
     """``build_net`` size of every net (None: the cpu-small preset fitted to the data)."""
     mask_head: bool = False
     """completion nets with a mask channel (``TrainConfig.mask_head``)."""
-    bad_epochs: int | None = None
-    """epochs of the bad 2D-3D net (None: ``coord_epochs``)."""
-    eval_split: str = "test"
-    """the split of the nets' per-epoch held-out loss (``TrainConfig.eval_split``)."""
-    stage2_options: dict | None = None
-    """further arguments of :func:`recon.stage2_data.make_stage2`."""
-    oracle_ablation: bool = True
-    """the oracle step also fuses the ground-truth views with every filter combination."""
 
 
 SIZES = {
-    # MTDCN gives S_d+t its colours only (its geometry is MDCN's), so MDCN gets the larger share
     # MTDCN gives S_d+t its colours only (its geometry is MDCN's), so MDCN gets the larger share
     "demo": DemoSize(dataset="demo", coord_epochs=18, completion_epochs=7, mtdcn_epochs=3, mask_head=True),
     "tiny": DemoSize(dataset="smoke", coord_epochs=20, completion_epochs=60, max_steps=None, predict_examples=2,
@@ -106,20 +97,16 @@ def demo_task(out: Path, size: DemoSize, jobs: int, backend: str, threads: int =
 
         epochs = {"coord": size.coord_epochs, "mdcn": size.completion_epochs,
                   "mtdcn": size.mtdcn_epochs or size.completion_epochs}[kind]
-        if kind == "coord" and role == "bad" and size.bad_epochs:
-            epochs = size.bad_epochs
         return TrainConfig(preset="cpu-small", net_size=size.net_size, epochs=epochs,
                            decay_epochs=max(epochs // 2, 0),
                            batch_size=size.coord_batch if kind == "coord" else size.completion_batch, views=views,
                            seed=1 if role == "bad" else 0, device="auto", max_steps=size.max_steps,
-                           threads=threads, mask_head=size.mask_head and kind != "coord",
-                           eval_split=size.eval_split)
+                           threads=threads, mask_head=size.mask_head and kind != "coord")
 
     evaluate = {"limit": size.eval_limit, "icp_iterations": size.icp_iterations}
     return Task(root=out, folder="", label="", datasets=[Dataset("data", size.dataset)], train_config=train_config,
                 jobs=jobs, backend=backend, limit=size.limit, evaluate_options=evaluate,
-                oracle_options={**evaluate, "filter_ablation": size.oracle_ablation},
-                stage2_options=size.stage2_options or {}, n_examples=size.predict_examples, names=NAMES,
+                oracle_options={**evaluate, "filter_ablation": True}, n_examples=size.predict_examples, names=NAMES,
                 help={"build": f"build the {size.dataset!r} dataset (procedural, seen + unseen categories)", **HELP})
 
 

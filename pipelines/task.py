@@ -155,14 +155,12 @@ class Stage2(Step):
     bad: Path
     out: Path
     device: str = "cpu"
-    options: dict = field(default_factory=dict)
-    """further arguments of :func:`recon.stage2_data.make_stage2` (measure_good_on_train, ...)."""
 
     def run(self):
         from recon.stage2_data import make_stage2
 
         make_stage2(self.data, self.good, self.bad, self.out, device=resolve_device(self.device), overwrite=True,
-                    progress=True, **self.options)
+                    progress=True)
 
     def done(self) -> bool:
         from datagen import shards
@@ -308,7 +306,6 @@ class Task:
     device: str = "cpu"
     evaluate_options: dict = field(default_factory=dict)
     oracle_options: dict = field(default_factory=dict)
-    stage2_options: dict = field(default_factory=dict)
     n_examples: int = 4
     names: dict = field(default_factory=dict)
     """role -> step name where it is not the role itself. The roles, in order: build, build-unseen,
@@ -354,8 +351,7 @@ def task_steps(t: Task) -> list[Step]:
         coord("good", "all", "every input view")
         coord("bad", "one", "one input view")
         add(Stage2, "stage2", "partial views of the good and bad nets (stage-2 data)", data=data,
-            good=runs / "coord_good", bad=runs / "coord_bad", out=t.path / "stage2", device=t.device,
-            options=t.stage2_options)
+            good=runs / "coord_good", bad=runs / "coord_bad", out=t.path / "stage2", device=t.device)
         for kind in ("mdcn", "mtdcn"):
             add(Train, f"train-{kind}", f"train {kind.upper()} on the stage-2 views", kind=kind,
                 data=t.path / "stage2", run_folder=runs / kind, views="all", source=data,

@@ -6,7 +6,8 @@ A run folder holds:
 * ``config.json``: the resolved :class:`TrainConfig`, the net kind and size,
   the data folder and the sha256 of its ``manifest.yaml``;
 * ``loss.csv``: one row per epoch (``scope=epoch``: mean train loss, and as
-  ``test_loss`` the loss on ``--eval-split`` (``test``, or ``val``) when the data has it) and, with ``--log-every N``, one row every N
+  ``test_loss`` the loss on ``--eval-split`` (``test``, or ``val``) when the data
+  has it) and, with ``--log-every N``, one row every N
   steps (``scope=step``: mean train loss since the previous row);
 * ``checkpoints/last.ckpt``: everything needed to resume (weights, Adam state,
   scheduler, RNG states, position in the epoch), written at every epoch end

@@ -38,6 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import camera
+from ..settings import FIXED_EDGE_RULES
+from .edges import subpixel_offsets
 
 #: Target of every figure: (comparison, bound). ">=" figures must reach the bound, "<=" stay under it.
 TARGETS: dict[str, tuple[str, float]] = {
@@ -51,8 +53,6 @@ TARGETS: dict[str, tuple[str, float]] = {
 }
 #: A fixed-view depth pixel further than this from the ray's depth is off.
 DEPTH_OFF = 0.02
-#: The fixed-view edge rules the referee knows (``datagen.settings.FIXED_EDGE_RULES``).
-FIXED_RULES = ("coverage", "centre")
 
 
 def _trimesh_of(mesh):
@@ -92,8 +92,8 @@ def coverage(tm, K: np.ndarray, extrinsics: np.ndarray, res: int, rays: int = 4,
              centre_hit: np.ndarray | None = None) -> np.ndarray:
     """(V, H, W) bool: pixels of which any of ``rays`` x ``rays`` rays hits ``tm`` (Embree).
 
-    The rays go through the points ``(col + (i + 0.5) / rays, row + (j + 0.5) / rays)``,
-    ``R^T K^-1 [u, v, 1]`` from the camera centre. ``centre_hit`` (V, H, W), the centre rays'
+    The rays go through the points ``(col + (i + 0.5) / rays, row + (j + 0.5) / rays)``
+    (:func:`datagen.camera.pixel_rays_at` with :func:`~datagen.groundtruth.edges.subpixel_offsets`). ``centre_hit`` (V, H, W), the centre rays'
     hits when known: those pixels are covered and are not cast again. The others are cast
     where the projected bounding box of some triangle overlaps them (:func:`_touched`, a
     superset of the pixels any ray can hit), so a part between the centres of all its pixels
@@ -103,10 +103,8 @@ def coverage(tm, K: np.ndarray, extrinsics: np.ndarray, res: int, rays: int = 4,
 
     caster = RayMeshIntersector(tm)
     K = np.asarray(K, np.float64)
-    K_inv = np.linalg.inv(K)
-    c = (np.arange(rays) + 0.5) / rays
-    sx, sy = (a.ravel() for a in np.meshgrid(c, c))
-    m = len(sx)
+    offs = subpixel_offsets(rays)
+    m = len(offs)
     V = len(extrinsics)
     out = np.zeros((V, res, res), bool) if centre_hit is None else np.asarray(centre_hit, bool).copy()
     tri = np.asarray(tm.vertices, np.float64)[np.asarray(tm.faces, np.int64)]  # (F, 3, 3)
@@ -114,15 +112,10 @@ def coverage(tm, K: np.ndarray, extrinsics: np.ndarray, res: int, rays: int = 4,
         rows, cols = np.nonzero(~out[i] & _touched(tri, K, E, res))
         if not len(rows):
             continue
-        u = (np.repeat(cols, m) + np.tile(sx, len(cols)))
-        v = (np.repeat(rows, m) + np.tile(sy, len(rows)))
-        d_cam = np.stack([u, v, np.ones_like(u)], axis=1) @ K_inv.T
-        R, t = E[:3, :3], E[:3, 3]
-        d = d_cam @ R  # R^T d_cam, row-wise
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        o = np.broadcast_to(-R.T @ t, d.shape)
-        any_hit = np.asarray(caster.intersects_any(o, d), bool).reshape(len(rows), m).any(1)
-        out[i, rows, cols] = any_hit
+        o, d = camera.pixel_rays_at(E, K, np.repeat(rows, m), np.repeat(cols, m),
+                                    offsets=np.tile(offs, (len(rows), 1)))
+        hit = np.asarray(caster.intersects_any(np.broadcast_to(o, d.shape), d), bool)
+        out[i, rows, cols] = hit.reshape(len(rows), m).any(1)
     return out
 
 
@@ -169,8 +162,8 @@ def check_row(mesh, row: dict, K: np.ndarray, view_extrinsic: np.ndarray, n_poin
     """
     import trimesh
 
-    if fixed_edges not in FIXED_RULES:
-        raise ValueError(f"fixed_edges must be one of {FIXED_RULES}, got {fixed_edges!r}")
+    if fixed_edges not in FIXED_EDGE_RULES:
+        raise ValueError(f"fixed_edges must be one of {FIXED_EDGE_RULES}, got {fixed_edges!r}")
     tm = _trimesh_of(mesh)
     res = int(row["mask"].shape[-1])
     n_in = len(row["in_extrinsic"])
