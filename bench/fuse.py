@@ -33,8 +33,8 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from datagen import camera
-from datagen.groundtruth import projection
+from common import camera
+from common import projection
 from recon import fusion, metrics
 
 RADIUS = 0.4

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from datagen import camera
+from common import camera
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.mitsuba import SAMPLERS, MitsubaScene, sampler_spp, select_variant
 from datagen.render import model_seed

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from datagen import camera
-from datagen.groundtruth import projection
+from common import camera
+from common import projection
 
 
 def baseline(points, K, E, H, W):

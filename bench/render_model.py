@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from datagen import camera
+from common import camera
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.mitsuba import render_rgb_bare, select_variant
 from datagen.render import RenderConfig

@@ -118,7 +118,7 @@ def synthetic_coord_items(n: int, res: int, seed: int) -> list[dict]:
     """``n`` ray-cast views of random textured ellipsoids (object frame, bbox
     diagonal <= 1), seen from random cameras at distance 2 with the project's
     intrinsics: items ``{"rgb" (3,H,W) in [-1,1], "coord" (3,H,W) raw xyz, "mask" (H,W)}``."""
-    from datagen.camera import intrinsics, look_at, pixel_rays, random_view_positions
+    from common.camera import intrinsics, look_at, pixel_rays, random_view_positions
 
     rng = np.random.default_rng(seed)
     K = intrinsics(res)

@@ -12,7 +12,7 @@ finds its twin's identical file and keeps it); they never write the manifest.
 The parent collects results under a progress bar and rewrites ``manifest.yaml``
 after every shard.
 
-A build holds an exclusive lock on its output folder (:func:`datagen.files.folder_lock`):
+A build holds an exclusive lock on its output folder (:func:`common.files.folder_lock`):
 a second build into the same folder is refused with one line naming the
 holder. Rerunning a build removes the leftovers of killed runs
 (:func:`datagen.shards.remove_leftovers`) and keeps a finished shard only when
@@ -35,14 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import camera, limits, shards
-from .errors import InputError, expected
-from .files import LOCK_NAME, TMP_PREFIX, folder_lock
-from .options import check_values, declared_option, marked
+from common import camera, limits
+from . import shards
+from common.errors import InputError, expected
+from common.files import LOCK_NAME, TMP_PREFIX, folder_lock
+from common.options import check_values, declared_option, marked
 from .render import add_check_columns, model_seed, render_model
 from .settings import RESUME, BuildOptions, RenderConfig, read_render_block
 from .sources.pix3d_photos import photo_shapes, source_settings
-from .version import package_version
+from common.version import package_version
 
 log = logging.getLogger(__name__)
 
@@ -568,7 +569,7 @@ def _build_locked(name, out: Path, entry, cfg_dict, build_seed, shard_size, refs
 #: or the error of importing it (run through the builtin ``eval``, which every worker can
 #: unpickle: a worker that cannot unpickle a task breaks its connection and is restarted, so a
 #: build whose tasks no worker can import would wait forever)
-_WORKER_PROBE = "__import__('datagen.version', fromlist=['package_version']).package_version()"
+_WORKER_PROBE = "__import__('common.version', fromlist=['package_version']).package_version()"
 
 
 #: seconds a build on an external cluster waits for its first worker
@@ -579,7 +580,7 @@ def check_dask_workers(client) -> None:
     """Raise BuildError when no worker joins ``client``'s cluster within :data:`WORKER_WAIT`
     seconds, or naming the first worker that cannot import this package or runs another
     version of it."""
-    from .version import package_version
+    from common.version import package_version
 
     try:
         client.wait_for_workers(1, timeout=WORKER_WAIT)

@@ -1,6 +1,6 @@
 """``python -m datagen render|build|verify|inspect|export``.
 
-Every command runs through :func:`datagen.errors.run_command`: a bad option, file
+Every command runs through :func:`common.errors.run_command`: a bad option, file
 or folder is one line ``error: <culprit>: <problem>`` and exit status 2 (``--debug``
 shows the traceback). Options and paths are checked before any work starts.
 """
@@ -14,10 +14,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import limits
-from .errors import ArgumentParser, InputError, run_command, setup_logging
-from .files import check_folder, check_owned_folder, check_writable, publish_folder, remove_owned_folder
-from .options import add_options, from_args, option
+from common import limits
+from common.errors import ArgumentParser, InputError, run_command, setup_logging
+from common.files import check_folder, check_owned_folder, check_writable, publish_folder, remove_owned_folder
+from common.options import add_options, from_args, option
 from .settings import BuildOptions, CapsOptions, GTConfig, RenderCommand, RenderConfig
 
 log = logging.getLogger("datagen")
@@ -55,7 +55,7 @@ RENDER_FILES = ("shard-*.h5", "preview.png")
 def cmd_render(args) -> int:
     from .build import add_mesh_columns, mesh_for_ref, parse_model_spec
     from .mitsuba import select_variant, variant_info
-    from .preview import sample_preview
+    from .inspection import sample_preview
     from .mitsuba.scene import freeze_long_lived
     from .render import add_check_columns, render_model
 

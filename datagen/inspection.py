@@ -6,8 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
+from common.pictures import colorize_coord, colorize_depth, grid, white_background
+
 from . import shards
-from .errors import InputError
+from common.errors import InputError
 
 
 def find_key(folder: Path, manifest: dict, key: str | None):
@@ -68,12 +70,11 @@ def inspect(folder, key: str | None = None, png: str | None = None) -> str:
         lines.append(f"{len(m['skipped'])} source records skipped:")
         lines += [f"  {s['record']}: {s['reason']}" for s in m["skipped"]]
     if png:
-        from .preview import sample_preview
 
         key, row, _ = read_sample(folder, key)
         import io
 
-        from .files import atomic_write
+        from common.files import atomic_write
 
         buf = io.BytesIO()
         sample_preview(row).save(buf, format="PNG")
@@ -90,3 +91,26 @@ def inspect(folder, key: str | None = None, png: str | None = None) -> str:
             a = np.asarray(v)
             lines.append(f"  {name:18s} {str(a.shape):22s} {a.dtype}")
     return "\n".join(lines)
+
+
+def sample_preview(row: dict, tile: int = 128):
+    """The standard picture of one shard row: input RGB, their object coordinates, GT depth and texture.
+
+    A photo row (a Pix3D build) shows the photo as prepared, its mask and the object
+    coordinates aligned to it side by side."""
+    rgb, mask = row["rgb"], row["mask"]
+    coord, cmask = row["coord"], row["coord_mask"]
+    vd, vt = row["view_depth"], row["view_texture"]
+    lo = float(vd[vd > 0].min()) if (vd > 0).any() else None
+    hi = float(vd[vd > 0].max()) if (vd > 0).any() else None
+    if "photo_box" in row:  # a photograph (datagen.sources.pix3d_photos): photo, its mask and the aligned coordinates
+        sil = np.repeat(np.where(mask[0], 0, 255).astype(np.uint8)[..., None], 3, axis=-1)
+        first = [("photo / mask / aligned coords", [rgb[0], sil, colorize_coord(coord[0], cmask[0])])]
+    else:
+        first = [("input RGB", [white_background(rgb[i], mask[i]) for i in range(len(rgb))]),
+                 ("object coords", [colorize_coord(coord[i], cmask[i]) for i in range(len(coord))])]
+    rows = first + [
+        ("GT depth (8)", [colorize_depth(vd[i], lo, hi) for i in range(len(vd))]),
+        ("GT texture (8)", [white_background(vt[i], vd[i] > 0) for i in range(len(vt))]),
+    ]
+    return grid(rows, tile=tile)

@@ -14,7 +14,7 @@ import zlib
 
 import numpy as np
 
-from . import camera
+from common import camera
 from .groundtruth import agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
 from .settings import RenderConfig
 

@@ -1,4 +1,4 @@
-"""The settings of renders and builds, each declared once (:mod:`datagen.options`).
+"""The settings of renders and builds, each declared once (:mod:`common.options`).
 
 * :class:`GTConfig` and :class:`RenderConfig`: how one model is rendered (the ``render``
   block of a catalogue entry, the options of ``python -m datagen render``);
@@ -9,9 +9,9 @@
   arguments).
 
 Each field's ``help`` is its documentation; its annotation, range and choices are what
-the command line (:func:`datagen.options.add_options`), the catalogue
+the command line (:func:`common.options.add_options`), the catalogue
 (:func:`read_render_block`, from :func:`datagen.sources.validate_entry`) and keyword
-arguments (:func:`datagen.options.check_values`) accept. Fields marked :data:`REQUIRED`
+arguments (:func:`common.options.check_values`) accept. Fields marked :data:`REQUIRED`
 must be written in every catalogue entry (after its ``defaults``); a build's resume check
 and plan hash take the :data:`RESUME`-marked build options with the render settings
 (:meth:`RenderConfig.to_dict`).
@@ -28,11 +28,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 
-from . import limits
-from .camera import DEFAULT_ELEVATION_RANGE
-from .errors import expected
+from common import limits
+from common.camera import DEFAULT_ELEVATION_RANGE
+from common.errors import expected
 from .mitsuba.samplers import DEFAULT_SAMPLER, SAMPLERS, check_sampler
-from .options import declared, declared_option, marked, option, problem
+from common.options import declared, declared_option, marked, option, problem
 
 #: Mark of the settings every catalogue entry must write (after its ``defaults``).
 REQUIRED = "required"
@@ -290,7 +290,7 @@ def _cap_option(cap: limits.Cap, help: str):
 
 @dataclass(kw_only=True)
 class CapsOptions:
-    """The resource caps a command may raise (:mod:`datagen.limits`)."""
+    """The resource caps a command may raise (:mod:`common.limits`)."""
 
     max_faces: int | None = _cap_option(limits.FACES, "raise the triangle cap of one model")
     max_texture_pixels: int | None = _cap_option(limits.IMAGE_PIXELS, "raise the texture pixel cap")

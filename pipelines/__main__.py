@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from functools import partial
 
-from datagen.errors import dispatch
+from common.errors import dispatch
 
 COMMANDS = {
     "demo": ("pipelines.demo", "the whole method on the built-in procedural shapes (the main job)"),
@@ -13,7 +13,7 @@ COMMANDS = {
 }
 
 
-#: ``main(argv=None) -> int``: run ``<command> ...`` (see :func:`datagen.errors.dispatch`).
+#: ``main(argv=None) -> int``: run ``<command> ...`` (see :func:`common.errors.dispatch`).
 main = partial(dispatch, __package__, COMMANDS)
 
 

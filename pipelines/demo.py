@@ -24,10 +24,10 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from datagen.errors import ArgumentParser, run_command, setup_logging
-from datagen.options import add_options, from_args, option
+from common.errors import ArgumentParser, run_command, setup_logging
+from common.options import add_options, from_args, option
 from datagen.settings import backend_option, jobs_option
-from recon.progress import LOGGER as PROGRESS_LOGGER
+from common.progress import LOGGER as PROGRESS_LOGGER
 
 from .steps import Step, run_steps
 from .task import Dataset, Task, task_steps

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.files import atomic_json, atomic_path
+from common.files import atomic_json, atomic_path
 
 #: The arrays of an ``example_<i>.npz``: name -> what it holds. H, W: the input size; 8: the fixed views.
 EXAMPLE_KEYS = {
@@ -59,7 +59,7 @@ def write_examples(data, runs, out, n: int, view: int = 0, device="cpu") -> list
     """Reconstruct input view ``view`` of ``n`` test models of the build ``data`` (:func:`pick_examples`)
     with the nets of the run folders ``runs``; write them into ``out`` (module docstring) and return
     the npz paths. Earlier ``example_*`` files in ``out`` are deleted first."""
-    from datagen.export import write_ply
+    from common.ply import write_ply
     from recon.data import ModelRows
     from recon.infer import Reconstructor
     from recon.prediction import figure

@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.errors import ArgumentParser, run_command, setup_logging
-from datagen.files import atomic_json, atomic_write, check_folder, check_writable
-from datagen.options import add_options, from_args, option
+from common.errors import ArgumentParser, run_command, setup_logging
+from common.files import atomic_json, atomic_write, check_folder, check_writable
+from common.options import add_options, from_args, option
 from datagen.settings import backend_option, jobs_option, limit_option, scheduler_option
 
 from .steps import Step, check_steps, run_steps
@@ -323,7 +323,7 @@ def _our_figs(groups: dict, group: str, cat: str, method: str):
 def _compare(paper_rows: dict, methods: tuple, keep: tuple, groups: dict, group: str,
              extra_cats: bool = True) -> list[str]:
     """Rows: the paper's categories (+ ours not in the paper), mean last; paper's columns in ``keep``, then ours."""
-    from recon.tables import markdown_table
+    from common.tables import markdown_table
 
     idx = [methods.index(m) for m in keep]
     cats = [c for c in paper_rows if c != "mean"]
@@ -346,7 +346,7 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
     Cells are "CD (CD after ICP)", CD x 100; "–" where a figure does not exist (not in
     the paper, or not evaluated yet).
     """
-    from recon.tables import markdown_table
+    from common.tables import markdown_table
 
     from .report import _f, _ratio, _read_json, load_evaluations
 
@@ -540,7 +540,7 @@ def measure_method(row: dict, repeats: int = 1) -> dict:
     (``metric_seconds``)."""
     import torch
 
-    from datagen import camera
+    from common import camera
     from recon import geometry, metrics
     from recon.fusion import FusionConfig
     from recon.infer import fusion_for_resolution, oracle

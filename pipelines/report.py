@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.files import atomic_path, atomic_write
-from recon.tables import markdown_table
+from common.files import atomic_path, atomic_write
+from common.tables import markdown_table
 
 from .examples import read_example
 
@@ -152,25 +152,25 @@ SQUARE_2X2 = ((0, 1), (1, 0), (1, 1))
 
 def render_points(points, extrinsic, res: int = 128, K=None, background=(255, 255, 255)) -> np.ndarray:
     """A picture of a coloured point cloud with a 2 x 2 splat and a z-test:
-    :func:`datagen.pointview.render_points` with the splat :data:`SQUARE_2X2`, unshaded.
+    :func:`common.pointview.render_points` with the splat :data:`SQUARE_2X2`, unshaded.
 
     Args:
         points: (N, 6) float xyz (object frame) + rgb in [0, 1], or (N, 3) (drawn grey).
         extrinsic: (4, 4) world-to-camera. res: image size in pixels.
-        K: (3, 3) intrinsics, default ``datagen.camera.intrinsics(res)``.
+        K: (3, 3) intrinsics, default ``common.camera.intrinsics(res)``.
         background: uint8 colour of empty pixels.
 
     Returns:
         (res, res, 3) uint8 image.
     """
-    from datagen import pointview
+    from common import pointview
 
     return pointview.render_points(points, extrinsic, res, K, splat=SQUARE_2X2, background=background)
 
 
 def _cloud_picture(points, extrinsic, res: int = 128) -> np.ndarray:
     """The report's picture of a cloud: a disc splat of radius 1 and depth shading."""
-    from datagen import pointview
+    from common import pointview
 
     return pointview.render_points(points, extrinsic, res, splat=1, shade=True)
 
@@ -287,7 +287,7 @@ def _records_by_key(out: Path, dirs=EVAL_DIRS) -> dict:
 
 def _section_dataset(out: Path, n_examples: int) -> list[str]:
     from datagen.inspection import read_sample
-    from datagen.preview import sample_preview
+    from common.pictures import sample_preview
 
     lines = ["## 1. Dataset", ""]
     for d in DATA_DIRS:
@@ -599,7 +599,7 @@ def _section_gap(out: Path) -> list[str]:
 def _example_picture(z: dict) -> tuple[object, list[str], dict]:
     """(PIL image, notes, info) of one example (:func:`pipelines.examples.read_example`); an empty
     array is a part the method did not make (no such net, or an empty cloud)."""
-    from datagen.preview import colorize_coord, colorize_depth, grid, white_background
+    from common.pictures import colorize_coord, colorize_depth, grid, white_background
     from recon.infer import render_views
 
     notes = []
@@ -746,7 +746,7 @@ def write_report(out, *, title: str | None = None, state: dict | None = None, ex
         extra: markdown lines appended as a last section (e.g. the paper's figures beside ours).
         n_examples: prediction examples to draw. n_data_examples: dataset samples to draw.
     """
-    from datagen.files import check_folder
+    from common.files import check_folder
 
     out = check_folder(out, what="pipeline folder")
     for old in out.glob("report_*.png"):
@@ -843,13 +843,13 @@ def check_report(out) -> list[str]:
 
 def main(argv=None) -> int:
     """``python -m pipelines.report OUT``: (re)write OUT/report.md and list its problems."""
-    from datagen.errors import run_command
+    from common.errors import run_command
 
     return run_command(_main, argv)
 
 
 def _main(argv) -> int:
-    from datagen.errors import ArgumentParser
+    from common.errors import ArgumentParser
 
     p = ArgumentParser(prog="python -m pipelines.report", description=write_report.__doc__.split("\n")[0])
     p.add_argument("out", help="pipeline output folder")

@@ -7,14 +7,14 @@ whether its outputs are there (a step recorded as done is skipped only then), an
 plan). The steps of a task folder are made by :func:`pipelines.task.task_steps`.
 
 ``run_steps`` runs them in order under an
-exclusive lock on ``OUT`` (:func:`datagen.files.folder_lock`), records each one's
+exclusive lock on ``OUT`` (:func:`common.files.folder_lock`), records each one's
 status, wall time and peak memory in ``OUT/state.json`` (written atomically),
 skips steps already recorded as done, and on a failure says which step failed
 and the command that resumes: a step that fails on bad input (an expected failure,
-:data:`datagen.errors.EXPECTED`) raises :class:`StepFailed`, one line and exit
-status 2 through :func:`datagen.errors.run_command`; any other exception is a bug
+:data:`common.errors.EXPECTED`) raises :class:`StepFailed`, one line and exit
+status 2 through :func:`common.errors.run_command`; any other exception is a bug
 and keeps its traceback. ``fresh`` first deletes what the pipeline wrote into
-``OUT``, and only that (:func:`datagen.files.remove_owned_folder`).
+``OUT``, and only that (:func:`common.files.remove_owned_folder`).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from datagen.errors import EXPECTED, InputError, one_line
-from datagen.files import (LOCK_NAME, atomic_json, check_owned_folder, check_writable, folder_lock, remove_owned_folder,
+from common.errors import EXPECTED, InputError, one_line
+from common.files import (LOCK_NAME, atomic_json, check_owned_folder, check_writable, folder_lock, remove_owned_folder,
                            remove_temporaries)
 
 #: The state file of a pipeline folder: its presence marks a folder the pipeline wrote.

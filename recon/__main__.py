@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 from functools import partial
 
-from datagen.errors import dispatch
+from common.errors import dispatch
 
 COMMANDS = {
     "train": ("recon.commands.train", "train the 2D-3D net (coord), MDCN or MTDCN"),
@@ -18,7 +18,7 @@ COMMANDS = {
 }
 
 
-#: ``main(argv=None) -> int``: run ``<command> ...`` (see :func:`datagen.errors.dispatch`).
+#: ``main(argv=None) -> int``: run ``<command> ...`` (see :func:`common.errors.dispatch`).
 main = partial(dispatch, __package__, COMMANDS)
 
 

@@ -36,10 +36,10 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from datagen.errors import expected
-from datagen.files import atomic_path
+from common.errors import expected
+from common.files import atomic_path
 
-from .plain import to_plain, untag_tuples
+from common.plain import to_plain, untag_tuples
 
 log = logging.getLogger(__name__)
 
@@ -63,8 +63,8 @@ class CheckpointError(RuntimeError):
 
 
 def _to_json(obj, where: str = "meta"):
-    """Plain JSON value of ``obj`` (:func:`recon.plain.to_plain`: anything else is refused);
-    tuples become ``{"__tuple__": [...]}`` so they round-trip (:func:`recon.plain.untag_tuples`)."""
+    """Plain JSON value of ``obj`` (:func:`common.plain.to_plain`: anything else is refused);
+    tuples become ``{"__tuple__": [...]}`` so they round-trip (:func:`common.plain.untag_tuples`)."""
     return to_plain(obj, tuples="tag", where=where)
 
 
@@ -85,7 +85,7 @@ def _digest(meta_json: str, tensors: dict[str, torch.Tensor]) -> str:
 def save_checkpoint(path: str | os.PathLike, tensors: dict[str, torch.Tensor], meta: dict) -> Path:
     """Write ``tensors`` (name -> tensor of any supported dtype, any device) and
     ``meta`` (plain JSON data; tuples are kept as tuples) to ``path`` atomically
-    (:func:`datagen.files.atomic_path`: a unique temporary in the same folder, fsync, rename).
+    (:func:`common.files.atomic_path`: a unique temporary in the same folder, fsync, rename).
     Returns the path."""
     path = Path(path)
     flat: dict[str, torch.Tensor] = {}

@@ -7,8 +7,8 @@ from __future__ import annotations
 import logging
 from typing import Callable
 
-from datagen.errors import ArgumentParser, run_command, setup_logging
-from datagen.options import add_options, option
+from common.errors import ArgumentParser, run_command, setup_logging
+from common.options import add_options, option
 
 from .geometry import MAX_U
 from .infer import resolve_device
@@ -38,7 +38,7 @@ def run_cli(build_parser: Callable[[], ArgumentParser], work: Callable, argv=Non
             quiet: Callable = lambda args: getattr(args, "quiet", False)) -> int:
     """Parse ``argv`` with ``build_parser()``, log at INFO (WARNING when ``quiet(args)``: by default
     with ``--quiet``), turn ``--device`` into a checked torch device and return ``work(args)``;
-    expected failures are one line and exit status 2 (:func:`datagen.errors.run_command`)."""
+    expected failures are one line and exit status 2 (:func:`common.errors.run_command`)."""
 
     def body(argv) -> int:
         args = build_parser().parse_args(argv)

@@ -55,16 +55,16 @@ import numpy as np
 
 from dataclasses import dataclass
 
-from datagen.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
-from datagen.options import option
+from common.files import atomic_json, atomic_path, atomic_write, check_folder, check_writable
+from common.options import option
 
 from . import metrics
 from .cli import device_option, u_option
 from .fusion import FusionConfig
 from .infer import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle
-from .plain import to_plain
-from .progress import Progress, check_every, progress_option
-from .tables import markdown_table
+from common.plain import to_plain
+from common.progress import Progress, check_every, progress_option
+from common.tables import markdown_table
 
 log = logging.getLogger(__name__)
 
@@ -341,7 +341,7 @@ def evaluate(data, runs=(), out=None, oracle: bool = _D.oracle, split: str = _D.
         filter_ablation: also fuse the ground-truth views with each filter combination
             of :data:`ABLATION`.
         U: sub-pixel buffer of the joint projection. thresholds: F-score thresholds.
-        progress: show the progress (:class:`recon.progress.Progress`: a tqdm bar on a
+        progress: show the progress (:class:`common.progress.Progress`: a tqdm bar on a
             terminal, else a log line every ``progress_every`` seconds).
 
     Returns:
@@ -439,7 +439,7 @@ def _score_models(rows, n: int, cols: list[str], batch_size: int, rec: Reconstru
                   oracle: bool, progress: tuple[bool, float]) -> tuple[int | None, dict]:
     """Reconstruct the first ``n`` models of ``rows`` in batches and score them into ``tally``;
     return the views' width (None without models) and the report's ``timing``. ``progress``:
-    (shown, seconds between two lines) of :class:`recon.progress.Progress`."""
+    (shown, seconds between two lines) of :class:`common.progress.Progress`."""
     view = tally.view
     width = None
     t_start = time.perf_counter()

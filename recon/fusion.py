@@ -4,7 +4,7 @@ All functions are numpy/scipy array functions (callers convert torch tensors).
 Frames and units follow docs/DESIGN.md: depth maps hold camera-space z in
 object units (0 = empty), extrinsics are world-to-camera ``[R | t]`` of the 8
 fixed views, pixels are back-projected through their centres
-(:func:`datagen.camera.depth_to_points`), and a point projects to pixel
+(:func:`common.camera.depth_to_points`), and a point projects to pixel
 ``(floor(u), floor(v))``.
 
 The three fused shapes of the paper:
@@ -38,13 +38,10 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 from scipy.spatial import cKDTree
 
-from datagen import camera
+from common import camera
+from common.projection import NEAR  # points closer than this to a camera plane do not project
 
 log = logging.getLogger(__name__)
-
-#: Points closer than this to a camera plane count as not projecting into it.
-NEAR = 1e-6
-
 
 @dataclass
 class FusionConfig:
@@ -142,7 +139,7 @@ def fuse_depth(depth, K=None, extrinsics=None):
 
     Args:
         depth: (V, H, W) float camera z in object units, 0 = empty.
-        K: (3, 3) intrinsics; default ``datagen.camera.intrinsics(W, H)``.
+        K: (3, 3) intrinsics; default ``common.camera.intrinsics(W, H)``.
         extrinsics: (V, 4, 4) world-to-camera; default the 8 fixed views.
 
     Returns:

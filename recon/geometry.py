@@ -1,8 +1,8 @@
 """Torch camera geometry and the joint projection of a coloured partial cloud.
 
-The torch twins of :func:`datagen.camera.project` / :func:`datagen.camera.unproject`
+The torch twins of :func:`common.camera.project` / :func:`common.camera.unproject`
 (same convention: OpenCV axes, world-to-camera ``[R | t]``, pixel ``floor(uv)``,
-depth = camera z) and the pseudo-renderer of :mod:`datagen.groundtruth.projection`, batched
+depth = camera z) and the pseudo-renderer of :mod:`common.projection`, batched
 and device-agnostic:
 
 * :func:`joint_texture_shape_mapping`: predicted object-coordinate image + input
@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import torch
 
-from datagen.groundtruth.projection import NEAR
+from common.projection import NEAR
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ def to_camera(points: torch.Tensor, extrinsics: torch.Tensor) -> torch.Tensor:
 
 
 def project(points: torch.Tensor, K, extrinsics) -> tuple[torch.Tensor, torch.Tensor]:
-    """Project object-frame points, as :func:`datagen.camera.project`.
+    """Project object-frame points, as :func:`common.camera.project`.
 
     Args:
         points: (..., N, 3) float tensor, object frame.
@@ -116,7 +116,7 @@ def unproject(uv: torch.Tensor, z: torch.Tensor, K, extrinsics) -> torch.Tensor:
 def camera_coords_f64(points: torch.Tensor, extrinsics: torch.Tensor) -> torch.Tensor:
     """(M, 3) object-frame points to (V, M, 3) float64 camera coordinates, bit-equal to numpy.
 
-    :func:`datagen.camera.to_camera` uses ``np.einsum("vij,nj->vni")``, whose kernel
+    :func:`common.camera.to_camera` uses ``np.einsum("vij,nj->vni")``, whose kernel
     sums the three products as ``(r0 x + r2 z) + r1 y``; this function spells out the
     same order with elementwise ops (no fused multiply-add on CPU or GPU), so the
     sub-pixel floors, and hence the projection, agree exactly with the numpy reference

@@ -44,8 +44,8 @@ import os
 import numpy as np
 import torch
 
-from datagen import camera, pointview
-from datagen.errors import InputError
+from common import camera, pointview
+from common.errors import InputError
 
 from . import encoding, fusion, geometry
 from .fusion import FusionConfig
@@ -215,9 +215,9 @@ class Reconstructor:
         device: ``"cpu"``, ``"cuda"``, ``"auto"`` or a torch device.
         fusion: :class:`~recon.fusion.FusionConfig` at the reference resolution 256 (default: a new ``FusionConfig()``).
         U: sub-pixel buffer of the joint projection (paper: 5).
-        K: (3, 3) intrinsics; default ``datagen.camera.intrinsics(W, H)`` at the input size.
+        K: (3, 3) intrinsics; default ``common.camera.intrinsics(W, H)`` at the input size.
         extrinsics: (8, 4, 4) world-to-camera of the fixed views; default
-            ``datagen.camera.fixed_views()``.
+            ``common.camera.fixed_views()``.
         scale_fusion: rescale the fusion sizes to the image resolution
             (:func:`fusion_for_resolution`); False: use ``fusion`` as given.
 
@@ -462,13 +462,13 @@ def render_views(distance: float = camera.CAMERA_DISTANCE) -> np.ndarray:
 
 def render_cloud(points, extrinsic, res: int = 256, K=None, splat: int = 1, background=(255, 255, 255),
                  shade: bool = True) -> np.ndarray:
-    """A picture of a coloured point cloud: :func:`datagen.pointview.render_points` with a
+    """A picture of a coloured point cloud: :func:`common.pointview.render_points` with a
     disc splat of radius ``splat`` and, with ``shade``, depth shading.
 
     Args:
         points: (N, 6) float xyz (object frame) + rgb in [0, 1], or (N, 3) (drawn grey).
         extrinsic: (4, 4) world-to-camera, e.g. one of :func:`render_views`.
-        res: image size in pixels. K: (3, 3); default ``datagen.camera.intrinsics(res)``.
+        res: image size in pixels. K: (3, 3); default ``common.camera.intrinsics(res)``.
         splat: splat radius in pixels (0: one pixel per point).
         background: uint8 colour of empty pixels.
 

@@ -17,7 +17,7 @@ The nets were trained on renders with a black background, so pixels outside
 the mask are set to black before the 2D-3D net sees the image.
 
 Writes ``CLOUD.ply`` (binary little-endian PLY, float x y z + uchar red green
-blue, object frame; :func:`datagen.export.write_ply`) and ``CLOUD.png``: the
+blue, object frame; :func:`common.ply.write_ply`) and ``CLOUD.png``: the
 cloud from two viewpoints (:func:`recon.infer.render_cloud`) and the
 intermediate maps (input, mask, predicted coordinates, partial views,
 completed depth and texture views) in one figure.
@@ -31,13 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.export import write_ply
-from datagen.files import atomic_path, check_writable
-from datagen.limits import open_image
+from common.ply import write_ply
+from common.files import atomic_path, check_writable
+from common.limits import open_image
 from datagen.sources.pix3d_photos import DEFAULT_MARGIN, prepare_photo
-from datagen.preview import colorize_coord, colorize_depth, grid, white_background
+from common.pictures import colorize_coord, colorize_depth, grid, white_background
 
-from datagen.options import option
+from common.options import option
 
 from .cli import device_option
 from .infer import InputError, Reconstructor, render_cloud, render_views
@@ -55,7 +55,7 @@ def load_image(path) -> tuple[np.ndarray, np.ndarray | None]:
 
     ``alpha`` is None when the image has no alpha channel. Raises
     :class:`recon.infer.InputError` naming the file when it is missing, not an image, or over
-    the pixel cap (:func:`datagen.limits.open_image`, checked before it is decoded).
+    the pixel cap (:func:`common.limits.open_image`, checked before it is decoded).
     """
     with open_image(path, "image") as im:
         has_alpha = im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info)

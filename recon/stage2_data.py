@@ -44,18 +44,18 @@ import numpy as np
 from dataclasses import dataclass
 
 from datagen import shards
-from datagen.errors import InputError
-from datagen.options import option
+from common.errors import InputError
+from common.options import option
 from datagen.shards import STAGE2_COLUMNS, ShardError
-from datagen.files import check_folder, check_writable, folder_lock, remove_temporaries
-from datagen.version import package_version
+from common.files import check_folder, check_writable, folder_lock, remove_temporaries
+from common.version import package_version
 
 from .cli import device_option, u_option
 from .data import MODEL_COLUMNS, ModelRows
 from .geometry import MAX_U
 from .infer import partial_views, predict_coords, resolve_device
-from .plain import to_plain
-from .progress import Progress, check_every, progress_option
+from common.plain import to_plain
+from common.progress import Progress, check_every, progress_option
 from .training import load_run
 
 log = logging.getLogger(__name__)
@@ -181,7 +181,7 @@ def make_stage2(data, good_run, bad_run, out, U: int = _D.U, device="cpu", batch
             train split and for the other splits.
         measure_good_on_train: also run G on the train inputs to measure the gap
             without the scheme (figures only; nothing written).
-        progress: show the progress (:class:`recon.progress.Progress`: a tqdm bar on a
+        progress: show the progress (:class:`common.progress.Progress`: a tqdm bar on a
             terminal, else a log line every ``progress_every`` seconds).
 
     Returns:

@@ -53,13 +53,13 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Sampler, default_collate
 
-from datagen.errors import InputError
-from datagen.files import atomic_json, atomic_path, check_folder, folder_lock, remove_temporaries
-from datagen.options import flag_of, marked, option
+from common.errors import InputError
+from common.files import atomic_json, atomic_path, check_folder, folder_lock, remove_temporaries
+from common.options import flag_of, marked, option
 from recon import checkpoint as ck
 from recon.encoding import VALID_THRESHOLD
 from recon.nets import NET_KINDS, NET_SIZES, build_net, check_size
-from recon.progress import ProgressLog, check_every, on_terminal, progress_option
+from common.progress import ProgressLog, check_every, on_terminal, progress_option
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ _EVERY = (0, 10**9)
 @dataclass
 class TrainConfig:
     """Training settings, each also an option of ``python -m recon train`` (``--batch-size`` for
-    ``batch_size``; see :mod:`datagen.options`); ``None`` fields are filled from the preset by
+    ``batch_size``; see :mod:`common.options`); ``None`` fields are filled from the preset by
     :func:`resolve_config`. The fields marked ``resume_check`` must agree between a run and its resumption."""
 
     preset: str = option("cpu-small", choices=sorted(PRESETS), marks=_RESUME,

@@ -115,7 +115,7 @@ def ray_cast(vertices, faces, K, E, width: int, height: int):
 def photo_camera(centre, scale, size, focal_factor, direction, distance, aim):
     """Known OpenCV (K, E) of a photo, file frame: looking at ``centre + scale * aim`` from
     ``distance * scale`` along ``direction``."""
-    from datagen import camera
+    from common import camera
 
     W, H = size
     d = np.asarray(direction, np.float64)

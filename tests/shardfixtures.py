@@ -30,8 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen import camera, shards
-from datagen.groundtruth import projection
+from common import camera
+from datagen import shards
+from common import projection
 
 DENSE_POINTS = 6000
 STORED_POINTS = 256

@@ -50,7 +50,7 @@ from .edges import edge_pixels, resolve_edges
 from .filters import see_through_filter
 from .maps import agreement, coords_from_depth, project_maps
 from .planes import plane_depth
-from .projection import NEAR, gather, project_points, project_points_centred
+from common.projection import NEAR, gather, project_points, project_points_centred
 
 __all__ = [
     "NEAR", "GTConfig", "agreement", "coords_from_depth", "edge_pixels", "gather", "plane_depth", "project_maps",

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import camera
+from common import camera
 from ..settings import GTConfig
 
 __all__ = ["GTConfig", "projection_sample_size", "surface_area"]

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import camera
+from common import camera
 from .filters import _NEIGHBOURS, _shifted
-from .projection import _numba
+from common.projection import _numba
 
 
 def _edge_pixels_numpy(depth, tolerance, hint, hint_views):

@@ -4,7 +4,7 @@ The build's own check (``datagen.render``) measures the maps against Mitsuba
 ray casts. This module is the independent referee used by ``bench/fidelity.py``
 and the real-mesh tests: it casts rays with Embree through trimesh (the
 ``embreex`` package) through the pixel centres of the shard's own ``K`` and
-extrinsics (:func:`datagen.camera.pixel_rays`: OpenCV axes, ``x_cam = R x + t``,
+extrinsics (:func:`common.camera.pixel_rays`: OpenCV axes, ``x_cam = R x + t``,
 pixel centres at ``(u + 0.5, v + 0.5)``; ``tests/datagen/test_camera.py`` checks
 those rays against ``K^-1``), takes depth as camera z, and reports the worst view
 of every figure.
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import camera
+from common import camera
 from ..settings import FIXED_EDGE_RULES
 from .edges import subpixel_offsets
 
@@ -93,7 +93,7 @@ def coverage(tm, K: np.ndarray, extrinsics: np.ndarray, res: int, rays: int = 4,
     """(V, H, W) bool: pixels of which any of ``rays`` x ``rays`` rays hits ``tm`` (Embree).
 
     The rays go through the points ``(col + (i + 0.5) / rays, row + (j + 0.5) / rays)``
-    (:func:`datagen.camera.pixel_rays_at` with :func:`~datagen.groundtruth.edges.subpixel_offsets`). ``centre_hit`` (V, H, W), the centre rays'
+    (:func:`common.camera.pixel_rays_at` with :func:`~datagen.groundtruth.edges.subpixel_offsets`). ``centre_hit`` (V, H, W), the centre rays'
     hits when known: those pixels are covered and are not cast again. The others are cast
     where the projected bounding box of some triangle overlaps them (:func:`_touched`, a
     superset of the pixels any ray can hit), so a part between the centres of all its pixels

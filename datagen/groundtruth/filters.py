@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .projection import _numba
+from common.projection import _numba
 
 #: 8-neighbourhood offsets (dy, dx).
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]

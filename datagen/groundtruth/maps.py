@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import camera
+from common import camera
 from .config import GTConfig
 from .edges import cover_edges, edge_pixels, resolve_edges
 from .filters import see_through_filter
 from .planes import plane_depth
-from .projection import gather, project_points, project_points_centred
+from common.projection import gather, project_points, project_points_centred
 
 
 def project_maps(points: np.ndarray, colors: np.ndarray, K: np.ndarray, extrinsics: np.ndarray,

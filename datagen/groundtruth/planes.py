@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import camera
-from .projection import _numba
+from common import camera
+from common.projection import _numba
 
 
 if _numba is not None:

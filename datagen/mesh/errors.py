@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from datagen.errors import InputError, expected
+from common.errors import InputError, expected
 
 
 def display_path(path) -> str:
@@ -44,7 +44,7 @@ class MeshError(ValueError):
 
 
 def _capped(mesh_path, check, *args, what: str | None = None):
-    """``check(*args)`` of :mod:`datagen.limits`; its refusal becomes a MeshError naming the mesh."""
+    """``check(*args)`` of :mod:`common.limits`; its refusal becomes a MeshError naming the mesh."""
     try:
         return check(*args)
     except InputError as e:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen import limits
+from common import limits
 from datagen.meshdata import DEFAULT_COLOR, MeshPart
 
 from .errors import MeshError, _one_line
@@ -29,7 +29,7 @@ def _load_with_trimesh(path: Path, suffix: str, root: Path, max_faces: int | Non
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             # trimesh only opens textures (their header); they are decoded in _part_from_trimesh,
-            # after the pixel cap of datagen.limits is checked, so PIL's own check is off here
+            # after the pixel cap of common.limits is checked, so PIL's own check is off here
             Image.MAX_IMAGE_PIXELS = None
             if suffix in (".glb", ".gltf"):
                 scene = trimesh.load_scene(str(path), file_type=suffix[1:])

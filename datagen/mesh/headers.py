@@ -11,7 +11,7 @@ import struct
 from pathlib import Path
 from urllib.parse import unquote
 
-from datagen import limits
+from common import limits
 
 from .confine import _resolve_confined
 from .errors import MeshError, _one_line

@@ -7,7 +7,7 @@ import logging
 import os
 from pathlib import Path
 
-from datagen import limits
+from common import limits
 from datagen.meshdata import Mesh
 
 from .errors import MeshError, _capped, _one_line, display_path
@@ -18,9 +18,9 @@ from .validate import _clean_mesh, validate_mesh
 
 log = logging.getLogger(__package__)
 
-#: Default limit on the number of triangles of a model (the cap in force: :func:`datagen.limits.max_faces`).
+#: Default limit on the number of triangles of a model (the cap in force: :func:`common.limits.max_faces`).
 MAX_FACES = limits.FACES.default
-#: Default largest texture, in pixels (the cap in force: :func:`datagen.limits.max_image_pixels`).
+#: Default largest texture, in pixels (the cap in force: :func:`common.limits.max_image_pixels`).
 MAX_TEXTURE_PIXELS = limits.IMAGE_PIXELS.default
 
 SUPPORTED_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
@@ -37,7 +37,7 @@ def load_mesh(path, *, root=None, max_faces: int | None = None, strict_materials
             ``<synset>/<id>`` because its MTL refers to ``../images/``.
         max_faces: refuse models with more triangles than this (after
             triangulating polygons and expanding glTF instances); default the
-            cap of :mod:`datagen.limits` (``DENSEPC_MAX_FACES``). File size and
+            cap of :mod:`common.limits` (``DENSEPC_MAX_FACES``). File size and
             texture pixels are capped there too, before anything is decoded.
         strict_materials: refuse a model whose MTL file or texture image is
             missing instead of loading it with the default material.

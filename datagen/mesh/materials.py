@@ -1,5 +1,5 @@
 """Materials: OBJ material libraries (MTL ``Kd`` and ``map_Kd``) and texture images, decoded
-under the pixel cap of :mod:`datagen.limits`."""
+under the pixel cap of :mod:`common.limits`."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen import limits
-from datagen.errors import InputError
+from common import limits
+from common.errors import InputError
 
 from .confine import _resolve_confined
 from .errors import MeshError, _one_line, display_path
@@ -36,7 +36,7 @@ def _read_texture(mesh_path: Path, tex_path: Path, cache: dict) -> np.ndarray:
 
 @contextlib.contextmanager
 def _as_mesh_error(mesh_path, shown: str):
-    """Within: a cap refusal of :mod:`datagen.limits` or any image decoding error becomes a
+    """Within: a cap refusal of :mod:`common.limits` or any image decoding error becomes a
     MeshError naming the mesh and ``shown`` (the texture)."""
     try:
         yield

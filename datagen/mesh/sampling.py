@@ -1,7 +1,7 @@
 """Area-weighted surface sampling with colours and normals, and the bilinear texture lookup.
 
 The compiled kernels (numba, optional) are module-level functions with ``cache=True``, so
-that every process finds them in the on-disk cache (see :mod:`datagen.groundtruth.projection`); each
+that every process finds them in the on-disk cache (see :mod:`common.projection`); each
 gives the numpy path's result bit for bit.
 """
 

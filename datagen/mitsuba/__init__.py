@@ -2,8 +2,8 @@
 
 Conventions are the project's (docs/DESIGN.md): OpenCV camera axes,
 world-to-camera extrinsics ``x_cam = R @ x_obj + t``, intrinsics from
-:func:`datagen.camera.intrinsics`, pixel centres at ``(u + 0.5, v + 0.5)`` and
-depth as camera-space z (the rays: :func:`datagen.camera.pixel_rays_at`). The mesh
+:func:`common.camera.intrinsics`, pixel centres at ``(u + 0.5, v + 0.5)`` and
+depth as camera-space z (the rays: :func:`common.camera.pixel_rays_at`). The mesh
 stays at the identity in the scene, so the world frame is the object frame.
 
 Mitsuba is imported lazily inside functions so that ``import datagen`` stays

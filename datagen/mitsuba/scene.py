@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import camera
+from common import camera
 from ..meshdata import Mesh
 from . import variant as selection
 from .meshes import linear_to_srgb_u8, make_mitsuba_mesh
@@ -93,7 +93,7 @@ class MitsubaScene:
     Args:
         mesh: the model, object frame.
         resolution: image width = height in pixels; intrinsics are
-            ``datagen.camera.intrinsics(resolution)``.
+            ``common.camera.intrinsics(resolution)``.
         variant: Mitsuba variant; None selects it with :func:`select_variant`.
         sampler: Mitsuba sampler of the RGB views, one of :data:`SAMPLERS` (``bench/image_quality.py``
             measures them).
@@ -257,7 +257,7 @@ class MitsubaScene:
                     with_part: bool = False, K: np.ndarray | None = None, offsets: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """Exact hits of the rays through the centres of the listed pixels ``(views[i], rows[i], cols[i])``
-        (through the points ``offsets`` (N, 2) of each pixel instead, :func:`datagen.camera.pixel_rays_at`).
+        (through the points ``offsets`` (N, 2) of each pixel instead, :func:`common.camera.pixel_rays_at`).
 
         ``K``: intrinsics of the views (default the scene's, ``camera.intrinsics(resolution)``);
         another one casts through the pixels of another camera (a cropped photograph's).

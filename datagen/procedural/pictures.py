@@ -1,4 +1,4 @@
-"""Pictures of shapes: a quick Lambert-shaded point preview (through :mod:`datagen.pointview`)
+"""Pictures of shapes: a quick Lambert-shaded point preview (through :mod:`common.pointview`)
 and a labelled contact sheet of the library, also from the command line
 (``python -m datagen.procedural --sheet OUT.png``)."""
 
@@ -62,7 +62,7 @@ def preview(mesh: Mesh, size: int = 128, n_points: int = 100000, eye=(-0.9, 0.7,
     The mesh is normalised (bounding-box centre to the origin, unit diagonal)
     and viewed from ``eye`` (scaled to the standard camera distance).
     """
-    from .. import camera, pointview
+    from common import camera, pointview
 
     xyz, nrm, rgb = _sample_preview(mesh, n_points)
     lo, hi = xyz.min(0), xyz.max(0)
@@ -93,7 +93,7 @@ def contact_sheet(path, categories=CATEGORIES, per_category: int = 4, size: int 
         for k in range(per_category):
             img = preview(make_shape(c, k, seed), size)
             sheet.paste(Image.fromarray(img), (label_w + k * size, row * size))
-    from ..files import atomic_path
+    from common.files import atomic_path
 
     with atomic_path(path) as tmp:
         sheet.save(tmp)

@@ -5,7 +5,7 @@ per model (schema in docs/DESIGN.md). A shard is written under a unique
 temporary name ``<name>.partial-<random>`` (two writers never share one),
 flushed, closed and then renamed, so a file with a final name is always
 complete. The manifest is plain YAML (``yaml.safe_dump`` of plain data), written
-with :func:`datagen.files.atomic_write` and read with ``yaml.safe_load`` only.
+with :func:`common.files.atomic_write` and read with ``yaml.safe_load`` only.
 
 Checksums: besides the whole-file sha256 of the manifest, every shard carries
 the attribute ``checksums`` (JSON): a sha256 of every dataset's contents (dtype,

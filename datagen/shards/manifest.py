@@ -9,7 +9,7 @@ from pathlib import Path
 
 import yaml
 
-from ..files import TMP_PREFIX, atomic_write, remove_temporaries
+from common.files import TMP_PREFIX, atomic_write, remove_temporaries
 from .schema import MANIFEST, PARTIAL_SUFFIX, ShardError
 from .writer import _fsync_dir
 
@@ -26,7 +26,7 @@ def write_manifest(folder: str | os.PathLike, data: dict) -> Path:
 
 def leftovers(folder: str | os.PathLike) -> list[Path]:
     """Temporary files and folders of killed runs in ``folder``: ``*.partial*`` (shards, render
-    folders ``<name>.partial-*``) and :data:`datagen.files.TMP_PREFIX` temporaries."""
+    folders ``<name>.partial-*``) and :data:`common.files.TMP_PREFIX` temporaries."""
     folder = Path(folder)
     found = set(folder.glob("*" + PARTIAL_SUFFIX + "*")) | set(folder.glob(TMP_PREFIX + "*"))
     return sorted(found)
@@ -34,7 +34,7 @@ def leftovers(folder: str | os.PathLike) -> list[Path]:
 
 def remove_leftovers(folder: str | os.PathLike) -> list[Path]:
     """Delete :func:`leftovers`: the ``*.partial*`` shards and folders here, the temporaries of
-    :func:`datagen.files.remove_temporaries` (only call this while holding the folder's lock)."""
+    :func:`common.files.remove_temporaries` (only call this while holding the folder's lock)."""
     import shutil
 
     gone = []

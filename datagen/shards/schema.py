@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import h5py
 
-from ..errors import expected
+from common.errors import expected
 
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.yaml"

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import shards
-from ..errors import InputError
+from common.errors import InputError
 
 log = logging.getLogger(__package__)
 

@@ -18,8 +18,8 @@ from typing import Any
 
 import yaml
 
-from ..errors import expected
-from ..options import problem
+from common.errors import expected
+from common.options import problem
 from ..settings import RENDER_KEYS, BuildOptions, SettingError, read_render_block
 from .folder import MESH_EXTENSIONS, list_folder
 from .pix3d import PIX3D_SEEN, PIX3D_UNSEEN, list_pix3d

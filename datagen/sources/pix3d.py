@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import camera
+from common import camera
 from .denylist import resolve_denylist
 from .refs import ModelRef, SourceError, _skip, make_extra
 

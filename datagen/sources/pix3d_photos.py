@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import camera
-from ..errors import InputError
+from common import camera
+from common.errors import InputError
 from .pix3d import photo_extrinsic, photo_intrinsics, to_object_frame
 
 #: Margin around the mask's bounding box, as a fraction of its longer side, on every side.
@@ -144,7 +144,7 @@ def prepare_photo(rgb: np.ndarray, mask: np.ndarray, size: int, margin: float = 
 
 def read_photo(image, mask_path, img_size=None) -> tuple[np.ndarray, np.ndarray]:
     """A Pix3D photo and its mask (grey level > 127 = object); InputError naming the file otherwise."""
-    from ..limits import open_image
+    from common.limits import open_image
 
     with open_image(image, "image") as im:
         rgb = np.asarray(im.convert("RGB")).copy()

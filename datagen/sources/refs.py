@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..errors import expected
+from common.errors import expected
 
 logger = logging.getLogger(__package__)
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from datagen.errors import ArgumentParser
-from datagen.options import from_args
+from common.errors import ArgumentParser
+from common.options import from_args
 from recon.cli import parser_of, run_cli
 from recon.prediction import PredictOptions, predict
 

@@ -10,9 +10,9 @@ import json
 import logging
 from dataclasses import dataclass
 
-from datagen.errors import ArgumentParser, run_command, setup_logging
-from datagen.files import check_folder, check_writable
-from datagen.options import add_options, from_args, option
+from common.errors import ArgumentParser, run_command, setup_logging
+from common.files import check_folder, check_writable
+from common.options import add_options, from_args, option
 from recon.nets import NET_SIZES
 from recon.training import KINDS, NET_SPEC_RANGES, TrainConfig, train
 
@@ -50,7 +50,7 @@ def _parser() -> ArgumentParser:
 
 def main(argv=None) -> int:
     """Entry point of ``python -m recon train``: expected failures are one line, exit status 2
-    (:func:`datagen.errors.run_command`)."""
+    (:func:`common.errors.run_command`)."""
     return run_command(_main, argv)
 
 

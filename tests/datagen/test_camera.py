@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from datagen import camera
+from common import camera
 
 
 def test_intrinsics_match_design():

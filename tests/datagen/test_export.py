@@ -9,7 +9,8 @@ import pytest
 import trimesh
 from PIL import Image
 
-from datagen.export import export, write_ply
+from common.ply import write_ply
+from datagen.export import export
 from datagen.inspection import read_sample
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from datagen import camera
+from common import camera
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.groundtruth import GTConfig, fidelity
 from datagen.render import RenderConfig, render_model
@@ -61,7 +61,7 @@ def test_the_referee_catches_the_plain_projection():
 
 def test_referee_rays_go_through_pixel_centres():
     """The referee's own rays follow the written convention: its hit points project back to
-    the centres of their pixels with datagen.camera.project."""
+    the centres of their pixels with common.camera.project."""
     import trimesh
 
     tm = trimesh.creation.icosphere(4, radius=0.4)

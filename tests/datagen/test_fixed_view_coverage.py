@@ -12,7 +12,7 @@ import pytest
 import trimesh
 from scipy import ndimage
 
-from datagen import camera
+from common import camera
 from datagen.build import _plan_hash, mesh_for_ref, parse_model_spec
 from datagen.groundtruth import GTConfig
 from datagen.meshdata import Mesh, MeshPart

@@ -4,8 +4,8 @@ bits of their array references (``backend="numpy"``), whatever numba's thread co
 import numpy as np
 import pytest
 
-from datagen import camera
-from datagen.groundtruth import projection
+from common import camera
+from common import projection
 from datagen.mesh import sample_surface
 from datagen.meshdata import Mesh, MeshPart
 

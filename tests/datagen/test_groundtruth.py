@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from datagen import camera
-from datagen.groundtruth import projection
+from common import camera
+from common import projection
 from datagen import groundtruth as gt
 
 

@@ -1,4 +1,4 @@
-"""Resource caps (datagen/limits.py) on every decode path: images, OBJ/GLB/PLY textures, file size, instancing."""
+"""Resource caps (common/limits.py) on every decode path: images, OBJ/GLB/PLY textures, file size, instancing."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from datagen import limits
-from datagen.errors import InputError
+from common import limits
+from common.errors import InputError
 from datagen.mesh import MeshError, load_mesh
 from tests import meshfixtures as mf
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from datagen import camera
+from common import camera
 from datagen import mitsuba as mr
 from datagen.meshdata import Mesh, MeshPart
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from datagen import camera
+from common import camera
 from datagen.sources import pix3d, pix3d_photos
 from datagen.sources.pix3d_photos import Crop, crop_box, prepare_photo
 from tests import pix3dfixture as p3
@@ -240,7 +240,7 @@ def test_inspect_shows_photo_mask_and_aligned_coordinates(built, tmp_path):
     from PIL import Image
 
     from datagen.inspection import inspect
-    from datagen.preview import colorize_coord
+    from common.pictures import colorize_coord
 
     key = sorted(built["rows"])[0]
     png = tmp_path / "sample.png"

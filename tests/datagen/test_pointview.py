@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from datagen import camera
-from datagen.pointview import GREY, fill_see_through, render_points, splat_offsets
+from common import camera
+from common.pointview import GREY, fill_see_through, render_points, splat_offsets
 
 RES = 33
 E = camera.look_at((0.0, 0.0, 2.0))

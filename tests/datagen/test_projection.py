@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from datagen import camera
-from datagen.groundtruth import projection
+from common import camera
+from common import projection
 
 
 def reference_projection(points, K, E, H, W, U):
@@ -167,8 +167,9 @@ def test_compiled_kernels_come_from_the_disk_cache_in_a_new_process():
 
     code = (
         "import numpy as np\n"
-        "from datagen import camera, groundtruth as G\n"
-        "from datagen.groundtruth import filters, planes, projection as P\n"
+        "from common import camera, projection as P\n"
+        "from datagen import groundtruth as G\n"
+        "from datagen.groundtruth import filters, planes\n"
         "K, E = camera.intrinsics(16), camera.fixed_views()\n"
         "pts = np.random.default_rng(0).uniform(-0.4, 0.4, (500, 3))\n"
         "d, i = P.project_points_centred(pts, K, E, 16, 16, 5, 0.01)\n"

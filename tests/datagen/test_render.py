@@ -6,7 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from datagen import camera, shards
+from common import camera
+from datagen import shards
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.mesh import prepare_mesh
 from datagen.render import RenderConfig, render_model
@@ -158,7 +159,7 @@ def test_render_defaults_are_said_once():
     """The render command's defaults are RenderConfig's, and the catalogue's default render block
     writes the same settings (data_manifest.yaml lists them for its readers)."""
     from datagen.cli import build_parser
-    from datagen.options import from_args
+    from common.options import from_args
     from datagen.settings import GTConfig, read_render_block
     from datagen.sources import catalogue_entry, load_catalogue
 

@@ -22,8 +22,8 @@ import yaml
 
 from datagen import build as B
 from datagen import cli
-from datagen.errors import InputError
-from datagen.options import check_values, declared, help_text, problem
+from common.errors import InputError
+from common.options import check_values, declared, help_text, problem
 from datagen.settings import (BLOCK_KEYS, RENDER_KEYS, BuildOptions, BuildSettings, CapsOptions, GTConfig,
                               RenderCommand, RenderConfig, SettingError, read_render_block)
 
@@ -445,11 +445,11 @@ def test_read_render_block_keeps_values_as_written():
 
 def test_project_maps_takes_the_gt_settings():
     """project_maps(gt) is the projection, the see-through filter and the plane depth that gt asks for."""
-    from datagen import camera
+    from common import camera
     from datagen.groundtruth import project_maps
     from datagen.groundtruth.filters import see_through_filter
     from datagen.groundtruth.planes import plane_depth
-    from datagen.groundtruth.projection import project_points, project_points_centred
+    from common.projection import project_points, project_points_centred
 
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(4000, 3)) * 0.2

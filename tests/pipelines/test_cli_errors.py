@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from datagen.files import folder_lock
+from common.files import folder_lock
 from tests.cliharness import assert_refused, refusal_tests, run
 
 
@@ -131,7 +131,7 @@ def test_debug_shows_the_traceback(tmp_path):
 
 
 # ----------------------------------------------------------------------------
-# the options, declared once on dataclass fields (datagen.options)
+# the options, declared once on dataclass fields (common.options)
 
 FLAGS = {
     "demo": ["--out", "--fresh", "--size", "--jobs", "--backend", "--threads", "--only", "--from"],
@@ -164,7 +164,7 @@ def test_help_shows_every_option_with_its_default_and_unit(command, capsys):
 def test_paper_options_are_the_config_fields():
     import dataclasses
 
-    from datagen.options import declared, from_args
+    from common.options import declared, from_args
     from pipelines import paper
 
     cli = {f.name for f, o in declared(paper.PaperConfig) if o.cli}
@@ -177,7 +177,7 @@ def test_paper_options_are_the_config_fields():
 
 
 def test_demo_options_parse_to_the_demo_settings():
-    from datagen.options import from_args
+    from common.options import from_args
     from pipelines import demo
 
     o = from_args(demo.DemoOptions, demo.build_parser().parse_args(["--size", "tiny", "--from", "stage2", "--jobs", "3"]))

@@ -18,7 +18,8 @@ import pytest
 
 pytest.importorskip("torch")
 
-from datagen import camera, shards  # noqa: E402
+from common import camera  # noqa: E402
+from datagen import shards
 from pipelines import report as rp  # noqa: E402
 from tests.shardfixtures import make_fake_build  # noqa: E402
 

@@ -22,7 +22,7 @@ torch = pytest.importorskip("torch")
 
 from PIL import Image  # noqa: E402
 
-from datagen.files import folder_lock  # noqa: E402
+from common.files import folder_lock  # noqa: E402
 from recon import checkpoint as ck  # noqa: E402
 from recon.nets import build_net  # noqa: E402
 from tests.cliharness import assert_refused, refusal_tests, run  # noqa: E402
@@ -237,7 +237,7 @@ def test_train_cleans_leftover_temporaries(tmp_path):
     run_dir = tmp_path / "run"
     (run_dir / "checkpoints").mkdir(parents=True)
     leftovers = [run_dir / "checkpoints" / ".last.ckpt.tmp-4242",         # the name earlier versions used
-                 run_dir / "checkpoints" / ".tmp-last.ckpt.abc123.ckpt",  # datagen.files.atomic_path's
+                 run_dir / "checkpoints" / ".tmp-last.ckpt.abc123.ckpt",  # common.files.atomic_path's
                  run_dir / ".tmp-config.json.xyz.json"]
     for p in leftovers:
         p.write_bytes(b"half a file")

@@ -16,8 +16,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from datagen import camera  # noqa: E402
-from datagen.groundtruth import projection  # noqa: E402
+from common import camera  # noqa: E402
+from common import projection  # noqa: E402
 from recon import encoding, evaluation as ev, fusion, metrics  # noqa: E402
 from recon.commands import evaluate as evaluate_command  # noqa: E402
 from recon.data import ModelRows  # noqa: E402

@@ -5,8 +5,8 @@ import logging
 import numpy as np
 import pytest
 
-from datagen import camera
-from datagen.groundtruth import projection
+from common import camera
+from common import projection
 from recon import fusion
 
 R_SPHERE = 0.4

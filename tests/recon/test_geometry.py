@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from datagen import camera
-from datagen.groundtruth import projection
+from common import camera
+from common import projection
 from recon import geometry
 from recon.data import ModelRows
 from tests.shardfixtures import make_fake_build

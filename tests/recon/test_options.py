@@ -1,4 +1,4 @@
-"""Options declared once (datagen.options) and the recon commands' parsers made from them.
+"""Options declared once (common.options) and the recon commands' parsers made from them.
 
 The expected values of the command tests are what the hand-written parsers the
 declarations replaced gave for the same argument lists: the keyword arguments each
@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import pytest
 import torch
 
-from datagen.errors import ArgumentParser, InputError
-from datagen.options import add_options, flag_of, from_args, help_text, marked, option
+from common.errors import ArgumentParser, InputError
+from common.options import add_options, flag_of, from_args, help_text, marked, option
 from recon import evaluation as ev
 from recon import prediction as pr
 from recon import stage2_data as s2

@@ -1,4 +1,4 @@
-"""recon.plain: the one converter to plain data, under each of its rules."""
+"""common.plain: the one converter to plain data, under each of its rules."""
 
 import json
 import math
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from recon.plain import to_plain, untag_tuples
-from recon.tables import markdown_table
+from common.plain import to_plain, untag_tuples
+from common.tables import markdown_table
 
 VALUE = {"a": (1, np.int64(2)), "f": np.float32(0.5), "nan": float("nan"), "b": np.bool_(True),
          "t": torch.tensor(3.0), "s": np.str_("x"), "l": [np.float64(1.5), None]}

@@ -1,4 +1,4 @@
-"""Progress lines (recon.progress) of training, stage 2 and the evaluation when stderr is not a terminal."""
+"""Progress lines (common.progress) of training, stage 2 and the evaluation when stderr is not a terminal."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import sys
 import pytest
 import torch
 
-from datagen.errors import InputError
-from recon import progress as pg
+from common.errors import InputError
+from common import progress as pg
 from recon import training as tr
 from tests.recon.test_train import TINY, CoordItems
 from tests.shardfixtures import make_fake_build

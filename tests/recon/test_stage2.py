@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from datagen import shards
-from datagen.groundtruth import projection
+from common import projection
 from recon import encoding
 from recon import stage2_data as stage2
 from recon.commands import stage2 as stage2_command

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import camera
+from common import camera
 
 #: colour (in [0, 1]) of points that have none
 GREY = 200.0 / 255.0
@@ -83,7 +83,7 @@ def render_points(points, extrinsic, res: int = 128, K=None, *, colors=None,
     Args:
         points: (N, 6) float xyz (object frame) + rgb in [0, 1], or (N, 3).
         extrinsic: (4, 4) world-to-camera. res: image size in pixels.
-        K: (3, 3) intrinsics, default ``datagen.camera.intrinsics(res)``.
+        K: (3, 3) intrinsics, default ``common.camera.intrinsics(res)``.
         colors: (N, 3) per-point colours overriding those of ``points``: float in [0, 1]
             (rounded to uint8) or uint8 (used as they are). Default: the rgb of ``points``,
             else :data:`GREY`.
@@ -115,7 +115,7 @@ def render_points(points, extrinsic, res: int = 128, K=None, *, colors=None,
     img[:] = np.asarray(background, dtype=np.uint8)
     if len(pts) == 0:
         return img
-    from .groundtruth.projection import project_points  # (numba: imported on first use)
+    from common.projection import project_points  # (numba: imported on first use)
 
     K = camera.intrinsics(res) if K is None else np.asarray(K, dtype=np.float64)
     depth, index = project_points(pts[:, :3], K, E[None], res, res, U=1)

@@ -24,7 +24,7 @@ import socket
 import tempfile
 from pathlib import Path
 
-from .errors import InputError
+from common.errors import InputError
 
 LOCK_NAME = ".lock"
 #: Prefix of every temporary file of atomic_path / atomic_write (``<prefix><name>.<random><suffix>``),

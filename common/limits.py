@@ -26,7 +26,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import InputError
+from common.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,9 @@ needs: the help text, the unit, the range or the choices, the flag (by default
 (part of a resumed run's check). From that one declaration
 
 * :func:`add_options` adds the dataclass's options to an :class:`ArgumentParser`
-  (a range becomes :func:`datagen.errors.int_in` / :func:`datagen.errors.float_in`,
+  (a range becomes :func:`common.errors.int_in` / :func:`common.errors.float_in`,
   so that a bad value is one line naming the option, exit status 2 through
-  :func:`datagen.errors.run_command`); every option's help ends with its unit,
+  :func:`common.errors.run_command`); every option's help ends with its unit,
   range and default;
 * :func:`from_args` builds the dataclass from the parsed namespace;
 * :func:`marked` lists the fields with a mark;
@@ -46,7 +46,7 @@ import typing
 from dataclasses import MISSING
 from typing import Any, Callable, Iterable
 
-from datagen.errors import ArgumentParser, InputError, float_in, int_in
+from common.errors import ArgumentParser, InputError, float_in, int_in
 
 _KEY = "option"
 

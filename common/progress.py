@@ -7,8 +7,8 @@ the time left, e.g.::
 
     train coord: 120/400 steps (30%), epoch 3/10, batch 8/40, 2.31 steps/s, loss 0.06432, ETA 2m01s
 
-The lines go to the logger ``recon.progress`` at level INFO: a program that logs
-at WARNING can still show them with ``logging.getLogger("recon.progress").setLevel(logging.INFO)``.
+The lines go to the logger ``common.progress`` at level INFO: a program that logs
+at WARNING can still show them with ``logging.getLogger("common.progress").setLevel(logging.INFO)``.
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ import sys
 import time
 from typing import Callable
 
-from datagen.errors import InputError
-from datagen.options import option
+from common.errors import InputError
+from common.options import option
 
 #: The logger of the progress lines.
-LOGGER = "recon.progress"
+LOGGER = "common.progress"
 #: Seconds between two progress lines by default.
 DEFAULT_EVERY = 30.0
 #: Range of the ``--progress-every`` options (a day at most).

@@ -1,4 +1,5 @@
-"""Pictures of rendered samples that a person can read at a glance."""
+"""Pictures a person can read at a glance: depth and object-coordinate images in colour, white
+backgrounds, labelled grids of tiles."""
 
 from __future__ import annotations
 
@@ -60,26 +61,3 @@ def grid(rows: list[tuple[str, list[np.ndarray]]], tile: int = 128, pad: int = 2
                 im = im.resize((tile, tile), Image.NEAREST)
             canvas.paste(im, (label_width + pad + c * (tile + pad), y))
     return canvas
-
-
-def sample_preview(row: dict, tile: int = 128):
-    """The standard picture of one shard row: input RGB, their object coordinates, GT depth and texture.
-
-    A photo row (a Pix3D build) shows the photo as prepared, its mask and the object
-    coordinates aligned to it side by side."""
-    rgb, mask = row["rgb"], row["mask"]
-    coord, cmask = row["coord"], row["coord_mask"]
-    vd, vt = row["view_depth"], row["view_texture"]
-    lo = float(vd[vd > 0].min()) if (vd > 0).any() else None
-    hi = float(vd[vd > 0].max()) if (vd > 0).any() else None
-    if "photo_box" in row:  # a photograph (datagen.sources.pix3d_photos): photo, its mask and the aligned coordinates
-        sil = np.repeat(np.where(mask[0], 0, 255).astype(np.uint8)[..., None], 3, axis=-1)
-        first = [("photo / mask / aligned coords", [rgb[0], sil, colorize_coord(coord[0], cmask[0])])]
-    else:
-        first = [("input RGB", [white_background(rgb[i], mask[i]) for i in range(len(rgb))]),
-                 ("object coords", [colorize_coord(coord[i], cmask[i]) for i in range(len(coord))])]
-    rows = first + [
-        ("GT depth (8)", [colorize_depth(vd[i], lo, hi) for i in range(len(vd))]),
-        ("GT texture (8)", [white_background(vt[i], vd[i] > 0) for i in range(len(vt))]),
-    ]
-    return grid(rows, tile=tile)
