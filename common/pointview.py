@@ -1,6 +1,6 @@
 """Pictures of point clouds: the one point renderer of the package.
 
-:func:`render_points` projects the points (:func:`datagen.groundtruth.project_points`,
+:func:`render_points` projects the points (:func:`common.projection.project_points`,
 U = 1, a true z-test), optionally fills see-through holes (:func:`fill_see_through`),
 splats every pixel's point over a neighbourhood (the nearest point winning each
 pixel), optionally darkens colours with depth, and returns a uint8 image. The
