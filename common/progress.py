@@ -20,6 +20,7 @@ import time
 from typing import Callable
 
 from common.errors import InputError
+from common.format import duration
 from common.options import option
 
 #: The logger of the progress lines.
@@ -54,18 +55,6 @@ def check_every(every, culprit: str = "--progress-every") -> float:
     if not EVERY_RANGE[0] <= value <= EVERY_RANGE[1]:
         raise InputError(culprit, f"must be in {EVERY_RANGE[0]}..{EVERY_RANGE[1]} seconds, got {every!r}")
     return value
-
-
-def duration(seconds: float) -> str:
-    """``"45s"``, ``"3m07s"``, ``"2h05m"`` (``"?"`` when not finite)."""
-    if not math.isfinite(seconds):
-        return "?"
-    s = int(round(max(seconds, 0.0)))
-    if s < 60:
-        return f"{s}s"
-    if s < 3600:
-        return f"{s // 60}m{s % 60:02d}s"
-    return f"{s // 3600}h{s % 3600 // 60:02d}m"
 
 
 class ProgressLog:

@@ -309,9 +309,9 @@ def _paper_cell(c) -> str:
 
 
 def _our_cell(fig) -> str:
-    from .report import _cd_cell
+    from .report import cd_cell
 
-    return _cd_cell(fig) if fig else "–"
+    return cd_cell(fig) if fig else "–"
 
 
 def _our_figs(groups: dict, group: str, cat: str, method: str):
@@ -348,7 +348,7 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
     """
     from common.tables import markdown_table
 
-    from .report import _f, _ratio, _read_json, load_evaluations
+    from .report import load_evaluations, number, ratio, read_json
 
     out = Path(out)
     lines = ["## Our figures beside the paper's", "",
@@ -373,15 +373,15 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
                 o_pd = (_our_figs(seen, "seen", c, "P_d") or {}).get("cd")
                 o_s = (_our_figs(seen, "seen", c, "S_d+t") or {}).get("cd")
                 rows.append([("**mean**" if c == "mean" else c), f"{pd:.2f}", f"{sdt:.2f}",
-                             "–" if o_pd is None else _f(o_pd), "–" if o_s is None else _f(o_s),
-                             "–" if _ratio(o_pd, o_s) is None else _f(_ratio(o_pd, o_s))])
+                             "–" if o_pd is None else number(o_pd), "–" if o_s is None else number(o_s),
+                             "–" if ratio(o_pd, o_s) is None else number(ratio(o_pd, o_s))])
         if "B" in tasks:
             pd, sdt = PAPER_CONTRIBUTION["single"]["chair"]
             o_pd = (_our_figs(single, "seen", "mean", "P_d") or {}).get("cd")
             o_s = (_our_figs(single, "seen", "mean", "S_d+t") or {}).get("cd")
             rows.append(["chair (single-category task)", f"{pd:.2f}", f"{sdt:.2f}",
-                         "–" if o_pd is None else _f(o_pd), "–" if o_s is None else _f(o_s),
-                         "–" if _ratio(o_pd, o_s) is None else _f(_ratio(o_pd, o_s))])
+                         "–" if o_pd is None else number(o_pd), "–" if o_s is None else number(o_s),
+                         "–" if ratio(o_pd, o_s) is None else number(ratio(o_pd, o_s))])
         lines += markdown_table(["category", "paper P_d", "paper S_d+t", "ours P_d", "ours S_d+t", "ours P_d / S_d+t"],
                         rows)
     if "B" in tasks:
@@ -393,7 +393,7 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
         lines += markdown_table(["method", "CD"], rows)
     if "C" in tasks:
         pix, _, _ = load_evaluations(out / "C", ("eval",))
-        js, _ = _read_json(out / "C" / "eval" / "metrics.json")
+        js, _ = read_json(out / "C" / "eval" / "metrics.json")
         by_gt = (js or {}).get("groups_by_gt") or {} if isinstance(js, dict) else {}
         pix = by_gt.get("points_1024") or pix  # the paper's Table 3 counts 1,024 ground-truth points
         lines += ["### Task C, Pix3D (paper: Table tab:pix3d-seen-unseen, 1,024 GT points)", "", PIX3D_NOTE, ""]
@@ -408,9 +408,9 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
         ours = []
         for folder, d, g in groups.values():
             fig = _our_figs(load_evaluations(folder, (d,))[0], g, "mean", "S_d+t") or {}
-            r = _ratio(None if fig.get("cd") is None or fig.get("cd_icp") is None else fig["cd"] - fig["cd_icp"],
+            r = ratio(None if fig.get("cd") is None or fig.get("cd_icp") is None else fig["cd"] - fig["cd_icp"],
                        fig.get("cd"))
-            ours.append("–" if r is None else _f(r))
+            ours.append("–" if r is None else number(r))
         for m, vals in PAPER_ICP_IMPROVEMENT.items():
             rows.append([f"paper {m}"] + [f"{v:.2f}" for v in vals])
         rows.append(["ours S_d+t"] + ours)

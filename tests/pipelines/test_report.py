@@ -102,8 +102,8 @@ def test_numbers_come_from_the_artefacts(out, written):
     # the dataset table counts the shards' rows: 2 train + 1 test per category
     assert "| chair | seen | 2 | 1 |" in text and "| bed | unseen | 2 | 1 |" in text
     # timings and the failed step
-    assert "| build | done | 12.5 s | 812 |" in text
-    assert "5.0 min" in text  # 301 s
+    assert "| build | done | 12s | 812 |" in text  # 12.5 s: common.format.duration
+    assert "| train-coord-good | done | 5m01s | 1500 |" in text
     assert "ValueError: boom" in text
 
 
