@@ -6,7 +6,7 @@ Data: a small procedural model build at the default render settings (256 px, 8 i
 ``--per-category`` models of each of the 13 seen categories, built with the package's build),
 or ``--data``. The completion items come from a stage-2 folder written beside it with
 ``part_*`` = the model's ground-truth views (the stage-2 row layout, as
-``pipelines/paper.py`` measures stage-2 bytes), so that no nets need training first.
+``pipelines/plan.py`` measures stage-2 bytes), so that no nets need training first.
 
 For each kind, each of ``--workers`` and each source (shards through ``recon.data``, or the
 decoded items in memory): shuffled epochs through one DataLoader with persistent workers

@@ -1,4 +1,7 @@
-"""``python -m pipelines demo|paper``: the end-to-end commands."""
+"""``python -m pipelines demo|paper``: the end-to-end commands.
+
+Each command lives in its own module of :mod:`pipelines.commands` with a ``main(argv) -> int``.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +11,8 @@ from functools import partial
 from common.errors import dispatch
 
 COMMANDS = {
-    "demo": ("pipelines.demo", "the whole method on the built-in procedural shapes (the main job)"),
-    "paper": ("pipelines.paper", "the paper's protocol on ShapeNetCore (and Pix3D)"),
+    "demo": ("pipelines.commands.demo", "the whole method on the built-in procedural shapes (the main job)"),
+    "paper": ("pipelines.commands.paper", "the paper's protocol on ShapeNetCore (and Pix3D)"),
 }
 
 

@@ -25,7 +25,7 @@ def resolve_device(name: str) -> str:
 
 @dataclass
 class Measured:
-    """What the estimates of a plan are made from (measured by ``pipelines.paper.make_plan``).
+    """What the estimates of a plan are made from (measured by ``pipelines.plan.make_plan``).
 
     ``datasets``: {folder relative to ``root``: ``n_models``, ``n_train``, ``n_test``, ``views``,
     ``seconds_per_model``, ``stage2_bytes_per_row``, ``bytes``, ``build_seconds``}; ``nets``:

@@ -158,8 +158,8 @@ def _cd_tables(groups: dict, methods: list[str]) -> list[str]:
 def section_tables(out: Path, groups: dict, methods: list[str], files: list[Path]) -> list[str]:
     lines = ["## 3. Chamfer distance per category", ""]
     if not files:
-        return lines + [not_available("evaluation tables", f"no metrics.json in {', '.join(str(out / d) for d in EVAL_DIRS)}"),
-                        ""]
+        where = ", ".join(str(out / d) for d in EVAL_DIRS)
+        return lines + [not_available("evaluation tables", f"no metrics.json in {where}"), ""]
     lines += ["Chamfer distance x 100: mean Euclidean nearest-neighbour distance from the prediction to "
               "the ground-truth points plus the same the other way (object frame, bounding-box diagonal 1); "
               "in brackets the same after ICP alignment. Rows: categories and their mean (each category "

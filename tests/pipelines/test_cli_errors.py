@@ -147,7 +147,7 @@ UNITS = {"demo": ["[processes, 1..1024] (default: 2)", "[threads, 0..1024] (defa
 def test_help_shows_every_option_with_its_default_and_unit(command, capsys):
     import importlib
 
-    module = importlib.import_module(f"pipelines.{command}")
+    module = importlib.import_module(f"pipelines.commands.{command}")
     actions = [a for a in module.build_parser()._actions if a.option_strings and a.dest != "help"]
     assert sorted(s for a in actions for s in a.option_strings) == sorted(FLAGS[command])
     for a in actions:
@@ -166,10 +166,11 @@ def test_paper_options_are_the_config_fields():
 
     from common.options import declared, from_args
     from pipelines import paper
+    from pipelines.commands.paper import build_parser
 
     cli = {f.name for f, o in declared(paper.PaperConfig) if o.cli}
     assert cli == {f.name for f in dataclasses.fields(paper.PaperConfig)} - {"preset"}
-    args = paper.build_parser().parse_args(["--shapenet", "S", "--out", "O", "--limit", "3", "--tiny",
+    args = build_parser().parse_args(["--shapenet", "S", "--out", "O", "--limit", "3", "--tiny",
                                             "--device", "cpu", "--from", "build-A"])
     assert from_args(paper.PaperConfig, args) == paper.PaperConfig(shapenet="S", out="O", limit=3, tiny=True,
                                                                    device="cpu")
@@ -178,7 +179,7 @@ def test_paper_options_are_the_config_fields():
 
 def test_demo_options_parse_to_the_demo_settings():
     from common.options import from_args
-    from pipelines import demo
+    from pipelines.commands import demo
 
     o = from_args(demo.DemoOptions, demo.build_parser().parse_args(["--size", "tiny", "--from", "stage2", "--jobs", "3"]))
     assert o == demo.DemoOptions(size="tiny", start="stage2", jobs=3)

@@ -1,4 +1,5 @@
-"""pipelines.paper: the paper's figures, the dry-run plan on fixture sources, and a tiny run of the chain.
+"""pipelines.paper: the paper's figures (pipelines/paper_numbers.yaml against the paper's TeX), the dry-run
+plan on fixture sources (pipelines.plan), and a tiny run of the chain (python -m pipelines paper).
 
 Sources are tests.sourcefixtures trees (ShapeNetCore v2 and v1 with chair,
 airplane and bed models; Pix3D). The plan's counts are checked against the
@@ -18,12 +19,16 @@ import pytest
 
 pytest.importorskip("torch")
 
-from pipelines import paper  # noqa: E402
+from pipelines import paper, plan  # noqa: E402
+from pipelines.commands.paper import main as paper_main  # noqa: E402
+from pipelines.comparison import paper_numbers  # noqa: E402
 from tests.sourcefixtures import make_pix3d, make_shapenet_v1, make_shapenet_v2  # noqa: E402
 
 SYNSETS = ("03001627", "02691156", "02818832")  # chair, airplane (seen), bed (unseen)
 NAMES = {"03001627": "chair", "02691156": "airplane", "02818832": "bed"}
-TEX = Path("/work/shared/reference/paper.tex")
+#: the paper's TeX: shared/reference/ in the folder that holds the repository
+TEX = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "paper.tex"
+NO_TEX = f"the paper's TeX is not at {TEX} (shared/reference/ beside the repository)"
 
 
 def expected_counts(keys) -> dict:
@@ -49,36 +54,70 @@ def expected_counts(keys) -> dict:
 
 
 def test_paper_figures_checked_by_hand():
-    seen = paper.PAPER_SHAPENET_SEEN
+    published = paper_numbers()
+    assert list(published) == ["tab:one-category", "tab:shapenet-seen", "tab:shapenet-unseen",
+                               "tab:pix3d-seen-unseen", "tab:contribution", "tab:icp_imp"]
+    seen = published["tab:shapenet-seen"]
     i = seen["methods"].index
     assert seen["rows"]["mean"][i("Ours-S_d+t")] == (3.91, 3.56)
     assert seen["rows"]["mean"][i("Ours-S_dt")] == (4.68, 4.26)
     assert seen["rows"]["mean"][i("3D-LMNet")] == (6.14, 3.59)
     assert seen["rows"]["airplane"][i("3D-R2N2")] == (None, 4.79)
     assert seen["rows"]["lamp"][i("Ours-S_d+t")] == (6.18, 5.65)
-    un = paper.PAPER_SHAPENET_UNSEEN
+    un = published["tab:shapenet-unseen"]
     assert un["rows"]["mean"][un["methods"].index("Ours-S_d+t")] == (7.79, 5.52)
     assert un["rows"]["laptop"][un["methods"].index("3D-LMNet")] == (19.42, 5.21)
-    pix = paper.PAPER_PIX3D
+    pix = published["tab:pix3d-seen-unseen"]
     assert pix["seen"]["mean"][pix["methods"].index("Ours-S_d+t")] == (7.74, 6.53)
     assert pix["unseen"]["mean"][pix["methods"].index("Ours-S_d+t")] == (9.57, 8.07)
     assert pix["unseen"]["tool"][pix["methods"].index("OptMVS")] == (14.98, 11.27)
-    assert paper.PAPER_CONTRIBUTION["multi"]["mean"] == (10.58, 3.91)
-    assert paper.PAPER_CONTRIBUTION["single"]["chair"] == (9.04, 3.04)
-    assert paper.PAPER_SINGLE_CATEGORY["Ours-S_d+t"] == 3.04
-    assert paper.PAPER_SINGLE_CATEGORY["Lin et al."] == 3.53
-    assert paper.PAPER_ICP_IMPROVEMENT["Ours-S_d+t"] == (0.09, 0.29, 0.16, 0.16)
+    contribution = published["tab:contribution"]
+    assert contribution["multi"]["mean"] == (10.58, 3.91)
+    assert contribution["single"]["chair"] == (9.04, 3.04)
+    assert published["tab:one-category"]["Ours-S_d+t"] == 3.04
+    assert published["tab:one-category"]["Lin et al."] == 3.53
+    assert published["tab:icp_imp"]["Ours-S_d+t"] == (0.09, 0.29, 0.16, 0.16)
     assert len(seen["rows"]) == 14 and len(un["rows"]) == 7
     assert len(pix["seen"]) == 4 and len(pix["unseen"]) == 7
 
 
-def _tex_rows(label: str) -> list[list[str]]:
-    """The data rows of the tabular just before ``\\label{label}``: cells with \\textbf removed."""
+def test_paper_numbers_are_package_data():
+    import tomllib
+
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())
+    assert "paper_numbers.yaml" in pyproject["tool"]["setuptools"]["package-data"]["pipelines"]
+
+
+def _numbers(x) -> list[float]:
+    """Every number of a table of paper_numbers.yaml (None cells left out)."""
+    if isinstance(x, dict):
+        return [v for e in x.values() for v in _numbers(e)]
+    if isinstance(x, (list, tuple)):
+        return [v for e in x for v in _numbers(e)]
+    return [x] if isinstance(x, (int, float)) else []
+
+
+def _tex_tabular(label: str) -> str:
+    """The body of the tabular just before ``\\label{label}`` in the paper's TeX."""
     tex = TEX.read_text()
     end = tex.index(f"\\label{{{label}}}")
     start = tex.rindex("\\begin{tabular}", 0, end)
-    body = tex[start:tex.index("\\end{tabular}", start)]
-    body = body.split("\\hline \\hline", 1)[1]
+    return tex[start:tex.index("\\end{tabular}", start)]
+
+
+@pytest.mark.skipif(not TEX.is_file(), reason=NO_TEX)
+def test_every_paper_number_is_in_its_tex_table():
+    from collections import Counter
+
+    for label, table in paper_numbers().items():
+        tex = Counter(re.findall(r"\d+\.\d+", _tex_tabular(label)))
+        ours = Counter(f"{v:.2f}" for v in _numbers(table))
+        assert ours and not ours - tex, (label, ours - tex)
+
+
+def _tex_rows(label: str) -> list[list[str]]:
+    """The data rows of the tabular just before ``\\label{label}``: cells with \\textbf removed."""
+    body = _tex_tabular(label).split("\\hline \\hline", 1)[1]
     rows = []
     for raw in body.split("\\\\"):
         line = re.sub(r"\\textbf\{([^}]*)\}", r"\1", raw)
@@ -94,29 +133,32 @@ def _cell(text: str):
     return tuple(None if g is None else float(g) for g in m.groups())
 
 
-@pytest.mark.skipif(not TEX.is_file(), reason="paper.tex not available")
+@pytest.mark.skipif(not TEX.is_file(), reason=NO_TEX)
 def test_paper_figures_match_the_tex_everywhere():
-    for label, table, rename in (("tab:shapenet-seen", paper.PAPER_SHAPENET_SEEN["rows"], {}),
-                                 ("tab:shapenet-unseen", paper.PAPER_SHAPENET_UNSEEN["rows"], {})):
+    published = paper_numbers()
+    for label in ("tab:shapenet-seen", "tab:shapenet-unseen"):
         rows = _tex_rows(label)
-        assert len(rows) == len(table)
+        assert len(rows) == len(published[label]["rows"])
         for r in rows:
-            assert tuple(_cell(c) for c in r[1:]) == table[rename.get(r[0], r[0])], (label, r)
+            assert tuple(_cell(c) for c in r[1:]) == published[label]["rows"][r[0]], (label, r)
     rows = _tex_rows("tab:pix3d-seen-unseen")
-    flat = {**{k: v for k, v in paper.PAPER_PIX3D["seen"].items() if k != "mean"},
-            "mean-seen": paper.PAPER_PIX3D["seen"]["mean"],
-            **{k + "*": v for k, v in paper.PAPER_PIX3D["unseen"].items() if k != "mean"},
-            "mean-unseen": paper.PAPER_PIX3D["unseen"]["mean"]}
+    pix = published["tab:pix3d-seen-unseen"]
+    flat = {**{k: v for k, v in pix["seen"].items() if k != "mean"}, "mean-seen": pix["seen"]["mean"],
+            **{k + "*": v for k, v in pix["unseen"].items() if k != "mean"}, "mean-unseen": pix["unseen"]["mean"]}
     assert len(rows) == len(flat)
     for r in rows:
         assert tuple(_cell(c) for c in r[1:]) == flat[r[0]], r
     rows = _tex_rows("tab:contribution")
-    contrib = list(paper.PAPER_CONTRIBUTION["multi"].items()) + list(paper.PAPER_CONTRIBUTION["single"].items())
-    assert [(r[0], float(r[1]), float(r[2])) for r in rows] == [(k, a, b) for k, (a, b) in contrib]
+    contrib = published["tab:contribution"]
+    assert [(r[0], float(r[1]), float(r[2])) for r in rows] == \
+        [(k, a, b) for k, (a, b) in list(contrib["multi"].items()) + list(contrib["single"].items())]
     rows = _tex_rows("tab:one-category")
     got = {r[0].replace("$S_{dt}$", "S_dt").replace("$S_{d+t}$", "S_d+t").replace("\\&", "&"): float(r[1])
            for r in rows}
-    assert got == paper.PAPER_SINGLE_CATEGORY
+    assert got == published["tab:one-category"]
+    rows = _tex_rows("tab:icp_imp")
+    assert {r[0].replace("$S_{d+t}$", "S_d+t"): tuple(float(c) for c in r[1:]) for r in rows} == \
+        published["tab:icp_imp"]
 
 
 # ----------------------------------------------------------------------------
@@ -134,7 +176,7 @@ def sources(tmp_path_factory):
 
 def test_dry_run_plan(sources, tmp_path, capsys):
     out = tmp_path / "out"
-    rc = paper.main(["--shapenet", sources["v2"]["root"], "--pix3d", sources["pix3d"]["root"], "--out", str(out),
+    rc = paper_main(["--shapenet", sources["v2"]["root"], "--pix3d", sources["pix3d"]["root"], "--out", str(out),
                      "--dry-run", "--tiny"])
     assert rc == 0
     text = capsys.readouterr().out
@@ -168,7 +210,7 @@ def test_dry_run_plan(sources, tmp_path, capsys):
 
 def test_plan_counts_shapenet_v1(sources):
     cfg = paper.PaperConfig(shapenet=sources["v1"]["root"], out="unused")
-    listed = paper.plan_datasets(cfg)
+    listed = plan.plan_datasets(cfg)
     want = expected_counts(sources["v1"]["keys"])
     assert {f: v[0]["counts"] for f, v in listed.items()} == want
     assert listed["A/data"][0]["resolution"] == 256 and listed["A/data"][0]["views"] == 8  # the paper's settings
@@ -176,10 +218,10 @@ def test_plan_counts_shapenet_v1(sources):
 
 def test_bad_arguments(sources, tmp_path, capsys):
     base = ["--shapenet", sources["v2"]["root"], "--out", str(tmp_path / "o")]
-    assert paper.main(base + ["--only", "no-such-step"]) == 2
+    assert paper_main(base + ["--only", "no-such-step"]) == 2
     assert "not a step" in capsys.readouterr().err
-    assert paper.main(["--shapenet", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
-    assert paper.main(base + ["--list"]) == 0
+    assert paper_main(["--shapenet", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
+    assert paper_main(base + ["--list"]) == 0
     assert "train-coord-good-A" in capsys.readouterr().out
 
 
@@ -192,7 +234,7 @@ def test_tiny_chain_runs_resumes_and_reports(sources, tmp_path, capsys):
 
     out = tmp_path / "run"
     args = ["--shapenet", sources["v2"]["root"], "--out", str(out), "--tiny"]
-    assert paper.main(args) == 0
+    assert paper_main(args) == 0
     state = json.loads((out / "state.json").read_text())
     names = [s.name for s in paper.make_steps(paper.PaperConfig(shapenet=sources["v2"]["root"], out=str(out)))]
     assert [n for n in names if state["steps"][n]["status"] != "done"] == []
@@ -213,12 +255,12 @@ def test_tiny_chain_runs_resumes_and_reports(sources, tmp_path, capsys):
     assert "| **mean** | 6.14 (3.59) | 4.68 (4.26) | 3.91 (3.56) |" in md
     capsys.readouterr()
     # rerunning the same command resumes: every finished step is skipped, reports are rewritten
-    assert paper.main(args) == 0
+    assert paper_main(args) == 0
     text = capsys.readouterr().out
     assert "build-A: build shapenet13 into A/data (done" in text and "skipped" in text
     assert "train-mtdcn-B" in text and "    report-A done" in text
     # a step that fails says so and prints the command that resumes
     fresh = ["--shapenet", sources["v2"]["root"], "--out", str(tmp_path / "fresh"), "--tiny", "--only", "evaluate-B"]
-    assert paper.main(fresh) == 2
+    assert paper_main(fresh) == 2
     err = capsys.readouterr().err
     assert "evaluate-B" in err and "python -m pipelines paper " + " ".join(fresh) in err
