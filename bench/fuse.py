@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 
 from common import camera
 from common import projection
-from recon import fusion, metrics
+from recon.ops import fusion, metrics
 
 RADIUS = 0.4
 RES = 256

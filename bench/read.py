@@ -74,7 +74,7 @@ def _model_columns(data: Path, n: int) -> tuple[dict, dict]:
 
 def _time_reader(path: Path, picks: list, fixed_reads: int) -> tuple[float, float]:
     """:func:`_time_reads` through ``recon.data.ShardReader`` (what training reads with)."""
-    from recon.data import ShardReader
+    from recon.data.index import ShardReader
 
     reader = ShardReader(path.parent, rdcc_nbytes=0)  # as over a large build: no chunk read twice
     cols = ("rgb", "coord", "coord_mask")
@@ -152,7 +152,7 @@ def filters(data: Path, tmp: Path, n_models: int, reads: int) -> None:
 def reader(data: Path, tmp: Path, reads: int) -> None:
     import torch
 
-    from recon.data import CoordDataset
+    from recon.data.datasets import CoordDataset
 
     torch.set_num_threads(1)  # as in a DataLoader worker (on a busy machine, more threads stall)
 
@@ -180,7 +180,7 @@ def reader(data: Path, tmp: Path, reads: int) -> None:
         ds[i]
     t_h5 = time.perf_counter() - t
 
-    from recon.data import coord_item
+    from recon.data.items import coord_item
 
     def npy_item(i):  # the same item from the .npy files, decoded by the same function
         return coord_item(np.load(npy / f"{i}_rgb.npy", mmap_mode="r"), np.load(npy / f"{i}_coord.npy", mmap_mode="r"),

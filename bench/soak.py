@@ -173,7 +173,7 @@ def kill_resume_training(kills: int, seed: int) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     import torch
 
-    from recon.checkpoint import load_checkpoint
+    from recon.train.checkpoint import load_checkpoint
     from tests.shardfixtures import make_fake_build
 
     tmp = Path(tempfile.mkdtemp())

@@ -162,7 +162,8 @@ class _Items(torch.utils.data.Dataset):
 
 
 def compare_coord_loss(n_train: int, n_test: int, res: int, epochs: int, seeds: list[int]) -> None:
-    from recon.training import TrainConfig, train
+    from recon.train.config import TrainConfig
+    from recon.train.loop import train
 
     data = {"train": _Items(synthetic_coord_items(n_train, res, 1)),
             "test": _Items(synthetic_coord_items(n_test, res, 2))}
@@ -184,7 +185,8 @@ def compare_coord_loss(n_train: int, n_test: int, res: int, epochs: int, seeds: 
 
 def stage2_steps(folders: list[str], steps: int, repeat: int, kind: str = "mdcn") -> float:
     """Median seconds per training step on each stage-2 folder (the demo's settings); AFTER / BEFORE."""
-    from recon.training import TrainConfig, train
+    from recon.train.config import TrainConfig
+    from recon.train.loop import train
 
     per: dict[str, list[float]] = {f: [] for f in folders}
     for r in range(repeat):

@@ -60,8 +60,11 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from datagen import shards
 from datagen.build import build
 from datagen.sources import catalogue_entry
-from recon import training as tr
-from recon.data import CoordDataset, ModelRows, Stage2Dataset, encode_batch
+from recon.train.config import PRESETS, TrainConfig, net_spec, resolve_config
+from recon.train.loop import _item_shape
+from recon.train.losses import loss_fn, net_input
+from recon.data.items import encode_batch
+from recon.data.datasets import CoordDataset, ModelRows, Stage2Dataset
 from recon.nets import build_net
 
 
@@ -122,16 +125,16 @@ def _uncompressed_copy(src: Path, out: Path) -> None:
 
 
 def _step_fn(kind: str, item: dict, batch_size: int):
-    res, views = tr._item_shape(kind, item)
-    cfg = tr.resolve_config(kind, tr.TrainConfig(preset="cpu-small", batch_size=batch_size), res)
+    res, views = _item_shape(kind, item)
+    cfg = resolve_config(kind, TrainConfig(preset="cpu-small", batch_size=batch_size), res)
     torch.manual_seed(0)
-    net = build_net(kind, **tr.net_spec(kind, cfg, views))
+    net = build_net(kind, **net_spec(kind, cfg, views))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=cfg.betas)
 
     def step(batch, encoded):
         if not encoded:
             batch = encode_batch(kind, batch)
-        loss = tr.loss_fn(kind, net(tr.net_input(kind, batch)), batch)
+        loss = loss_fn(kind, net(net_input(kind, batch)), batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -230,7 +233,7 @@ def main():
         res = coord.index.attrs.get("resolution")
         print(f"{len(coord)} coord items, {len(mdcn)} MDCN items ({res} px); torch threads {torch.get_num_threads()}; "
               f"{args.epochs} epochs per figure; {os.cpu_count()} cores")
-        bs = {k: tr.PRESETS["cpu-small"]["batch_size"][k] for k in ("coord", "mdcn")}
+        bs = {k: PRESETS["cpu-small"]["batch_size"][k] for k in ("coord", "mdcn")}
         coord_rates = run("coord", coord, coord_f32, bs["coord"], args.workers, args.epochs, 1, args.step_batches,
                           args.step_workers)
         mdcn_rates = run("mdcn", mdcn, mdcn_f32, bs["mdcn"], args.workers, args.epochs, 8, args.step_batches,

@@ -93,7 +93,7 @@ def demo_task(out: Path, size: DemoSize, jobs: int, backend: str, threads: int =
     """The demo as one task folder ``out``."""
 
     def train_config(kind: str, views: str, role: str):
-        from recon.training import TrainConfig
+        from recon.train.config import TrainConfig
 
         epochs = {"coord": size.coord_epochs, "mdcn": size.completion_epochs,
                   "mtdcn": size.mtdcn_epochs or size.completion_epochs}[kind]

@@ -60,9 +60,9 @@ def write_examples(data, runs, out, n: int, view: int = 0, device="cpu") -> list
     with the nets of the run folders ``runs``; write them into ``out`` (module docstring) and return
     the npz paths. Earlier ``example_*`` files in ``out`` are deleted first."""
     from common.ply import write_ply
-    from recon.data import ModelRows
-    from recon.infer import Reconstructor
-    from recon.prediction import figure
+    from recon.data.datasets import ModelRows
+    from recon.inference.reconstructor import Reconstructor
+    from recon.inference.image_to_cloud import figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -46,6 +46,7 @@ from common.errors import ArgumentParser, run_command, setup_logging
 from common.files import atomic_json, atomic_write, check_folder, check_writable
 from common.options import add_options, from_args, option
 from datagen.settings import backend_option, jobs_option, limit_option, scheduler_option
+from recon.device import device_option
 
 from .steps import Step, check_steps, run_steps
 from .task import Build, Dataset, Measured, Task, resolve_device, task_steps
@@ -173,7 +174,7 @@ class PaperConfig:
     epochs: int | None = option(None, range=(1, 10**6), unit="epochs", default_text="the preset's; 1 with --tiny",
                                 help="override the preset's epochs (the LR then decays over the second half), "
                                      "for trial runs")
-    device: str = option("auto", choices=("auto", "cpu", "cuda"), help="training / evaluation device")
+    device: str = device_option("auto", help="training / evaluation device")
     preset: str = option("paper", cli=False, help="training preset")
     # renders with TINY_RENDER, nets of TINY_NET: the whole chain in about a minute on a CPU
     tiny: bool = option(False, help="smoke settings: 32 x 32 renders, tiny nets, 1 epoch unless --epochs "
@@ -211,7 +212,7 @@ def _epochs(cfg: PaperConfig) -> int | None:
 
 
 def _train_config(cfg: PaperConfig, views: str, kind: str = "coord"):
-    from recon.training import TrainConfig
+    from recon.train.config import TrainConfig
 
     epochs = _epochs(cfg)
     batch = lr = None
@@ -541,9 +542,9 @@ def measure_method(row: dict, repeats: int = 1) -> dict:
     import torch
 
     from common import camera
-    from recon import geometry, metrics
-    from recon.fusion import FusionConfig
-    from recon.infer import fusion_for_resolution, oracle
+    from recon.ops import geometry, metrics
+    from recon.ops.fusion import FusionConfig
+    from recon.inference.reconstructor import fusion_for_resolution, oracle
 
     res = int(row["view_depth"].shape[-1])
     K = camera.intrinsics(res)
@@ -620,7 +621,7 @@ def make_plan(cfg: PaperConfig, render_models: int = 2, train_steps: int = 2) ->
     ``total_seconds``, ``total_bytes``.
     """
     from recon.nets import NET_SIZES
-    from recon.training import PRESETS
+    from recon.train.config import PRESETS
 
     measure = "tiny" if cfg.tiny else "full"
     steps = make_steps(cfg)
@@ -748,8 +749,7 @@ def _main(argv) -> int:
     for name, path in (("--shapenet", cfg.shapenet), ("--pix3d", cfg.pix3d)):
         if path is not None:
             check_folder(path, name)
-    if args.device == "cuda":  # checked here, before any step runs
-        resolve_device(args.device)
+    resolve_device(args.device)  # checked here, before any step runs
     steps = make_steps(cfg)
     check_steps(steps, args.only, args.start)
     if args.list:

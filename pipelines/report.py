@@ -600,7 +600,7 @@ def _example_picture(z: dict) -> tuple[object, list[str], dict]:
     """(PIL image, notes, info) of one example (:func:`pipelines.examples.read_example`); an empty
     array is a part the method did not make (no such net, or an empty cloud)."""
     from common.pictures import colorize_coord, colorize_depth, grid, white_background
-    from recon.infer import render_views
+    from recon.inference.reconstructor import render_views
 
     notes = []
     rgb, mask, coord, part, mdcn, tex, cloud, gt = (

@@ -17,8 +17,8 @@ from typing import Callable
 from .steps import Estimate, Step, load_state
 
 def resolve_device(name: str) -> str:
-    """The device name ``--device`` stands for (:func:`recon.infer.resolve_device`)."""
-    from recon.infer import resolve_device as resolve
+    """The device name ``--device`` stands for (:func:`recon.device.resolve_device`)."""
+    from recon.device import resolve_device as resolve
 
     return str(resolve(name, "--device"))
 
@@ -123,7 +123,7 @@ class Train(Step):
     """the build the training data come from (the estimate's item counts)."""
 
     def run(self):
-        from recon.training import train
+        from recon.train.loop import train
 
         res = train(self.kind, self.data, self.run_folder, self.config())
         if not res.get("finished"):
@@ -157,10 +157,10 @@ class Stage2(Step):
     device: str = "cpu"
 
     def run(self):
-        from recon.stage2_data import make_stage2
+        from recon.data.stage2_build import Stage2Options, make_stage2
 
-        make_stage2(self.data, self.good, self.bad, self.out, device=resolve_device(self.device), overwrite=True,
-                    progress=True)
+        make_stage2(self.data, self.good, self.bad, self.out,
+                    Stage2Options(device=resolve_device(self.device), overwrite=True, progress=True))
 
     def done(self) -> bool:
         from datagen import shards
@@ -199,13 +199,13 @@ class Evaluate(Step):
         return self.optional and not (self.data / shards.MANIFEST).is_file()
 
     def run(self):
-        from recon.evaluation import evaluate
+        from recon.evaluation.scoring import EvaluateOptions, evaluate
 
         if self._skipped():
             print(f"    {self.data} was not built (no models); skipped", flush=True)
             return
-        evaluate(self.data, list(self.runs), self.out, oracle=self.oracle, device=resolve_device(self.device),
-                 **self.options)
+        evaluate(self.data, list(self.runs), self.out,
+                 EvaluateOptions(oracle=self.oracle, device=resolve_device(self.device), **self.options))
 
     def done(self) -> bool:
         return (self.out / "metrics.json").is_file() or self._skipped()

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 from common.errors import ArgumentParser, run_command, setup_logging
 from common.files import check_folder, check_writable
 from common.options import add_options, from_args, option
+from recon.device import resolve_device
 from recon.nets import NET_SIZES
-from recon.training import KINDS, NET_SPEC_RANGES, TrainConfig, train
+from recon.train.config import KINDS, NET_SPEC_RANGES, TrainConfig
+from recon.train.loop import train
 
 
 @dataclass(kw_only=True)
@@ -60,12 +62,9 @@ def _main(argv) -> int:
     cfg = from_args(TrainConfig, args)
     cfg.net_size = command.net_size(cfg.preset)
     setup_logging(logging.WARNING if cfg.quiet else logging.INFO)
+    resolve_device(cfg.device, "--device")  # checked here; the run keeps the name (config.json)
     check_folder(command.data, what="data folder")
     check_writable(command.out)
-    if cfg.device == "cuda":
-        from recon.infer import resolve_device
-
-        resolve_device(cfg.device, "--device")
     res = train(command.kind, command.data, command.out, cfg)
     print(json.dumps(res, indent=2))
     return 0

@@ -177,13 +177,13 @@ def test_old_shards_without_checksums_are_noted_and_read(fake):
     notes: list = []
     assert verify(fake, notes=notes) == []
     assert any("no per-dataset checksums" in n for n in notes), notes
-    from recon.data import ModelRows
+    from recon.data.datasets import ModelRows
 
     assert ModelRows(fake)[0]["rgb"].dtype == np.uint8
 
 
 def test_readers_refuse_an_altered_shard_once_checked(fake):
-    from recon.data import ModelRows
+    from recon.data.datasets import ModelRows
 
     _alter(fake, lambda f: f["points"].__setitem__(0, f["points"][0] * 2))
     rows = ModelRows(fake)
@@ -210,14 +210,14 @@ def test_verify_knows_stage2_folders(tmp_path, monkeypatch):
     together with its manifest entry does not."""
     import yaml
 
-    from recon import stage2_data as stage2
+    from recon.data import stage2_build as stage2
     from tests.recon.test_stage2 import Oracle
 
     src = make_fake_build(tmp_path / "b", n_models=6, views=2, res=24)
     nets = {"good": Oracle(src), "bad": Oracle(src, noise=0.03)}
     monkeypatch.setattr(stage2, "load_net", lambda run, device: (nets[str(run)], {"run": str(run)}))
     out = tmp_path / "s2"
-    stage2.make_stage2(src, "good", "bad", out, U=5, batch_size=3, rows_per_shard=4)
+    stage2.make_stage2(src, "good", "bad", out, stage2.Stage2Options(U=5, batch_size=3, rows_per_shard=4))
     notes: list = []
     assert verify(out, notes=notes) == [] and notes == []
     m = yaml.safe_load((out / "manifest.yaml").read_text())

@@ -11,7 +11,7 @@ import pytest
 
 from datagen import shards
 from datagen.shards.verify import verify
-from recon.data import CoordDataset, ModelRows
+from recon.data.datasets import CoordDataset, ModelRows
 from tests.shardfixtures import make_fake_build
 
 

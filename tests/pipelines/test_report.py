@@ -34,9 +34,10 @@ STATE = {"steps": {"build": {"status": "done", "seconds": 12.5, "peak_rss_mb": 8
 @pytest.fixture(scope="module")
 def out(tmp_path_factory):
     from pipelines.examples import write_examples
-    from recon.evaluation import evaluate
-    from recon.stage2_data import make_stage2
-    from recon.training import TrainConfig, train
+    from recon.evaluation.scoring import EvaluateOptions, evaluate
+    from recon.data.stage2_build import make_stage2
+    from recon.train.config import TrainConfig
+    from recon.train.loop import train
 
     out = tmp_path_factory.mktemp("pipeline")
     data = make_fake_build(out / "data", n_models=9, views=2, res=32, categories=CATS, splits=SPLITS)
@@ -52,8 +53,8 @@ def out(tmp_path_factory):
         train(kind, out / "stage2", runs / kind, TrainConfig(net_size=dict(TINY_NET), epochs=30, decay_epochs=15,
                                                              batch_size=2, device="cpu", quiet=True))
     nets = [runs / "coord_good", runs / "mdcn", runs / "mtdcn"]
-    evaluate(data, nets, out / "eval", progress=False)
-    evaluate(data, [], out / "oracle", oracle=True, filter_ablation=True, progress=False)
+    evaluate(data, nets, out / "eval", EvaluateOptions(progress=False))
+    evaluate(data, [], out / "oracle", EvaluateOptions(oracle=True, filter_ablation=True, progress=False))
     write_examples(data, nets, out / "predict", n=2)
     (out / "state.json").write_text(json.dumps(STATE))
     return out

@@ -12,7 +12,7 @@ import safetensors.torch
 import torch
 from safetensors import safe_open
 
-from recon import checkpoint as ck
+from recon.train import checkpoint as ck
 from recon.nets import build_net
 
 

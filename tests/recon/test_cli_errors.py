@@ -23,7 +23,7 @@ torch = pytest.importorskip("torch")
 from PIL import Image  # noqa: E402
 
 from common.files import folder_lock  # noqa: E402
-from recon import checkpoint as ck  # noqa: E402
+from recon.train import checkpoint as ck  # noqa: E402
 from recon.nets import build_net  # noqa: E402
 from tests.cliharness import assert_refused, refusal_tests, run  # noqa: E402
 from tests.shardfixtures import make_fake_build  # noqa: E402
@@ -64,7 +64,8 @@ def _cases(tmp: Path) -> dict:
     unfinished.mkdir()
     # run folders to resume (one step of a real run, stopped by --max-epochs... here max_epochs=1 of 2):
     # one whose config.json is torn, one whose last.ckpt is corrupt
-    from recon.training import TrainConfig, train
+    from recon.train.config import TrainConfig
+    from recon.train.loop import train
 
     cfg = TrainConfig(net_size=dict(TINY), epochs=2, decay_epochs=1, max_epochs=1, evaluate=False, quiet=True,
                       device="cpu")
@@ -231,7 +232,8 @@ def test_debug_shows_the_traceback(results):
 
 
 def test_train_cleans_leftover_temporaries(tmp_path):
-    from recon.training import TrainConfig, train
+    from recon.train.config import TrainConfig
+    from recon.train.loop import train
 
     data = make_fake_build(tmp_path / "data", n_models=3, views=2, res=RES)
     run_dir = tmp_path / "run"
@@ -256,15 +258,15 @@ class _Unprintable:
 
 
 def test_a_failed_report_write_keeps_the_old_report(tmp_path):
-    from recon import evaluation as ev
+    from recon.evaluation import report, scoring as ev
 
-    rep = ev.evaluate(make_fake_build(tmp_path / "data", n_models=3, views=2, res=RES), oracle=True, out=None,
-                      split="all", icp=False, progress=False)
+    rep = ev.evaluate(make_fake_build(tmp_path / "data", n_models=3, views=2, res=RES), [], None,
+                      ev.EvaluateOptions(oracle=True, split="all", icp=False, progress=False))
     out = tmp_path / "rep"
-    ev.write_report(rep, rep["records"], out)
+    report.write_report(rep, rep["records"], out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     bad = [dict(rep["records"][0], key=_Unprintable())] + rep["records"]
     with pytest.raises(RuntimeError, match="disk full"):
-        ev.write_report(rep, bad, out)
+        report.write_report(rep, bad, out)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing torn, no temporary left
     assert len(list(csv.DictReader(open(out / "metrics.csv")))) == len(rep["records"])

@@ -1,4 +1,4 @@
-"""recon.data: index mapping, split filter, items, DataLoader workers, corrupt shards."""
+"""recon.data (index, datasets, items): index mapping, split filter, items, DataLoader workers, corrupt shards."""
 
 import pickle
 
@@ -10,8 +10,9 @@ from torch.utils.data import DataLoader
 
 from datagen import shards
 from datagen.shards import ShardError
-from recon import encoding
-from recon.data import BuildIndex, ModelRows, ShardReader, make_dataset
+from recon.data import encoding
+from recon.data.index import BuildIndex, ShardReader
+from recon.data.datasets import ModelRows, make_dataset
 from tests.shardfixtures import make_fake_build
 
 

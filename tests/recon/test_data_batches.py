@@ -9,7 +9,8 @@ import torch
 from torch.utils.data import DataLoader, RandomSampler, default_collate
 
 from datagen import shards
-from recon.data import coord_item_reference, encode_batch, encode_views_reference, make_dataset
+from recon.data.items import coord_item_reference, encode_batch, encode_views_reference
+from recon.data.datasets import make_dataset
 
 
 def _stage2(folder, n=5, H=12, W=10):

@@ -25,8 +25,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from recon import checkpoint as ck
-from recon import training as tr
+from recon.train import checkpoint as ck
+from recon.nets import build_net
+from recon.train.config import TrainConfig, net_spec, resolve_config
+from recon.train.loop import train
 from tests.shardfixtures import make_fake_build
 
 pytestmark = pytest.mark.slow
@@ -55,9 +57,11 @@ if os.environ["RANK"] != "0":  # record every write-like file operation of this 
         if writing and (path == out or path.startswith(out + os.sep)):
             seen.append(f"{event} {path}")
     sys.addaudithook(hook)
-from recon import training as tr
-cfg = tr.TrainConfig(**spec["config"])
-tr.train("coord", spec["data"], spec["out"], cfg)
+from recon.nets import build_net
+from recon.train.config import TrainConfig, net_spec, resolve_config
+from recon.train.loop import train
+cfg = TrainConfig(**spec["config"])
+train("coord", spec["data"], spec["out"], cfg)
 if os.environ["RANK"] != "0":
     with open(spec["audit"], "w") as f:
         json.dump(seen, f)
@@ -103,7 +107,7 @@ def test_ddp_equals_one_process_and_only_rank0_writes(tmp_path):
     data = _data(tmp_path)
     config = {**CONFIG, "net_size": {**SIZE, "dropout_inner": 0}}
     one = tmp_path / "one"
-    tr.train("coord", data, one, tr.TrainConfig(**config))
+    train("coord", data, one, TrainConfig(**config))
     two = tmp_path / "two"
     _wait(_launch(data, two, config, tmp_path))
     a, b = _weights(one), _weights(two)
@@ -111,7 +115,7 @@ def test_ddp_equals_one_process_and_only_rank0_writes(tmp_path):
     for k in a:
         torch.testing.assert_close(b[k], a[k], rtol=1e-4, atol=1e-5, msg=k)
     # the comparison is not vacuous: training moved the weights by far more than the tolerance
-    init = tr.build_net("coord", **tr.net_spec("coord", tr.resolve_config("coord", tr.TrainConfig(**config),
+    init = build_net("coord", **net_spec("coord", resolve_config("coord", TrainConfig(**config),
                                                                            (32, 32)), None))
     moved = max(float((a[k] - v).abs().max()) for k, v in ck.state_dict_to_tensors(init.state_dict(), "model.").items()
                 if k in a and v.is_floating_point())

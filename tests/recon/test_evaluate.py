@@ -1,4 +1,4 @@
-"""recon.infer and recon.evaluation on real small builds (procedural shapes, Mitsuba renders).
+"""recon.inference.reconstructor and recon.evaluation on real small builds (procedural shapes, Mitsuba renders).
 
 Fixtures build the ``smoke`` dataset (8 models at 32 x 32, a few seconds) and
 tiny runs trained for 2 steps (coord, then a stage-2 folder, then mdcn and
@@ -18,10 +18,13 @@ torch = pytest.importorskip("torch")
 
 from common import camera  # noqa: E402
 from common import projection  # noqa: E402
-from recon import encoding, evaluation as ev, fusion, metrics  # noqa: E402
+from recon.data import encoding  # noqa: E402
+from recon.evaluation import scoring as ev  # noqa: E402
+from recon.evaluation.report import aggregate, metric_names  # noqa: E402
+from recon.ops import fusion, metrics  # noqa: E402
 from recon.commands import evaluate as evaluate_command  # noqa: E402
-from recon.data import ModelRows  # noqa: E402
-from recon.infer import InputError, Reconstructor, fusion_for_resolution, oracle, render_cloud  # noqa: E402
+from recon.data.datasets import ModelRows  # noqa: E402
+from recon.inference.reconstructor import InputError, Reconstructor, fusion_for_resolution, oracle, render_cloud  # noqa: E402
 
 TINY_NET = dict(n_down=3, base=4, max_channels=16, dropout_inner=1)
 
@@ -35,13 +38,14 @@ def build_smoke(folder):
 
 def train_tiny_runs(data, folder) -> dict:
     """coord, mdcn and mtdcn runs trained for 2 steps each on ``data`` (a model build)."""
-    from recon.stage2_data import make_stage2
-    from recon.training import TrainConfig, train
+    from recon.data.stage2_build import Stage2Options, make_stage2
+    from recon.train.config import TrainConfig
+    from recon.train.loop import train
 
     cfg = TrainConfig(net_size=dict(TINY_NET), max_steps=2, evaluate=False, quiet=True, device="cpu")
     runs = {"coord": folder / "coord"}
     train("coord", data, runs["coord"], cfg)
-    make_stage2(data, runs["coord"], runs["coord"], folder / "stage2", measure_good_on_train=False)
+    make_stage2(data, runs["coord"], runs["coord"], folder / "stage2", Stage2Options(measure_good_on_train=False))
     for kind in ("mdcn", "mtdcn"):
         runs[kind] = folder / kind
         train(kind, folder / "stage2", runs[kind], cfg)
@@ -156,7 +160,7 @@ def test_oracle_cloud_lies_on_the_ground_truth(smoke):
 
 def test_evaluate_oracle_report(smoke, tmp_path):
     out = tmp_path / "report"
-    rep = ev.evaluate(smoke, oracle=True, out=out, filter_ablation=True, progress=False)
+    rep = ev.evaluate(smoke, [], out, ev.EvaluateOptions(oracle=True, filter_ablation=True, progress=False))
     assert rep["methods"] == ["oracle", "P_d_gt"]
     md = (out / "metrics.md").read_text()
     assert "seen categories" in md and "unseen categories" in md
@@ -210,7 +214,8 @@ def test_oracle_chamfer_bound_at_128(tmp_path):
     e["source"] = dict(e["source"], per_category=1, per_category_unseen=1)
     e["render"] = dict(e["render"], resolution=128, points=100000, spp=4, views=1)
     build("oracle128", tmp_path / "data", entry=e, progress=False)
-    rep = ev.evaluate(tmp_path / "data", oracle=True, out=None, split="all", icp=False, progress=False)
+    rep = ev.evaluate(tmp_path / "data", [], None,
+                      ev.EvaluateOptions(oracle=True, split="all", icp=False, progress=False))
     cds = [r["cd"] for r in rep["records"] if r["method"] == "oracle"]
     assert len(cds) == 2
     assert max(cds) <= 1.0, cds
@@ -260,7 +265,7 @@ def test_evaluate_cli_errors(smoke, runs, tmp_path, capsys):
 
 
 def test_aggregate_counts_empty_predictions():
-    names = ev._metric_names((0.01,))
+    names = metric_names((0.01,))
     base = {"group": "seen", "method": "S_dt"}
     nan = float("nan")
     recs = [dict(base, category="a", cd=2.0, cd_icp=1.0, cd_sq=0.1, cd_sq_icp=0.1, n_pred=10, empty_pred=False,
@@ -269,7 +274,7 @@ def test_aggregate_counts_empty_predictions():
                  **{"f@0.01": 0.0, "f_icp@0.01": 0.0}),
             dict(base, category="b", cd=4.0, cd_icp=3.0, cd_sq=0.2, cd_sq_icp=0.2, n_pred=10, empty_pred=False,
                  **{"f@0.01": 1.0, "f_icp@0.01": 1.0})]
-    g = ev.aggregate(recs, ["S_dt"], names)["seen"]
+    g = aggregate(recs, ["S_dt"], names)["seen"]
     a = g["categories"]["a"]["S_dt"]
     assert a["cd"] == 2.0 and a["n_empty"] == 1 and a["n"] == 2 and a["f@0.01"] == 0.25
     assert g["mean"]["S_dt"]["cd"] == 3.0  # mean over categories

@@ -1,4 +1,4 @@
-"""recon.fastread against its references: h5py's reads (every dtype, filter set and index form
+"""recon.data.fastread against its references: h5py's reads (every dtype, filter set and index form
 the shards use, plus kinds it must leave to h5py) and recon.encoding (every uint8 and float16
 value, every float32 depth from 1 to 4)."""
 
@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from datagen import shards
-from recon import encoding, fastread
-from recon.data import coord_item, coord_item_reference, encode_views, encode_views_reference
+from recon.data import encoding, fastread
+from recon.data.items import coord_item, coord_item_reference, encode_views, encode_views_reference
 
 pytestmark = pytest.mark.skipif(not fastread.AVAILABLE, reason="numba is absent: the reader uses h5py")
 

@@ -7,7 +7,7 @@ import pytest
 
 from common import camera
 from common import projection
-from recon import fusion
+from recon.ops import fusion
 
 R_SPHERE = 0.4
 RES = 256
@@ -252,7 +252,7 @@ def test_vote_fallback_and_radius_skip(caplog):
     E = camera.fixed_views()
     depth = np.zeros((8, 64, 64), np.float32)
     depth[0, 30:33, 30:33] = 2.0  # 9 points seen by view 0 only: voting would drop them all
-    with caplog.at_level(logging.INFO, logger="recon.fusion"):
+    with caplog.at_level(logging.INFO, logger="recon.ops.fusion"):
         out = fusion.fuse(depth, None, K, E)
     assert out.shape == (9, 3)
     assert "unfiltered" in caplog.text and "radius filter skipped" in caplog.text

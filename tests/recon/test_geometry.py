@@ -1,4 +1,4 @@
-"""recon.geometry: torch twins of the camera functions and the joint projection, against numpy."""
+"""recon.ops.geometry: torch twins of the camera functions and the joint projection, against numpy."""
 
 import numpy as np
 import pytest
@@ -6,8 +6,8 @@ import torch
 
 from common import camera
 from common import projection
-from recon import geometry
-from recon.data import ModelRows
+from recon.ops import geometry
+from recon.data.datasets import ModelRows
 from tests.shardfixtures import make_fake_build
 
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from recon import metrics
+from recon.ops import metrics
 
 # gt: two points; pred: two points just off them and one stray point.
 GT = np.array([[0, 0, 0], [1, 0, 0]], np.float64)

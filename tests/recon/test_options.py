@@ -15,10 +15,10 @@ import torch
 
 from common.errors import ArgumentParser, InputError
 from common.options import add_options, flag_of, from_args, help_text, marked, option
-from recon import evaluation as ev
-from recon import prediction as pr
-from recon import stage2_data as s2
-from recon import training as tr
+from recon.evaluation import scoring as ev
+from recon.inference import image_to_cloud as pr
+from recon.data import stage2_build as s2
+from recon.train.config import TrainConfig
 from recon.commands import evaluate as evaluate_command
 from recon.commands import predict as predict_command
 from recon.commands import stage2 as stage2_command
@@ -188,14 +188,19 @@ def test_train_command_gives_the_config_of_before(tmp_path, monkeypatch, extra, 
 def test_inference_commands_pass_what_they_did_before(monkeypatch, module, fn, argv, ret, want):
     got = _recorder(monkeypatch, module, fn, ret)
     assert module.main(argv) == 0
-    kwargs = {k: _plain(v) for k, v in got["kwargs"].items()}
+    *folders, options = got["args"]
+    names = {stage2_command: ("data", "good_run", "bad_run", "out"), evaluate_command: ("data", "runs", "out"),
+             predict_command: ("image", "runs", "out")}[module]
+    kwargs = {k: _plain(v) for k, v in dataclasses.asdict(options).items()}
     if module is not predict_command:
         assert kwargs.pop("progress_every") == 30.0
+    if module is evaluate_command:  # not options of the command
+        assert (kwargs.pop("fusion"), kwargs.pop("thresholds")) == (None, ev.metrics.FSCORE_THRESHOLDS)
     if module is stage2_command and "--device" not in argv:  # stage2's default: auto
-        from recon.infer import resolve_device
+        from recon.device import resolve_device
 
         want = {**want, "device": str(resolve_device("auto"))}
-    assert {**dict(zip(("data", "good_run", "bad_run", "out"), got["args"])), **kwargs} == want
+    assert {**dict(zip(names, folders)), **kwargs} == want
 
 
 #: the flags of each command (the former parsers' and ``--progress-every``)
@@ -245,19 +250,21 @@ def test_help_lists_every_flag_with_its_default_and_unit(command, capsys):
 
 
 def test_the_resume_check_covers_the_settings_it_did():
-    assert set(marked(tr.TrainConfig, "resume_check")) == {
+    assert set(marked(TrainConfig, "resume_check")) == {
         "preset", "net_size", "epochs", "decay_epochs", "lr", "batch_size", "betas", "views", "seed", "coord_loss",
         "background_weight", "amp", "amp_dtype", "mask_head"}
 
 
-@pytest.mark.parametrize("options, fn", [(s2.Stage2Options, s2.make_stage2), (ev.EvaluateOptions, ev.evaluate),
-                                         (pr.PredictOptions, pr.predict)])
-def test_each_option_is_a_parameter_of_the_function(options, fn):
+@pytest.mark.parametrize("options, fn, command", [
+    (s2.Stage2Options, s2.make_stage2, stage2_command.Stage2Command),
+    (ev.EvaluateOptions, ev.evaluate, evaluate_command.EvaluateCommand),
+    (pr.PredictOptions, pr.predict, predict_command.PredictCommand)])
+def test_each_function_takes_its_options_object(options, fn, command):
     import inspect
 
     params = inspect.signature(fn).parameters
-    for f in dataclasses.fields(options):
-        assert f.name in params, f.name
-        d = params[f.name].default
-        if f.default is not dataclasses.MISSING and f.name != "device":  # device: the CLI's default differs
-            assert d == f.default, f.name
+    folders = [f.name for f in dataclasses.fields(command)]
+    assert list(params)[:len(folders) + 1] == folders + ["options"]
+    assert params["options"].default is None  # options() then
+    assert not {f.name for f in dataclasses.fields(options)} & set(params)
+    options()  # every setting has a default

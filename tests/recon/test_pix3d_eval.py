@@ -14,8 +14,8 @@ import pytest
 
 pytest.importorskip("torch")
 
-from recon import evaluation as ev  # noqa: E402
-from recon import prediction as pr  # noqa: E402
+from recon.evaluation import scoring as ev  # noqa: E402
+from recon.inference import image_to_cloud as pr  # noqa: E402
 from recon.commands import predict as predict_command  # noqa: E402
 from tests import pix3dfixture as p3  # noqa: E402
 from tests.recon.test_evaluate import build_smoke, train_tiny_runs  # noqa: E402
@@ -41,8 +41,8 @@ def runs(tmp_path_factory):
 
 def test_evaluate_gives_table3_on_the_photos(pix3d_build, runs, tmp_path):
     out = tmp_path / "eval"
-    rep = ev.evaluate(pix3d_build["data"], [runs[k] for k in ("coord", "mdcn", "mtdcn")], out, icp=True,
-                      icp_iterations=20, progress=False)
+    rep = ev.evaluate(pix3d_build["data"], [runs[k] for k in ("coord", "mdcn", "mtdcn")], out,
+                      ev.EvaluateOptions(icp=True, icp_iterations=20, progress=False))
     assert rep["n_models"] == len(p3.PHOTOS)
     assert rep["gt_points"] == {"points_1024": 1024, "points": 40000}
     for g in ("points_1024", "points"):
@@ -93,7 +93,7 @@ def test_predict_with_mask_prepares_a_photo_as_the_build(pix3d_build, runs, tmp_
     img, mask = root / ph["record"]["img"], root / ph["record"]["mask"]
     assert Image.open(img).size == (640, 480)
     out = tmp_path / "cloud.ply"
-    res = pr.predict(img, [runs["coord"]], out, mask=mask)
+    res = pr.predict(img, [runs["coord"]], out, pr.PredictOptions(mask=mask))
     rgb = np.asarray(Image.open(img).convert("RGB"))
     m = np.asarray(Image.open(mask).convert("L")) > 0
     want_rgb, want_mask, _ = prepare_photo(rgb, m, RES)

@@ -1,4 +1,4 @@
-"""recon.prediction and ``recon predict``: one image file to a PLY and a figure, and its input errors.
+"""recon.inference.image_to_cloud and ``recon predict``: one image file to a PLY and a figure, and its input errors.
 
 The runs here are untrained nets written with recon.checkpoint (random weights,
 ``resolution`` in their meta); training through recon.training is covered in
@@ -14,11 +14,11 @@ torch = pytest.importorskip("torch")
 
 from PIL import Image  # noqa: E402
 
-from recon import checkpoint as ck  # noqa: E402
-from recon import prediction as pr  # noqa: E402
+from recon.train import checkpoint as ck  # noqa: E402
+from recon.inference import image_to_cloud as pr  # noqa: E402
 from recon.commands import predict as predict_command  # noqa: E402
-from recon.data import ModelRows  # noqa: E402
-from recon.infer import Reconstructor  # noqa: E402
+from recon.data.datasets import ModelRows  # noqa: E402
+from recon.inference.reconstructor import Reconstructor  # noqa: E402
 from recon.nets import build_net  # noqa: E402
 
 TINY_NET = dict(n_down=3, base=4, max_channels=16, dropout_inner=1)
@@ -100,7 +100,8 @@ def test_predict_mask_sources(runs, sample, tmp_path):
     _, auto = pr.prepare(sample["folder"] / "rgb.png", rec, background="black")
     iou = (auto & sample["mask"]).sum() / (auto | sample["mask"]).sum()
     assert iou > 0.8
-    res = pr.predict(sample["folder"] / "rgb.png", None, tmp_path / "p.ply", method="P_d", reconstructor=rec)
+    res = pr.predict(sample["folder"] / "rgb.png", None, tmp_path / "p.ply", pr.PredictOptions(method="P_d"),
+                     reconstructor=rec)
     assert res["method"] == "P_d" and res["n_points"] == auto.sum()
 
 

@@ -12,7 +12,8 @@ import torch
 
 from common.errors import InputError
 from common import progress as pg
-from recon import training as tr
+from recon.train.config import TrainConfig
+from recon.train.loop import train
 from tests.recon.test_train import TINY, CoordItems
 from tests.shardfixtures import make_fake_build
 
@@ -70,7 +71,7 @@ def test_disabled_logs_nothing_and_bad_intervals_are_refused(caplog):
 
 
 def _cfg(**kw):
-    return tr.TrainConfig(**{**dict(net_size=TINY, epochs=2, decay_epochs=1, batch_size=4, lr=2e-3, seed=3,
+    return TrainConfig(**{**dict(net_size=TINY, epochs=2, decay_epochs=1, batch_size=4, lr=2e-3, seed=3,
                                     device="cpu", progress_every=0), **kw})
 
 
@@ -82,7 +83,7 @@ def coord_data():
 def test_training_logs_a_line_per_step_at_interval_0(tmp_path, coord_data, caplog, not_a_terminal):
     torch.set_num_threads(1)
     with caplog.at_level(logging.INFO, logger=pg.LOGGER):
-        res = tr.train("coord", coord_data, tmp_path / "run", _cfg())
+        res = train("coord", coord_data, tmp_path / "run", _cfg())
     assert res["finished"] and res["step"] == 6
     lines = _lines(caplog)
     assert len(lines) == 7 and lines[-1].startswith("train coord: done, 6/6 steps in ")
@@ -101,21 +102,21 @@ def test_a_resumed_run_and_a_terminal_and_quiet(tmp_path, coord_data, caplog, mo
     torch.set_num_threads(1)
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
     with caplog.at_level(logging.INFO, logger=pg.LOGGER):
-        tr.train("coord", coord_data, tmp_path / "run", _cfg(max_epochs=1))
+        train("coord", coord_data, tmp_path / "run", _cfg(max_epochs=1))
         caplog.clear()
-        tr.train("coord", coord_data, tmp_path / "run", _cfg())
+        train("coord", coord_data, tmp_path / "run", _cfg())
         assert [LINE.match(x).groups()[:2] for x in _lines(caplog)[:-1]] == [("4", "6"), ("5", "6"), ("6", "6")]
         caplog.clear()
-        tr.train("coord", coord_data, tmp_path / "quiet", _cfg(quiet=True))
+        train("coord", coord_data, tmp_path / "quiet", _cfg(quiet=True))
         assert _lines(caplog) == []
         monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)  # a bar instead
-        tr.train("coord", coord_data, tmp_path / "bar", _cfg(epochs=1, decay_epochs=0))
+        train("coord", coord_data, tmp_path / "bar", _cfg(epochs=1, decay_epochs=0))
         assert _lines(caplog) == []
 
 
 def test_stage2_and_evaluate_log_their_progress(tmp_path, caplog, monkeypatch, not_a_terminal):
-    from recon import evaluation as ev
-    from recon import stage2_data as s2
+    from recon.evaluation import scoring as ev
+    from recon.data import stage2_build as s2
 
     build = make_fake_build(tmp_path / "b", n_models=3, views=2, res=16)
 
@@ -125,13 +126,14 @@ def test_stage2_and_evaluate_log_their_progress(tmp_path, caplog, monkeypatch, n
 
     monkeypatch.setattr(s2, "load_net", lambda run, device: (Zeros(), {}))
     with caplog.at_level(logging.INFO, logger=pg.LOGGER):
-        s2.make_stage2(build, "g", "b", tmp_path / "s2", batch_size=2, progress=True, progress_every=0)
+        s2.make_stage2(build, "g", "b", tmp_path / "s2", s2.Stage2Options(batch_size=2, progress=True, progress_every=0))
         # 2 train models x 2 views x 2 nets (bad, and good to measure the gap) + 1 test model x 1 view
         assert _lines(caplog)[-1].startswith("stage2: done, 9/9 views in ")
         assert re.match(r"stage2: \d/9 views \(\d+%\), [\d.e+-]+ views/s, ETA \S+$", _lines(caplog)[0])
         caplog.clear()
-        ev.evaluate(build, oracle=True, split="all", icp=False, batch_size=2, progress_every=0)
+        ev.evaluate(build, [], None,
+                    ev.EvaluateOptions(oracle=True, split="all", icp=False, batch_size=2, progress_every=0))
         assert [x.split(" (")[0] for x in _lines(caplog)[:-1]] == ["evaluate: 2/3 models", "evaluate: 3/3 models"]
         caplog.clear()
-        ev.evaluate(build, oracle=True, split="all", icp=False, progress=False, progress_every=0)
+        ev.evaluate(build, [], None, ev.EvaluateOptions(oracle=True, split="all", icp=False, progress=False, progress_every=0))
         assert _lines(caplog) == []

@@ -6,7 +6,7 @@ import h5py
 import pytest
 
 from datagen.shards import ShardError
-from recon.data import CoordDataset, GTViewsDataset
+from recon.data.datasets import CoordDataset, GTViewsDataset
 from tests.shardfixtures import make_fake_build
 
 

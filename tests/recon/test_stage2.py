@@ -1,4 +1,4 @@
-"""recon.stage2_data on a fake build, with stand-in 2D-3D nets (an oracle and a noisy oracle)."""
+"""recon.data.stage2_build on a fake build, with stand-in 2D-3D nets (an oracle and a noisy oracle)."""
 
 import h5py
 import numpy as np
@@ -7,10 +7,11 @@ import torch
 
 from datagen import shards
 from common import projection
-from recon import encoding
-from recon import stage2_data as stage2
+from recon.data import encoding
+from recon.data import stage2_build as stage2
 from recon.commands import stage2 as stage2_command
-from recon.data import BuildIndex, ModelRows, make_dataset
+from recon.data.index import BuildIndex
+from recon.data.datasets import ModelRows, make_dataset
 from tests.shardfixtures import make_fake_build
 
 RES, VIEWS = 24, 2
@@ -58,7 +59,7 @@ def test_encoding_round_trip_used_by_the_oracle():
 
 def test_stage2_oracle_writes_a_valid_folder(build, nets, tmp_path):
     out = tmp_path / "s2"
-    m = stage2.make_stage2(build, "good", "good", out, U=5, batch_size=3, rows_per_shard=4)
+    m = stage2.make_stage2(build, "good", "good", out, stage2.Stage2Options(U=5, batch_size=3, rows_per_shard=4))
     src = BuildIndex(build)
     n_train = sum(s == "train" for s in src.splits)
     n_test = sum(s == "test" for s in src.splits)
@@ -112,7 +113,7 @@ def test_stage2_oracle_writes_a_valid_folder(build, nets, tmp_path):
 
 
 def test_stage2_bad_net_and_the_gap(build, nets, tmp_path):
-    m = stage2.make_stage2(build, "good", "bad", tmp_path / "s2", batch_size=4)
+    m = stage2.make_stage2(build, "good", "bad", tmp_path / "s2", stage2.Stage2Options(batch_size=4))
     f = m["gap"]["figures"]
     assert f["train_bad"]["coord_l1"] > 0.01 and f["train_good"]["coord_l1"] == 0.0
     assert f["train_bad"]["depth_mae"] > f["train_good"]["depth_mae"]
@@ -139,7 +140,7 @@ def test_stage2_records_a_corrupt_source_row(build, nets, tmp_path):
         fh.seek(info.byte_offset + info.size // 2)
         fh.write(bytes([b[0] ^ 0xFF]))
     bad_key = BuildIndex(src).keys[3]
-    m = stage2.make_stage2(src, "good", "good", tmp_path / "s2", measure_good_on_train=False)
+    m = stage2.make_stage2(src, "good", "good", tmp_path / "s2", stage2.Stage2Options(measure_good_on_train=False))
     assert len(m["failures"]) == 1 and m["failures"][0]["key"] == bad_key
     assert "shard-00001.h5" in m["failures"][0]["reason"]
     assert bad_key not in BuildIndex(tmp_path / "s2").keys and sum(m["rows"].values()) > 0
@@ -159,14 +160,15 @@ def test_stage2_cli(build, nets, tmp_path, capsys):
 
 
 def test_stage2_with_real_runs(tmp_path):
-    """End to end with recon.training: two tiny coord runs (2 steps) loaded by load_run."""
-    train = pytest.importorskip("recon.training")
+    """End to end with recon.train: two tiny coord runs (2 steps) loaded by load_run."""
+    from recon.train.config import TrainConfig
+    from recon.train.loop import train
     folder = make_fake_build(tmp_path / "b", n_models=6, views=VIEWS, res=32)
     runs = {}
     for name, views in (("good", "all"), ("bad", "one")):
-        cfg = train.TrainConfig(max_steps=2, epochs=1, decay_epochs=0, batch_size=4, views=views,
-                                quiet=True, device="cpu", evaluate=False)
-        runs[name] = train.train("coord", folder, tmp_path / name, cfg)["run"]
+        cfg = TrainConfig(max_steps=2, epochs=1, decay_epochs=0, batch_size=4, views=views,
+                          quiet=True, device="cpu", evaluate=False)
+        runs[name] = train("coord", folder, tmp_path / name, cfg)["run"]
     m = stage2.make_stage2(folder, runs["good"], runs["bad"], tmp_path / "s2")
     n_train = sum(s == "train" for s in BuildIndex(folder).splits)
     assert m["rows"]["train"] == n_train * VIEWS

@@ -13,8 +13,12 @@ import pytest
 import torch
 from torch.utils.data import Dataset
 
-from recon import checkpoint as ck
-from recon import training as tr
+from recon.train import checkpoint as ck
+from recon.train.config import TrainConfig, resolve_config
+from recon.train.loop import train
+from recon.train.losses import evaluate, loss_fn
+from recon.train.runs import load_run
+from recon.train.schedule import EpochSampler, lr_factor
 from recon.commands import train as train_command
 
 
@@ -69,7 +73,7 @@ def _cfg(**kw):
     base = dict(net_size=TINY, epochs=2, decay_epochs=1, batch_size=4, lr=2e-3, seed=3, quiet=True,
                 device="cpu")
     base.update(kw)
-    return tr.TrainConfig(**base)
+    return TrainConfig(**base)
 
 
 def _weights(run):
@@ -91,33 +95,33 @@ def _one_thread():
 
 
 def test_presets():
-    p = tr.resolve_config("coord", tr.TrainConfig(preset="paper"), (256, 256))
+    p = resolve_config("coord", TrainConfig(preset="paper"), (256, 256))
     assert (p.lr, p.batch_size, p.epochs, p.decay_epochs, p.betas) == (0.0009, 64, 200, 100, (0.5, 0.999))
     assert p.net_size == {"n_down": 8, "base": 64, "max_channels": 512, "dropout_inner": 3}
-    assert (tr.resolve_config("mdcn", tr.TrainConfig(preset="paper")).lr,
-            tr.resolve_config("mdcn", tr.TrainConfig(preset="paper")).batch_size) == (0.0012, 128)
-    m = tr.resolve_config("mtdcn", tr.TrainConfig(preset="paper"))
+    assert (resolve_config("mdcn", TrainConfig(preset="paper")).lr,
+            resolve_config("mdcn", TrainConfig(preset="paper")).batch_size) == (0.0012, 128)
+    m = resolve_config("mtdcn", TrainConfig(preset="paper"))
     assert (m.lr, m.batch_size) == (0.0008, 48)
-    assert tr.resolve_config("coord", tr.TrainConfig(epochs=6)).decay_epochs == 3  # the preset's half
-    s = tr.resolve_config("coord", tr.TrainConfig(), (64, 64))
+    assert resolve_config("coord", TrainConfig(epochs=6)).decay_epochs == 3  # the preset's half
+    s = resolve_config("coord", TrainConfig(), (64, 64))
     assert s.net_size["n_down"] == 6
-    assert tr.resolve_config("coord", tr.TrainConfig(), (32, 32)).net_size["n_down"] == 5
+    assert resolve_config("coord", TrainConfig(), (32, 32)).net_size["n_down"] == 5
     with pytest.raises(ValueError, match="not a positive multiple"):
-        tr.resolve_config("coord", tr.TrainConfig(preset="paper"), (64, 64))
+        resolve_config("coord", TrainConfig(preset="paper"), (64, 64))
     with pytest.raises(ValueError, match="coord_loss"):
-        tr.resolve_config("coord", tr.TrainConfig(coord_loss="l2"))
+        resolve_config("coord", TrainConfig(coord_loss="l2"))
 
 
 def test_lr_schedule():
-    f = [tr.lr_factor(e, 200, 100) for e in range(200)]
+    f = [lr_factor(e, 200, 100) for e in range(200)]
     assert f[:100] == [1.0] * 100
     assert f[100] == pytest.approx(100 / 101) and f[199] == pytest.approx(1 / 101)
     assert all(a > b for a, b in zip(f[100:], f[101:]))
-    assert [tr.lr_factor(e, 4, 0) for e in range(4)] == [1.0] * 4
+    assert [lr_factor(e, 4, 0) for e in range(4)] == [1.0] * 4
 
 
 def test_sampler():
-    s = tr.EpochSampler(10, seed=7)
+    s = EpochSampler(10, seed=7)
     s.set_epoch(0)
     a = list(s)
     s.set_epoch(0)
@@ -126,13 +130,13 @@ def test_sampler():
     assert list(s) != a
     s.set_epoch(0, start=4)
     assert list(s) == a[4:] and len(s) == 6
-    shards = [tr.EpochSampler(10, 7, rank=r, world=2) for r in range(2)]
+    shards = [EpochSampler(10, 7, rank=r, world=2) for r in range(2)]
     got = []
     for sh in shards:
         sh.set_epoch(0)
         got += list(sh)
     assert sorted(got) == list(range(10))
-    odd = [tr.EpochSampler(9, 7, rank=r, world=2) for r in range(2)]
+    odd = [EpochSampler(9, 7, rank=r, world=2) for r in range(2)]
     assert [len(o) for o in odd] == [5, 5]
 
 
@@ -144,10 +148,10 @@ def test_losses_known_answer():
     mask = torch.zeros(1, 2, 2, dtype=torch.bool)
     mask[0, 0, 0] = True
     b = {"coord": tgt, "mask": mask}
-    assert float(tr.loss_fn("coord", pred, b, "plain")) == pytest.approx((0.9 + 0.6) / 12)
-    assert float(tr.loss_fn("coord", pred, b, "masked", 0.1)) == pytest.approx(0.3 + 0.1 * 0.6 / 9)
+    assert float(loss_fn("coord", pred, b, "plain")) == pytest.approx((0.9 + 0.6) / 12)
+    assert float(loss_fn("coord", pred, b, "masked", 0.1)) == pytest.approx(0.3 + 0.1 * 0.6 / 9)
     v = {"target": torch.ones(1, 8, 1, 2, 2)}
-    assert float(tr.loss_fn("mdcn", torch.zeros(1, 8, 1, 2, 2), v)) == pytest.approx(1.0)
+    assert float(loss_fn("mdcn", torch.zeros(1, 8, 1, 2, 2), v)) == pytest.approx(1.0)
 
 
 def test_mask_head_loss_known_answer():
@@ -157,29 +161,29 @@ def test_mask_head_loss_known_answer():
     pred = torch.zeros(1, 8, 2, 2, 2)
     pred[:, :, 0] = 0.3            # depth channel: error 0.2 on the object pixel; empty pixels do not count
     pred[:, :, 1, 0, 0] = 1.0      # mask channel: right on the object pixel, 0 (error 1) on the others
-    assert float(tr.loss_fn("mdcn", pred, {"target": tgt})) == pytest.approx(0.2 + 3 / 4)
+    assert float(loss_fn("mdcn", pred, {"target": tgt})) == pytest.approx(0.2 + 3 / 4)
     # mtdcn: colour channels too are counted on object pixels only
     tgt4 = torch.cat([torch.full((1, 8, 3, 2, 2), 0.25), tgt], dim=2)
     pred4 = torch.cat([torch.zeros(1, 8, 3, 2, 2), pred], dim=2)
-    assert float(tr.loss_fn("mtdcn", pred4, {"target": tgt4})) == pytest.approx((3 * 0.25 + 0.2) / 4 + 3 / 4)
+    assert float(loss_fn("mtdcn", pred4, {"target": tgt4})) == pytest.approx((3 * 0.25 + 0.2) / 4 + 3 / 4)
     with pytest.raises(ValueError, match="does not fit"):
-        tr.loss_fn("mdcn", torch.zeros(1, 8, 3, 2, 2), {"target": tgt})
+        loss_fn("mdcn", torch.zeros(1, 8, 3, 2, 2), {"target": tgt})
 
 
 def test_mask_head_training_and_decoding(tmp_path):
-    from recon import encoding
-    from recon.infer import _decode
+    from recon.data import encoding
+    from recon.inference.reconstructor import _decode
     from recon.nets import build_net
 
     with pytest.raises(ValueError, match="completion nets"):
         build_net("coord", n_down=3, base=4, max_channels=16, mask_head=True)
     with pytest.raises(ValueError, match="completion nets"):
-        tr.train("coord", {"train": CoordItems(2)}, tmp_path / "c", _cfg(mask_head=True))
+        train("coord", {"train": CoordItems(2)}, tmp_path / "c", _cfg(mask_head=True))
     data = {"train": ViewItems(4, 1, seed=1)}
     for it in data["train"].items:   # empty pixels (-1) in the target, as real depth targets have
         it["target"] = torch.where(it["target"] < -0.3, torch.full_like(it["target"], -1.0), it["target"])
-    tr.train("mdcn", data, tmp_path / "m", _cfg(epochs=2, decay_epochs=1, batch_size=2, mask_head=True))
-    model, meta = tr.load_run(tmp_path / "m")
+    train("mdcn", data, tmp_path / "m", _cfg(epochs=2, decay_epochs=1, batch_size=2, mask_head=True))
+    model, meta = load_run(tmp_path / "m")
     assert meta["net"]["mask_head"] is True and model.mask_head
     y = model(torch.zeros(1, 8, 1, 16, 16))
     assert y.shape == (1, 8, 2, 16, 16)
@@ -198,7 +202,7 @@ def test_mask_head_training_and_decoding(tmp_path):
 
 def test_run_folder_and_load_run(tmp_path, coord_data):
     run = tmp_path / "run"
-    res = tr.train("coord", coord_data, run, _cfg(log_every=2))
+    res = train("coord", coord_data, run, _cfg(log_every=2))
     assert res["finished"] and res["epochs_done"] == 2 and res["step"] == 6
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["kind"] == "coord" and cfg["config"]["batch_size"] == 4 and cfg["net"] == TINY
@@ -208,30 +212,30 @@ def test_run_folder_and_load_run(tmp_path, coord_data):
     assert float(ep[0]["lr"]) == pytest.approx(2e-3) and float(ep[1]["lr"]) == pytest.approx(1e-3)
     assert all(float(r["test_masked_l1"]) > 0 for r in ep)
     assert (run / "checkpoints" / "last.ckpt").is_file()
-    model, meta = tr.load_run(run)
+    model, meta = load_run(run)
     assert not model.training and meta["kind"] == "coord" and meta["step"] == 6
     # the loaded model reproduces the evaluation logged at the end
     loader = torch.utils.data.DataLoader(coord_data["test"], batch_size=4)
-    ev = tr.evaluate("coord", model, loader, tr.resolve_config("coord", _cfg()), torch.device("cpu"))
+    ev = evaluate("coord", model, loader, resolve_config("coord", _cfg()), torch.device("cpu"))
     assert ev["test_loss"] == pytest.approx(float(ep[-1]["test_loss"]), rel=1e-6)
 
 
 def test_resume_is_bit_exact(tmp_path, coord_data):
     full = tmp_path / "full"
-    tr.train("coord", coord_data, full, _cfg())
+    train("coord", coord_data, full, _cfg())
     # 'killed' after epoch 1, then the same command again
     part = tmp_path / "part"
-    r1 = tr.train("coord", coord_data, part, _cfg(max_epochs=1))
+    r1 = train("coord", coord_data, part, _cfg(max_epochs=1))
     assert not r1["finished"] and r1["epochs_done"] == 1 and not (part / "model.ckpt").exists()
-    r2 = tr.train("coord", coord_data, part, _cfg())
+    r2 = train("coord", coord_data, part, _cfg())
     assert r2["finished"] and r2["step"] == 6
     # stopped in the middle of epoch 2 (step 5 of 6) by max_steps, then continued
     mid = tmp_path / "mid"
-    r3 = tr.train("coord", coord_data, mid, _cfg(max_steps=5))
+    r3 = train("coord", coord_data, mid, _cfg(max_steps=5))
     assert r3["finished"] and r3["step"] == 5
     _, m = ck.load_checkpoint(mid / "checkpoints" / "last.ckpt")
     assert (m["epoch"], m["batch"]) == (1, 2)
-    tr.train("coord", coord_data, mid, _cfg())
+    train("coord", coord_data, mid, _cfg())
     want = _weights(full)
     for run in (part, mid):
         got = _weights(run)
@@ -242,19 +246,19 @@ def test_resume_is_bit_exact(tmp_path, coord_data):
     assert rows(part) == rows(full) == rows(mid)
     # a different seed gives different weights (the comparison above is not vacuous)
     other = tmp_path / "other"
-    tr.train("coord", coord_data, other, _cfg(seed=4))
+    train("coord", coord_data, other, _cfg(seed=4))
     assert not all(torch.equal(_weights(other)[k], want[k]) for k in want)
 
 
 def test_resume_refuses_other_settings(tmp_path, coord_data):
     run = tmp_path / "r"
-    tr.train("coord", coord_data, run, _cfg(max_epochs=1))
+    train("coord", coord_data, run, _cfg(max_epochs=1))
     with pytest.raises(ValueError, match="lr"):
-        tr.train("coord", coord_data, run, _cfg(lr=1e-3))
-    res = tr.train("coord", coord_data, run, _cfg(lr=1e-3, resume=False, epochs=1, decay_epochs=0))
+        train("coord", coord_data, run, _cfg(lr=1e-3))
+    res = train("coord", coord_data, run, _cfg(lr=1e-3, resume=False, epochs=1, decay_epochs=0))
     assert res["finished"] and res["step"] == 3
     # starting over removes the earlier run's files
-    tr.train("coord", coord_data, run, _cfg(resume=False, max_epochs=1))
+    train("coord", coord_data, run, _cfg(resume=False, max_epochs=1))
     assert not (run / "model.ckpt").exists()
     assert len(list(csv.DictReader(open(run / "loss.csv")))) == 1
 
@@ -262,11 +266,11 @@ def test_resume_refuses_other_settings(tmp_path, coord_data):
 @pytest.mark.parametrize("kind,c", [("mdcn", 1), ("mtdcn", 4)])
 def test_multiview_training_learns(tmp_path, kind, c):
     data = {"train": ViewItems(4, c, seed=1)}
-    res = tr.train(kind, data, tmp_path / kind, _cfg(epochs=20, decay_epochs=5, batch_size=2, lr=5e-3,
+    res = train(kind, data, tmp_path / kind, _cfg(epochs=20, decay_epochs=5, batch_size=2, lr=5e-3,
                                                      net_size=dict(TINY, dropout_inner=0)))
     rows = [r for r in csv.DictReader(open(tmp_path / kind / "loss.csv")) if r["scope"] == "epoch"]
     assert float(rows[-1]["train_loss"]) < 0.6 * float(rows[0]["train_loss"])
-    model, meta = tr.load_run(tmp_path / kind)
+    model, meta = load_run(tmp_path / kind)
     assert meta["net"]["views"] == 8
     assert model(torch.zeros(1, 8, c, 16, 16)).shape == (1, 8, c, 16, 16)
     assert res["finished"]
@@ -281,7 +285,7 @@ def test_cli(tmp_path, monkeypatch, coord_data):
             raise ValueError("no test split")
         return coord_data["train"]
 
-    monkeypatch.setitem(sys.modules, "recon.data", types.SimpleNamespace(make_dataset=make_dataset))
+    monkeypatch.setitem(sys.modules, "recon.data.datasets", types.SimpleNamespace(make_dataset=make_dataset))
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "manifest.yaml").write_text("schema_version: 1\n")
     run = tmp_path / "cli"
@@ -292,7 +296,7 @@ def test_cli(tmp_path, monkeypatch, coord_data):
     assert calls == [("coord", "train", "one", 9, False), ("coord", "test", "one", 9, False)]
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["data_manifest_sha256"] and cfg["net"]["n_down"] == 2 and cfg["config"]["views"] == "one"
-    model, meta = tr.load_run(run)
+    model, meta = load_run(run)
     assert meta["step"] == 2
     assert train_command.main(["coord", "--data", str(tmp_path / "missing"), "--out", str(run), "--quiet"]) == 2
 
@@ -300,12 +304,12 @@ def test_cli(tmp_path, monkeypatch, coord_data):
 def test_load_run_refuses_foreign(tmp_path):
     (tmp_path / "model.ckpt").write_bytes(b"\x80\x04junk")
     with pytest.raises(ck.CheckpointError, match="magic"):
-        tr.load_run(tmp_path)
+        load_run(tmp_path)
 
 
 def test_progress_bar_path(tmp_path, monkeypatch, coord_data, capsys):
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
-    res = tr.train("coord", coord_data, tmp_path / "bar", _cfg(quiet=False, epochs=1, decay_epochs=0))
+    res = train("coord", coord_data, tmp_path / "bar", _cfg(quiet=False, epochs=1, decay_epochs=0))
     assert res["finished"]
     assert "coord epoch 1/1" in capsys.readouterr().err
 
@@ -318,12 +322,12 @@ def test_held_out_loss_on_the_eval_split(tmp_path):
                            splits=["train", "train", "val", "test", "train", "val"])
     losses = {}
     for split in ("val", "test"):
-        res = tr.train("coord", data, tmp_path / split, _cfg(epochs=1, eval_split=split))
-        model, _ = tr.load_run(tmp_path / split)
-        from recon.data import make_dataset
+        res = train("coord", data, tmp_path / split, _cfg(epochs=1, eval_split=split))
+        model, _ = load_run(tmp_path / split)
+        from recon.data.datasets import make_dataset
 
         loader = torch.utils.data.DataLoader(make_dataset("coord", data, split, "all", 3), batch_size=4)
-        ev = tr.evaluate("coord", model, loader, tr.resolve_config("coord", _cfg()), torch.device("cpu"))
+        ev = evaluate("coord", model, loader, resolve_config("coord", _cfg()), torch.device("cpu"))
         assert res["test_loss"] == pytest.approx(ev["test_loss"], rel=1e-6)
         losses[split] = res["test_loss"]
     assert losses["val"] != losses["test"]

@@ -47,9 +47,11 @@ import torch
 from common import camera, pointview
 from common.errors import InputError
 
-from . import encoding, fusion, geometry
-from .fusion import FusionConfig
-from .training import check_run, load_run
+from recon.data import encoding
+from recon.ops import fusion, geometry
+from recon.device import resolve_device
+from recon.ops.fusion import FusionConfig
+from recon.train.runs import check_run, load_run
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +81,7 @@ def run_resolution(meta: dict) -> tuple[int, int] | None:
         data = meta.get("data")
         if isinstance(data, str) and os.path.isdir(data):
             try:
-                from .data import BuildIndex
+                from recon.data.index import BuildIndex
 
                 res = BuildIndex(data).attrs.get("resolution")
             except Exception as e:  # a moved or damaged data folder only loses the check
@@ -91,28 +93,6 @@ def run_resolution(meta: dict) -> tuple[int, int] | None:
         return int(res), int(res)
     res = [int(r) for r in np.ravel(res)]
     return (res[0], res[1]) if len(res) >= 2 else (res[0], res[0])
-
-
-def resolve_device(device, culprit: str = "device") -> torch.device:
-    """``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or a torch device.
-
-    Raises :class:`InputError` naming ``culprit`` (``--device`` for a command) for a name torch
-    does not know or a CUDA device that is not there.
-    """
-    if isinstance(device, torch.device):
-        return device
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError, ValueError):
-        raise InputError(culprit, f"unknown device {device!r} (auto, cpu, cuda or cuda:N)") from None
-    if dev.type == "cuda" and (not torch.cuda.is_available()
-                               or (dev.index is not None and dev.index >= torch.cuda.device_count())):
-        raise InputError(culprit, f"{device}: no such CUDA device here")
-    if dev.type not in ("cpu", "cuda"):
-        raise InputError(culprit, f"unsupported device {device!r} (auto, cpu, cuda or cuda:N)")
-    return dev
 
 
 def fusion_for_resolution(config: FusionConfig, width: int, reference: int = REFERENCE_RESOLUTION) -> FusionConfig:
@@ -273,7 +253,7 @@ class Reconstructor:
 
         Raises :class:`InputError` for a missing run or two runs of the same kind.
         """
-        from . import checkpoint as ck
+        from recon.train import checkpoint as ck
 
         by_kind: dict[str, str] = {}
         for run in runs:

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 
 import torch
 
+from common.options import option
 from common.projection import NEAR
 
 log = logging.getLogger(__name__)
@@ -30,6 +31,12 @@ log = logging.getLogger(__name__)
 EMPTY_KEY = torch.iinfo(torch.int64).max
 #: Largest sub-pixel buffer size U the commands accept (the buffer's memory grows with U**2; the paper uses 5).
 MAX_U = 16
+
+
+def u_option():
+    """``--U`` of an options dataclass: the sub-pixel buffer size of the joint projection."""
+    return option(5, help="sub-pixel buffer size of the joint projection", unit="sub-pixels per side",
+                  range=(1, MAX_U))
 
 
 def _as_tensor(x, dtype=None, device=None) -> torch.Tensor:

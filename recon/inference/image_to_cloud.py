@@ -39,8 +39,8 @@ from common.pictures import colorize_coord, colorize_depth, grid, white_backgrou
 
 from common.options import option
 
-from .cli import device_option
-from .infer import InputError, Reconstructor, render_cloud, render_views
+from recon.device import device_option
+from recon.inference.reconstructor import InputError, Reconstructor, render_cloud, render_views
 
 log = logging.getLogger(__name__)
 
@@ -183,11 +183,9 @@ def figure(result: dict, rgb: np.ndarray, cloud: np.ndarray, method: str, tile: 
 
 @dataclass(kw_only=True)
 class PredictOptions:
-    """The options of ``python -m recon predict``: arguments of :func:`predict`, whose defaults they give."""
+    """The settings of :func:`predict`, each also an option of ``python -m recon predict``; the
+    command's image and files are :class:`recon.commands.predict.PredictCommand`."""
 
-    image: str = option(positional=True, help="input image (PNG or JPEG, RGB or RGBA)")
-    runs: list[str] = option(nargs="+", help="run folders: coord, and optionally mdcn and mtdcn")
-    out: str = option(help="output point cloud (.ply); a .png figure is written beside it")
     mask: str | None = option(None, help="object mask image (non-zero = object)")
     background: str = option("auto", choices=("auto", "white", "black"),
                              help="plain-background colour for the mask when there is no --mask or alpha")
@@ -201,39 +199,39 @@ class PredictOptions:
     device: str = device_option("cpu")
 
 
-_D = PredictOptions
-
-
-def predict(image, runs, out, mask=_D.mask, background: str = _D.background, resize: bool = _D.resize,
-            method: str = _D.method, device=_D.device, tolerance: int = _D.tolerance,
-            reconstructor: Reconstructor | None = None, margin: float = _D.margin) -> dict:
+def predict(image, runs, out, options: PredictOptions | None = None,
+            reconstructor: Reconstructor | None = None) -> dict:
     """Reconstruct one image file and write ``out`` (PLY) and ``out`` with suffix ``.png``.
 
     Args:
         image: PNG/JPEG path. runs: run folders (coord required; mdcn, mtdcn optional).
-        out: PLY path (its folder is created). mask, background, resize, tolerance, margin:
-            see :func:`prepare`. method: ``auto`` (first of :data:`AUTO_ORDER` the runs
-            allow) or one of ``S_d+t``, ``S_dt``, ``S_d``, ``P_d``.
-        device: torch device. reconstructor: reuse a loaded one instead of ``runs``.
+        out: PLY path (its folder is created).
+        options: :class:`PredictOptions` (default ``PredictOptions()``): ``mask``,
+            ``background``, ``resize``, ``tolerance``, ``margin``: see :func:`prepare`;
+            ``method``: ``auto`` (first of :data:`AUTO_ORDER` the runs allow) or one of
+            ``S_d+t``, ``S_dt``, ``S_d``, ``P_d``; ``device``: torch device.
+        reconstructor: reuse a loaded one instead of ``runs``.
 
     Returns:
         dict with ``ply`` and ``png`` (paths), ``method``, ``n_points``, ``cloud``
         ((N, 6) float32) and ``result`` (the :meth:`Reconstructor.reconstruct` dict).
     """
+    o = PredictOptions() if options is None else options
     out = Path(out)
     for path in (out, out.with_suffix(".png")):
         check_writable(path, kind="file")
-    if not 0 <= tolerance <= 255:
-        raise InputError("--tolerance", f"must be in 0..255, got {tolerance}")
-    rec = reconstructor if reconstructor is not None else Reconstructor.from_runs(list(runs), device=device)
+    if not 0 <= o.tolerance <= 255:
+        raise InputError("--tolerance", f"must be in 0..255, got {o.tolerance}")
+    rec = reconstructor if reconstructor is not None else Reconstructor.from_runs(list(runs), device=o.device)
     if "coord" not in rec.nets:
         raise InputError("--runs", "the runs must include a coord (2D-3D) run")
+    method = o.method
     if method == "auto":
         method = next(m for m in AUTO_ORDER if m in rec.methods)
     elif method not in rec.methods:
         raise InputError("--method", f"{method!r} needs runs that were not given "
                                      f"(available: {', '.join(rec.methods)})")
-    rgb, m = prepare(image, rec, mask, background, resize, tolerance, margin)
+    rgb, m = prepare(image, rec, o.mask, o.background, o.resize, o.tolerance, o.margin)
     result = rec.reconstruct(rgb, m)
     cloud = result[method]
     if cloud.shape[0] == 0:

@@ -235,7 +235,7 @@ def _tables():
     if not _TABLES:
         import torch
 
-        from . import encoding
+        from recon.data import encoding
 
         _TABLES["rgb"] = encoding.encode_rgb(torch.arange(256, dtype=torch.uint8)).numpy().astype(np.float32)
         # torch's conversion (it makes signalling NaNs quiet; numpy's cast keeps them)

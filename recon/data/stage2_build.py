@@ -50,13 +50,13 @@ from datagen.shards import STAGE2_COLUMNS, ShardError
 from common.files import check_folder, check_writable, folder_lock, remove_temporaries
 from common.version import package_version
 
-from .cli import device_option, u_option
-from .data import MODEL_COLUMNS, ModelRows
-from .geometry import MAX_U
-from .infer import partial_views, predict_coords, resolve_device
+from recon.device import device_option, resolve_device
+from recon.data.datasets import MODEL_COLUMNS, ModelRows
+from recon.ops.geometry import MAX_U, u_option
+from recon.inference.reconstructor import partial_views, predict_coords
 from common.plain import to_plain
 from common.progress import Progress, check_every, progress_option
-from .training import load_run
+from recon.train.runs import load_run
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +66,7 @@ assert set(_READ) <= set(MODEL_COLUMNS)
 
 
 def load_net(run_dir, device):
-    """The 2D-3D net of a run folder in eval mode and its meta (:func:`recon.training.load_run`
+    """The 2D-3D net of a run folder in eval mode and its meta (:func:`recon.train.runs.load_run`
     with ``kind="coord"``)."""
     return load_run(run_dir, device, kind="coord")
 
@@ -139,13 +139,10 @@ VIEW_MODES = ("all", "one")
 
 @dataclass(kw_only=True)
 class Stage2Options:
-    """The options of ``python -m recon stage2``: the arguments of :func:`make_stage2`, whose
-    defaults they give (but ``device``: ``auto`` here, and ``progress``, on)."""
+    """The settings of :func:`make_stage2`, each also an option of ``python -m recon stage2`` (but
+    ``progress``, which the command turns on); the command's folders are
+    :class:`recon.commands.stage2.Stage2Command`."""
 
-    data: str = option(help="model build folder (manifest.yaml + shards)")
-    good_run: str = option(flag="--good", help="run folder of the good 2D-3D net (val/test rows)")
-    bad_run: str = option(flag="--bad", help="run folder of the bad 2D-3D net (train rows)")
-    out: str = option(help="stage-2 output folder")
     U: int = u_option()
     batch_size: int = option(16, range=(1, 4096), unit="input views", help="input views per network call")
     rows_per_shard: int = option(32, range=(1, 100_000), unit="rows", help="stage-2 rows per shard")
@@ -156,55 +153,50 @@ class Stage2Options:
                                          help="also run the good net on the train inputs to measure the gap "
                                               "without the scheme")
     overwrite: bool = option(False, help="replace an existing dataset in --out")
+    progress: bool = option(False, cli=False, help="show the progress (a tqdm bar on a terminal, else a log "
+                                                   "line every progress_every seconds)")
     progress_every: float = progress_option()
 
 
-_D = Stage2Options
-
-
-def make_stage2(data, good_run, bad_run, out, U: int = _D.U, device="cpu", batch_size: int = _D.batch_size,
-                rows_per_shard: int = _D.rows_per_shard, train_views: str = _D.train_views,
-                eval_views: str = _D.eval_views, measure_good_on_train: bool = _D.measure_good_on_train,
-                overwrite: bool = _D.overwrite, progress: bool = False,
-                progress_every: float = _D.progress_every) -> dict:
+def make_stage2(data, good_run, bad_run, out, options: Stage2Options | None = None) -> dict:
     """Write a stage-2 folder from a model build and two 2D-3D runs; return its manifest.
 
     Args:
         data: model build folder (manifest + shards).
         good_run, bad_run: run folders of the good (G) and bad (B) 2D-3D nets, loaded
             with :func:`load_net`. B makes the train rows, G the val/test rows.
-        out: output folder (created; must not hold a stage-2 folder unless ``overwrite``).
-        U: sub-pixel buffer size of the joint projection. device: torch device
-            (:func:`recon.infer.resolve_device`).
-        batch_size: input views per network call. rows_per_shard: stage-2 rows per shard.
-        train_views, eval_views: ``"all"`` input views or ``"one"`` (view 0) for the
-            train split and for the other splits.
-        measure_good_on_train: also run G on the train inputs to measure the gap
-            without the scheme (figures only; nothing written).
-        progress: show the progress (:class:`common.progress.Progress`: a tqdm bar on a
-            terminal, else a log line every ``progress_every`` seconds).
+        out: output folder (created; must not hold a stage-2 folder unless ``options.overwrite``).
+        options: :class:`Stage2Options` (default ``Stage2Options()``): ``U``, the sub-pixel
+            buffer size of the joint projection; ``device`` (:func:`recon.device.resolve_device`);
+            ``batch_size``, input views per network call; ``rows_per_shard``; ``train_views``,
+            ``eval_views``: ``"all"`` input views or ``"one"`` (view 0) for the train split and
+            for the other splits; ``measure_good_on_train``: also run G on the train inputs to
+            measure the gap without the scheme (figures only; nothing written); ``progress``
+            (:class:`common.progress.Progress`: a tqdm bar on a terminal, else a log line every
+            ``progress_every`` seconds).
 
     Returns:
         The manifest (plain data) also written to ``out/manifest.yaml``; ``gap`` holds
         the figures described in the module docstring.
     """
+    o = Stage2Options() if options is None else options
     data, out = Path(data), Path(out)
-    _check_folders(data, out, overwrite)
-    if int(U) != U or not 1 <= U <= MAX_U:
-        raise InputError("--U", f"must be an integer in 1..{MAX_U}, got {U}")
-    for name, v in (("--batch-size", batch_size), ("--rows-per-shard", rows_per_shard)):
+    _check_folders(data, out, o.overwrite)
+    if int(o.U) != o.U or not 1 <= o.U <= MAX_U:
+        raise InputError("--U", f"must be an integer in 1..{MAX_U}, got {o.U}")
+    for name, v in (("--batch-size", o.batch_size), ("--rows-per-shard", o.rows_per_shard)):
         if int(v) != v or v < 1:
             raise InputError(name, f"must be a positive integer, got {v}")
-    if not overwrite and (list(out.glob("shard-*.h5*")) or (out / shards.MANIFEST).exists()):
+    if not o.overwrite and (list(out.glob("shard-*.h5*")) or (out / shards.MANIFEST).exists()):
         raise InputError(out, "already holds a dataset (pass overwrite=True / --overwrite)")
-    device = resolve_device(device)
-    progress_every = check_every(progress_every)
-    for name, mode in (("--train-views", train_views), ("--eval-views", eval_views)):
+    device = resolve_device(o.device)
+    progress_every = check_every(o.progress_every)
+    for name, mode in (("--train-views", o.train_views), ("--eval-views", o.eval_views)):
         if mode not in VIEW_MODES:
             raise InputError(name, f"must be 'all' or 'one', got {mode!r}")
-    settings = {"U": int(U), "batch_size": int(batch_size), "rows_per_shard": int(rows_per_shard),
-                "train_views": train_views, "eval_views": eval_views,
-                "measure_good_on_train": bool(measure_good_on_train), "device": str(device)}
+    settings = {"U": int(o.U), "batch_size": int(o.batch_size), "rows_per_shard": int(o.rows_per_shard),
+                "train_views": o.train_views, "eval_views": o.eval_views,
+                "measure_good_on_train": bool(o.measure_good_on_train), "device": str(device)}
 
     src = ModelRows(data, split=None)
     nets, metas = {}, {}
@@ -222,7 +214,7 @@ def make_stage2(data, good_run, bad_run, out, U: int = _D.U, device="cpu", batch
         for p in list(out.glob("shard-*.h5*")) + [out / shards.MANIFEST]:
             p.unlink(missing_ok=True)
         return _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device,
-                             (progress, progress_every))
+                             (o.progress, progress_every))
 
 
 def _check_folders(data: Path, out: Path, overwrite: bool) -> None:
