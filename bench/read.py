@@ -10,12 +10,12 @@ bytes per model on disk, and the time of a random read of one input view (``rgb`
 ``coord``, ``coord_mask`` of one view: a coord training item) and of one model's 8
 fixed views (``view_depth``, ``view_texture``: a stage-2 / evaluation item), warm
 page cache, through h5py (without its chunk cache) and through the training reader
-(``recon.data.ShardReader``: whole chunks of deflate shards decoded by
-``recon.fastread``, everything else through h5py). The default filter
+(``recon.data.index.ShardReader``: whole chunks of deflate shards decoded by
+``recon.data.fastread``, everything else through h5py). The default filter
 (:data:`datagen.shards.COMPRESSION`) is marked.
 
 Part 2, the reader: random single-item reads of the coord training items through
-``recon.data.CoordDataset`` against reading the same arrays from one
+``recon.data.datasets.CoordDataset`` against reading the same arrays from one
 uncompressed ``.npy`` per array and item (memory-mapped), in the same run, warm
 page cache. Prints reads per second of each and last ``ratio=<shards / npy>``
 (target: at least 0.5).
@@ -73,7 +73,7 @@ def _model_columns(data: Path, n: int) -> tuple[dict, dict]:
 
 
 def _time_reader(path: Path, picks: list, fixed_reads: int) -> tuple[float, float]:
-    """:func:`_time_reads` through ``recon.data.ShardReader`` (what training reads with)."""
+    """:func:`_time_reads` through ``recon.data.index.ShardReader`` (what training reads with)."""
     from recon.data.index import ShardReader
 
     reader = ShardReader(path.parent, rdcc_nbytes=0)  # as over a large build: no chunk read twice

@@ -10,7 +10,7 @@ is ``ratio=<paper-size / cpu-small images per second of the coord net on CPU>``.
 
 ``python bench/train.py --stage2 BEFORE AFTER``: seconds per MDCN training step of the demo
 (cpu-small, mask head, 4 sets of 8 views, read from the folder's shards and encoded as
-:func:`recon.training.train` does) on two stage-2 folders, e.g. of ground truth made by two
+:func:`recon.train.loop.train` does) on two stage-2 folders, e.g. of ground truth made by two
 rules, alternating ``--repeat`` times; the last line is ``ratio=<AFTER / BEFORE>`` of the
 median step times.
 

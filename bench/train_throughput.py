@@ -10,18 +10,18 @@ or ``--data``. The completion items come from a stage-2 folder written beside it
 
 For each kind, each of ``--workers`` and each source (shards through ``recon.data``, or the
 decoded items in memory): shuffled epochs through one DataLoader with persistent workers
-(as ``recon.training`` makes it), timed apart: the first epoch (worker start, shards opened,
+(as ``recon.train`` makes it), timed apart: the first epoch (worker start, shards opened,
 each worker checking the checksums of the datasets it reads) and the later ones (steady
 state), of
 
 * ``loader``: the batches alone, every item (what the input side can deliver to a fast GPU);
 * ``step``: a training step of the ``cpu-small`` net on every batch (forward, loss,
-  backward, Adam; ``recon.training``'s net and loss) on this machine's CPU, over the first
+  backward, Adam; ``recon.train``'s net and loss) on this machine's CPU, over the first
   ``--step-batches`` batches' worth of items (a CPU step at 256 px takes seconds).
 
-Training reads the shards with ``encoded=False`` (``recon.training``): a worker hands over
+Training reads the shards with ``encoded=False`` (``recon.train``): a worker hands over
 the stored arrays (uint8 colours, float16 coordinates, float32 depth) and the batch is
-encoded on the training device (``recon.data.encode_batch``), 2.5x fewer bytes per coord
+encoded on the training device (``recon.data.items.encode_batch``), 2.5x fewer bytes per coord
 image through the DataLoader's shared memory than the float32 tensors of the encoded items.
 The sources, each through the same DataLoader:
 
@@ -34,7 +34,7 @@ The sources, each through the same DataLoader:
 
 The batches-alone loop leaves the encoding to the consumer (a GPU does it in well under a
 millisecond per batch); the training-step loop encodes on this CPU before the step.
-The reader decodes whole chunks itself (``recon.fastread``), without HDF5's chunk cache,
+The reader decodes whole chunks itself (``recon.data.fastread``), without HDF5's chunk cache,
 so later epochs decode every chunk again as an epoch over a large build does.
 
 ``--uncompressed`` adds the coord batches alone from an uncompressed copy of the same shards

@@ -6,7 +6,7 @@ world frame is the normalised object frame. Pixel ``(u, v)`` covers
 ``[u, u+1) x [v, v+1)``; its centre is ``(u + 0.5, v + 0.5)``. Depth is the
 camera-space z (not the ray length), and 0 means empty.
 
-Everything here is numpy; ``recon.geometry`` holds the torch twins of
+Everything here is numpy; ``recon.ops.geometry`` holds the torch twins of
 ``project``/``unproject`` and a test proves them equal.
 """
 

@@ -4,7 +4,7 @@
 writes, per example ``i``:
 
 * ``example_<i>.ply``: the fused cloud (``cloud`` below);
-* ``example_<i>.png``: :func:`recon.prediction.figure` of the reconstruction;
+* ``example_<i>.png``: :func:`recon.inference.image_to_cloud.figure` of the reconstruction;
 * ``example_<i>.npz``: the arrays of :data:`EXAMPLE_KEYS`, the one layout that
   :func:`read_example` (and so ``pipelines.report``) reads;
 

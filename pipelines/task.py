@@ -111,14 +111,14 @@ class Build(Step):
 
 @dataclass(kw_only=True)
 class Train(Step):
-    """Train one net (:func:`recon.training.train`); a run that stops before its schedule ends is an error."""
+    """Train one net (:func:`recon.train.loop.train`); a run that stops before its schedule ends is an error."""
 
     kind: str
     data: Path
     run_folder: Path
     views: str
     config: Callable[[], object]
-    """the run's :class:`recon.training.TrainConfig` (made when the step runs)."""
+    """the run's :class:`recon.train.config.TrainConfig` (made when the step runs)."""
     source: Path
     """the build the training data come from (the estimate's item counts)."""
 
@@ -184,7 +184,7 @@ class Evaluate(Step):
     runs: list[Path]
     out: Path
     options: dict = field(default_factory=dict)
-    """further arguments of :func:`recon.evaluation.evaluate` (limit, icp_iterations, filter_ablation)."""
+    """further fields of :class:`recon.evaluation.scoring.EvaluateOptions` (limit, icp_iterations, filter_ablation)."""
     device: str = "cpu"
     optional: bool = False
     """skipped (and counted done) when ``data`` was not built."""

@@ -20,7 +20,7 @@ max over the ``V`` views of each set is concatenated to every view's own
 bottleneck feature (doubling its channels) before decoding.
 
 Shapes: images are ``(B, C, H, W)`` float32; ``H`` and ``W`` must be divisible by
-``2**n_down``. Encodings of inputs and targets are those of ``recon.encoding``.
+``2**n_down``. Encodings of inputs and targets are those of ``recon.data.encoding``.
 """
 
 from __future__ import annotations
@@ -256,7 +256,7 @@ def build_net(kind: str, n_down: int = 8, base: int = 64, max_channels: int = 51
     ``mask_head`` (multi-view nets only): one more output channel, last, that says
     whether each pixel is object (> 0) or empty (< 0), so that the value channels
     are trained on object pixels only and never blend object and background at
-    silhouettes (see :func:`recon.training.loss_fn` and :func:`recon.encoding.decode_with_mask`).
+    silhouettes (see :func:`recon.train.losses.loss_fn` and :func:`recon.data.encoding.decode_with_mask`).
     """
     size = dict(n_down=n_down, base=base, max_channels=max_channels, dropout_inner=dropout_inner)
     if mask_head and kind not in ("mdcn", "mtdcn"):

@@ -1,7 +1,7 @@
 """``python -m recon train coord|mdcn|mtdcn``: train the 2D-3D net, MDCN or MTDCN.
 
-The command line of :func:`recon.training.train` (run folders, resuming, DDP: see
-:mod:`recon.training`).
+The command line of :func:`recon.train.loop.train` (run folders, resuming, DDP: see
+:mod:`recon.train`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from recon.train.loop import train
 
 @dataclass(kw_only=True)
 class TrainCommand:
-    """The options of ``python -m recon train`` besides the :class:`~recon.training.TrainConfig` ones."""
+    """The options of ``python -m recon train`` besides the :class:`~recon.train.config.TrainConfig` ones."""
 
     kind: str = option(positional=True, choices=KINDS,
                        help="coord: the 2D-3D net; mdcn / mtdcn: the completion nets")
@@ -46,7 +46,7 @@ class TrainCommand:
 def _parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0])
     add_options(p, TrainCommand)
-    add_options(p.add_argument_group("training settings (recon.training.TrainConfig)"), TrainConfig)
+    add_options(p.add_argument_group("training settings (recon.train.config.TrainConfig)"), TrainConfig)
     return p
 
 

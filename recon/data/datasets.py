@@ -10,7 +10,7 @@ split. The datasets read single rows on demand:
   kept in a small LRU, never pickled, and dropped after a fork (pid check), so
   the datasets work with ``DataLoader(num_workers > 0)``.
 * Reads of whole chunks (every training read: one (row, view) of an image stack, or
-  one row's 8 fixed views) are decoded by :mod:`recon.fastread`: the same values as
+  one row's 8 fixed views) are decoded by :mod:`recon.data.fastread`: the same values as
   h5py's read in 0.3 to 0.5 of its time (``bench/read.py``); h5py reads everything
   else, and any chunk that path cannot decode, and so reports its fault.
 * A missing or corrupt shard raises :class:`datagen.shards.ShardError` naming the
@@ -31,7 +31,7 @@ split. The datasets read single rows on demand:
   here and :func:`make_dataset`) drops them. Shards written before that dataset
   existed read as having no degraded rows.
 
-Kinds of :func:`make_dataset` (all tensors; encodings from :mod:`recon.encoding`:
+Kinds of :func:`make_dataset` (all tensors; encodings from :mod:`recon.data.encoding`:
 colours ``x / 127.5 - 1`` in [-1, 1], depth ``(z - 1.4) / 1.2`` with -1 where empty).
 Units are those of the normalised object frame (bounding-box diagonal 1, centred);
 depth is camera z of the 8 fixed views (``view_extrinsic``, OpenCV axes), 0 where empty:
@@ -102,7 +102,7 @@ class CoordDataset(_ShardDataset):
     ``ds[i]`` (``items[i]`` = (global row, input view)) is a dict:
 
     * ``rgb``: (3, H, W) float32, the input view's sRGB render encoded to [-1, 1]
-      (``recon.encoding.decode_rgb`` gives the uint8 image back);
+      (``recon.data.encoding.decode_rgb`` gives the uint8 image back);
     * ``coord``: (3, H, W) float32 object-frame xyz of the visible surface at each pixel
       (normalised units), 0 where ``mask`` is False;
     * ``mask``: (H, W) bool, where ``coord`` is valid (the shard's ``coord_mask``);

@@ -16,8 +16,8 @@ every value stay h5py's; only the time changes (``bench/train_throughput.py``).
 
 Item encodings. :func:`coord_tensors` and :func:`encode_views_into` write the tensors
 of a coord or completion item in one pass. RGB and float16 go through tables made
-with :mod:`recon.encoding` and torch's float16 conversion, depth through the formula of
-:func:`recon.encoding.encode_depth` in float32 (torch's arithmetic: true division in
+with :mod:`recon.data.encoding` and torch's float16 conversion, depth through the formula of
+:func:`recon.data.encoding.encode_depth` in float32 (torch's arithmetic: true division in
 float32, checked over every float32 depth from 1 to 4). tests/recon/test_fastread.py
 checks each against its reference.
 
@@ -230,7 +230,7 @@ _TABLES: dict = {}
 
 
 def _tables():
-    """(256,) float32 RGB encodings (recon.encoding.encode_rgb of every uint8) and (65536,)
+    """(256,) float32 RGB encodings (recon.data.encoding.encode_rgb of every uint8) and (65536,)
     float32 values of every float16 bit pattern."""
     if not _TABLES:
         import torch

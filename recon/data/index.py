@@ -33,7 +33,7 @@ class ShardReader:
     column in ``select``; strings as ``str``). Picklable: open handles are never part of
     the state, and a reader used after a fork drops the handles it inherited and reopens.
     ``rdcc_nbytes``: HDF5's chunk cache per dataset for the reads h5py does (those
-    :mod:`recon.fastread` does not). Off by default: an item reads each of its chunks
+    :mod:`recon.data.fastread` does not). Off by default: an item reads each of its chunks
     once, and the files stay open here with their datasets, so a cache would keep what
     was read, up to ``max_open`` x columns x the cache of decompressed chunks per process
     (with h5py's 8 MiB that doubled the demo's training memory: MTDCN 1,662 against
@@ -78,7 +78,7 @@ class ShardReader:
         return entry
 
     def _dataset(self, name: str, f, checked: dict, col: str, row: int):
-        """(dataset ``col`` of the open shard, its :func:`recon.fastread.plan`), the dataset's
+        """(dataset ``col`` of the open shard, its :func:`recon.data.fastread.plan`), the dataset's
         checksum checked before its first use here."""
         if col not in checked:
             path = self.folder / name

@@ -15,7 +15,7 @@ def coord_item(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndarray) -> di
     """The tensors of a coord item from one view's stored arrays: (H, W, 3) uint8 ``rgb``,
     (H, W, 3) float16 ``coord``, (H, W) bool ``coord_mask`` (module docstring): ``rgb``
     (3, H, W) float32 encoded, ``coord`` (3, H, W) float32 (0 outside the mask), ``mask``
-    (H, W) bool. One compiled pass (:func:`recon.fastread.coord_tensors`) for those dtypes,
+    (H, W) bool. One compiled pass (:func:`recon.data.fastread.coord_tensors`) for those dtypes,
     else :func:`coord_item_reference`; both give the same bits."""
     fast = fastread.coord_tensors(rgb, coord, coord_mask)
     if fast is None:
@@ -33,7 +33,7 @@ def coord_item_reference(rgb: np.ndarray, coord: np.ndarray, coord_mask: np.ndar
 def encode_views(depth: np.ndarray, texture: np.ndarray | None) -> torch.Tensor:
     """(V, H, W) float32 camera z and optional (V, H, W, 3) uint8 texture -> (V, 1 or 4, H, W)
     float32 encoded (channels r, g, b, depth): one compiled pass
-    (:func:`recon.fastread.encode_views_into`) for those dtypes, else
+    (:func:`recon.data.fastread.encode_views_into`) for those dtypes, else
     :func:`encode_views_reference`; both give the same bits."""
     depth = np.asarray(depth)
     if depth.ndim == 3:

@@ -9,8 +9,8 @@ net G (8 views per model) the test inputs, so that B on train looks like G on te
 
 For every source model row and chosen input view: the net predicts the object
 coordinates of the input RGB, the input silhouette ``mask`` selects the pixels,
-:func:`recon.geometry.joint_texture_shape_mapping` turns them into a coloured
-partial cloud coloured by the input RGB, and :func:`recon.geometry.joint_projection`
+:func:`recon.ops.geometry.joint_texture_shape_mapping` turns them into a coloured
+partial cloud coloured by the input RGB, and :func:`recon.ops.geometry.joint_projection`
 (U = 5) renders it into the 8 fixed views: ``part_depth``, ``part_texture``. The
 ground truth ``view_depth`` / ``view_texture`` of the model is copied beside it.
 

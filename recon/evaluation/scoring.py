@@ -3,8 +3,8 @@
 
 For every model of the chosen split (``test`` by default) the input view
 ``--view`` (0 by default: the paper evaluates one view per test object) is
-reconstructed (:class:`recon.infer.Reconstructor`) and each cloud is compared
-with the model's ground-truth ``points`` by :func:`recon.metrics.evaluate_cloud`
+reconstructed (:class:`recon.inference.reconstructor.Reconstructor`) and each cloud is compared
+with the model's ground-truth ``points`` by :func:`recon.ops.metrics.evaluate_cloud`
 (Chamfer distance x 100, Euclidean; F-scores; the same after ICP).
 
 Methods (columns): ``S_dt``, ``S_d+t``, ``P_d`` (the partial shape from the

@@ -18,7 +18,7 @@ the mask are set to black before the 2D-3D net sees the image.
 
 Writes ``CLOUD.ply`` (binary little-endian PLY, float x y z + uchar red green
 blue, object frame; :func:`common.ply.write_ply`) and ``CLOUD.png``: the
-cloud from two viewpoints (:func:`recon.infer.render_cloud`) and the
+cloud from two viewpoints (:func:`recon.inference.reconstructor.render_cloud`) and the
 intermediate maps (input, mask, predicted coordinates, partial views,
 completed depth and texture views) in one figure.
 """
@@ -54,7 +54,7 @@ def load_image(path) -> tuple[np.ndarray, np.ndarray | None]:
     """Read an image file: ``(rgb (H, W, 3) uint8, alpha (H, W) uint8 or None)``.
 
     ``alpha`` is None when the image has no alpha channel. Raises
-    :class:`recon.infer.InputError` naming the file when it is missing, not an image, or over
+    :class:`common.errors.InputError` naming the file when it is missing, not an image, or over
     the pixel cap (:func:`common.limits.open_image`, checked before it is decoded).
     """
     with open_image(path, "image") as im:

@@ -5,16 +5,16 @@ Steps of :meth:`Reconstructor.reconstruct_batch` (paper, Fig. 2):
 
 1. the 2D-3D net (``coord`` run) predicts the object coordinates of every pixel
    of the input image; the silhouette keeps the object pixels: the partial
-   shape ``P_d`` (:func:`recon.fusion.partial_from_coords`), coloured by the
+   shape ``P_d`` (:func:`recon.ops.fusion.partial_from_coords`), coloured by the
    input image (``P_dt``);
 2. the joint texture-shape mapping and the joint projection (U = 5,
-   :mod:`recon.geometry`) render ``P_dt`` into the 8 fixed views:
+   :mod:`recon.ops.geometry`) render ``P_dt`` into the 8 fixed views:
    ``part_depth`` / ``part_texture``;
 3. MDCN completes the depth views (``mdcn_depth``) and MTDCN the depth and
    texture views (``mtdcn_depth``, ``mtdcn_texture``); outputs are decoded with
-   :mod:`recon.encoding` (depth valid where the encoding exceeds its threshold);
-4. joint fusion (:func:`recon.fusion.fuse`) with the filters of the
-   :class:`~recon.fusion.FusionConfig`: ``S_d`` (MDCN depth, geometry only),
+   :mod:`recon.data.encoding` (depth valid where the encoding exceeds its threshold);
+4. joint fusion (:func:`recon.ops.fusion.fuse`) with the filters of the
+   :class:`~recon.ops.fusion.FusionConfig`: ``S_d`` (MDCN depth, geometry only),
    ``S_dt`` (MTDCN depth and texture), ``S_d+t`` (MDCN geometry, MTDCN colour).
 
 Steps 1 and 2 are :func:`predict_coords` and :func:`partial_views`: the one path
@@ -130,7 +130,7 @@ def predict_coords(net, rgb, device="cpu") -> np.ndarray:
 @torch.no_grad()
 def partial_views(coord, rgb, mask, K, extrinsics, U: int = 5, device="cpu"):
     """The coloured partial clouds of input images in the fixed views: the joint texture-shape
-    mapping and the joint projection (:mod:`recon.geometry`), on ``device``.
+    mapping and the joint projection (:mod:`recon.ops.geometry`), on ``device``.
 
     Args:
         coord: (B, H, W, 3) float object coordinates (only the ``mask`` pixels are read).
@@ -193,7 +193,8 @@ class Reconstructor:
             then left out of the results; without ``coord_run`` only :meth:`oracle`
             and reconstructions from given coordinates work).
         device: ``"cpu"``, ``"cuda"``, ``"auto"`` or a torch device.
-        fusion: :class:`~recon.fusion.FusionConfig` at the reference resolution 256 (default: a new ``FusionConfig()``).
+        fusion: :class:`~recon.ops.fusion.FusionConfig` at the reference resolution 256 (default: a new
+            ``FusionConfig()``).
         U: sub-pixel buffer of the joint projection (paper: 5).
         K: (3, 3) intrinsics; default ``common.camera.intrinsics(W, H)`` at the input size.
         extrinsics: (8, 4, 4) world-to-camera of the fixed views; default

@@ -9,6 +9,8 @@ and device-agnostic:
   RGB + mask -> the partial coloured cloud ``P_dt`` (one point per masked pixel).
 * :func:`joint_projection`: ``P_dt`` -> depth, texture and point index in V
   (normally the 8 fixed) views with the U x U sub-pixel rule and a true z-test.
+* :func:`u_option`: ``--U``, the sub-pixel buffer size, as the options of ``stage2`` and
+  ``evaluate`` declare it (at most :data:`MAX_U`).
 
 :func:`joint_projection` computes in float64 exactly as the numpy reference does,
 so its depth (float32) and index maps equal ``datagen.groundtruth.project_points``

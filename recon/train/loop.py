@@ -3,7 +3,7 @@
 
 A run folder holds:
 
-* ``config.json``: the resolved :class:`TrainConfig`, the net kind and size,
+* ``config.json``: the resolved :class:`~recon.train.config.TrainConfig`, the net kind and size,
   the data folder and the sha256 of its ``manifest.yaml``;
 * ``loss.csv``: one row per epoch (``scope=epoch``: mean train loss, and as
   ``test_loss`` the loss on ``--eval-split`` (``test``, or ``val``) when the data
@@ -13,7 +13,7 @@ A run folder holds:
   scheduler, RNG states, position in the epoch), written at every epoch end
   and every ``--save-every`` steps;
 * ``model.ckpt`` at the end: the weights and the meta that rebuild the net
-  (:func:`load_run`).
+  (:func:`recon.train.runs.load_run`).
 
 Rerunning the same command resumes from ``last.ckpt`` and ends with the same
 weights, bit for bit, as an uninterrupted run on the same machine: the order
@@ -27,8 +27,8 @@ each rank takes every ``WORLD_SIZE``-th item of the epoch's permutation (as
 ``DistributedSampler`` does), ``--batch-size`` is the global batch, rank 0
 writes all files. It computes what one process does with the same global batch:
 batch norm uses the statistics of the global batch (``nn.SyncBatchNorm`` on CUDA,
-:class:`GlobalBatchNorm2d` on CPU), and the masked losses divide by the object
-pixel count of the global batch (:func:`loss_fn` ``norm``); only dropout differs
+:class:`~recon.train.distributed.GlobalBatchNorm2d` on CPU), and the masked losses divide by the object
+pixel count of the global batch (:func:`~recon.train.losses.loss_fn` ``norm``); only dropout differs
 (each rank draws its own masks). A checkpoint stores every rank's RNG states, so a
 DDP run resumed mid-epoch ends as an uninterrupted one.
 """
@@ -107,7 +107,7 @@ def train(kind: str, data, out: str | os.PathLike, config: TrainConfig | None = 
 
     Args:
         kind: ``"coord"``, ``"mdcn"`` or ``"mtdcn"``.
-        data: a build folder read with ``recon.data.make_dataset`` (split
+        data: a build folder read with ``recon.data.datasets.make_dataset`` (split
             ``train``; ``test`` is evaluated when present), or a dict
             ``{"train": Dataset, "test": Dataset}`` of datasets with the same items.
         out: the run folder (created).

@@ -29,7 +29,7 @@ def loss_fn(kind: str, pred: torch.Tensor, batch: dict, coord_loss: str = "maske
 
     ``norm`` maps a pixel count of the batch to the divisor of its mean (default: the
     count, at least 1). Under DDP it is this rank's share of the global batch's count
-    (:meth:`Dist.count_share`), so that the gradients DDP averages are those of the
+    (:meth:`recon.train.distributed.Dist.count_share`), so that the gradients DDP averages are those of the
     global batch's loss.
     """
     if kind == "coord":
@@ -58,7 +58,7 @@ def net_input(kind: str, batch: dict) -> torch.Tensor:
 
 def to_device(kind: str, batch: dict, device: torch.device, encoded: bool = True) -> dict:
     """``batch`` moved to ``device``, and encoded there when its dataset's items are as stored
-    (``encoded=False``, :func:`recon.data.encode_batch`)."""
+    (``encoded=False``, :func:`recon.data.items.encode_batch`)."""
     batch = {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
     if encoded:
         return batch

@@ -147,11 +147,11 @@ def check_run(run) -> Path:
 def load_run(run_dir: str | os.PathLike, device: str | torch.device = "cpu",
              kind: str | None = None) -> tuple[nn.Module, dict]:
     """The trained net of a run folder (its ``model.ckpt``; or a ``.ckpt`` file
-    written by :func:`train`) in eval mode on ``device``, and the checkpoint meta
+    written by :func:`recon.train.loop.train`) in eval mode on ``device``, and the checkpoint meta
     (``kind``, ``net`` (build_net arguments), ``epoch``, ``step``, ``config``, ...).
 
     Raises :class:`InputError` naming the run when it is missing (:func:`check_run`) or,
-    with ``kind``, holds another kind of net; :class:`~recon.checkpoint.CheckpointError`
+    with ``kind``, holds another kind of net; :class:`~recon.train.checkpoint.CheckpointError`
     for a checkpoint that cannot be used.
     """
     path = check_run(run_dir)

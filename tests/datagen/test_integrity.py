@@ -206,7 +206,7 @@ def test_a_shard_written_twice_is_published_once(tmp_path):
 
 
 def test_verify_knows_stage2_folders(tmp_path, monkeypatch):
-    """A real stage-2 folder (recon.stage2_data with stand-in nets) verifies clean; a shard deleted
+    """A real stage-2 folder (recon.data.stage2_build with stand-in nets) verifies clean; a shard deleted
     together with its manifest entry does not."""
     import yaml
 

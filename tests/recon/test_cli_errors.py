@@ -4,7 +4,7 @@ Table-driven: each case names the command line of ``python -m recon`` (run in a
 subprocess through tests/cliharness.py), the culprit the error line must name, and
 the paths that must not exist afterwards. The subprocesses run a few at a time, once
 per module; each parametrised test checks one case. The runs are untrained tiny nets
-written with recon.checkpoint; the data is tests/shardfixtures.make_fake_build.
+written with recon.train.checkpoint; the data is tests/shardfixtures.make_fake_build.
 """
 
 from __future__ import annotations

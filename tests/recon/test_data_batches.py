@@ -1,6 +1,6 @@
 """What training sees: seeded, shuffled DataLoader batches of every dataset kind (single process
 and 2 workers) equal, bit for bit, batches built in the same order from a slow reference: h5py
-reads of the rows and the numpy / recon.encoding item functions."""
+reads of the rows and the numpy / recon.data.encoding item functions."""
 
 import h5py
 import numpy as np
@@ -84,7 +84,7 @@ def test_batches_equal_the_slow_reference(folders, kind):
     want = [default_collate([_reference_item(ds, kind, i) for i in order[s:s + batch_size]])
             for s in range(0, len(order), batch_size)]
     for workers in (0, 2):
-        sampler = RandomSampler(ds, generator=torch.Generator().manual_seed(5))  # as recon.training: a seeded order
+        sampler = RandomSampler(ds, generator=torch.Generator().manual_seed(5))  # as recon.train: a seeded order
         loader = DataLoader(ds, batch_size=batch_size, sampler=sampler, num_workers=workers)
         got = list(loader)
         assert len(got) == len(want)

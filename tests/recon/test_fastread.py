@@ -1,5 +1,5 @@
 """recon.data.fastread against its references: h5py's reads (every dtype, filter set and index form
-the shards use, plus kinds it must leave to h5py) and recon.encoding (every uint8 and float16
+the shards use, plus kinds it must leave to h5py) and recon.data.encoding (every uint8 and float16
 value, every float32 depth from 1 to 4)."""
 
 import h5py

@@ -1,7 +1,7 @@
 """recon.inference.image_to_cloud and ``recon predict``: one image file to a PLY and a figure, and its input errors.
 
-The runs here are untrained nets written with recon.checkpoint (random weights,
-``resolution`` in their meta); training through recon.training is covered in
+The runs here are untrained nets written with recon.train.checkpoint (random weights,
+``resolution`` in their meta); training through recon.train is covered in
 test_evaluate.py. The input image is a render of the ``smoke`` build.
 """
 

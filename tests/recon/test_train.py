@@ -1,7 +1,7 @@
 """Training: presets, schedule, sampler, losses, run folder, exact resume, CLI.
 
 The datasets here are small in-memory stand-ins with the items of
-``recon.data.make_dataset`` (the real reader is tested with its own module).
+``recon.data.datasets.make_dataset`` (the real reader is tested with its own module).
 """
 
 import csv
