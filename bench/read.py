@@ -10,12 +10,12 @@ bytes per model on disk, and the time of a random read of one input view (``rgb`
 ``coord``, ``coord_mask`` of one view: a coord training item) and of one model's 8
 fixed views (``view_depth``, ``view_texture``: a stage-2 / evaluation item), warm
 page cache, through h5py (without its chunk cache) and through the training reader
-(``recon.data.ShardReader``: whole chunks of deflate shards decoded by
-``recon.fastread``, everything else through h5py). The default filter
+(``recon.data.index.ShardReader``: whole chunks of deflate shards decoded by
+``recon.data.fastread``, everything else through h5py). The default filter
 (:data:`datagen.shards.COMPRESSION`) is marked.
 
 Part 2, the reader: random single-item reads of the coord training items through
-``recon.data.CoordDataset`` against reading the same arrays from one
+``recon.data.datasets.CoordDataset`` against reading the same arrays from one
 uncompressed ``.npy`` per array and item (memory-mapped), in the same run, warm
 page cache. Prints reads per second of each and last ``ratio=<shards / npy>``
 (target: at least 0.5).
@@ -73,8 +73,8 @@ def _model_columns(data: Path, n: int) -> tuple[dict, dict]:
 
 
 def _time_reader(path: Path, picks: list, fixed_reads: int) -> tuple[float, float]:
-    """:func:`_time_reads` through ``recon.data.ShardReader`` (what training reads with)."""
-    from recon.data import ShardReader
+    """:func:`_time_reads` through ``recon.data.index.ShardReader`` (what training reads with)."""
+    from recon.data.index import ShardReader
 
     reader = ShardReader(path.parent, rdcc_nbytes=0)  # as over a large build: no chunk read twice
     cols = ("rgb", "coord", "coord_mask")
@@ -152,7 +152,7 @@ def filters(data: Path, tmp: Path, n_models: int, reads: int) -> None:
 def reader(data: Path, tmp: Path, reads: int) -> None:
     import torch
 
-    from recon.data import CoordDataset
+    from recon.data.datasets import CoordDataset
 
     torch.set_num_threads(1)  # as in a DataLoader worker (on a busy machine, more threads stall)
 
@@ -180,7 +180,7 @@ def reader(data: Path, tmp: Path, reads: int) -> None:
         ds[i]
     t_h5 = time.perf_counter() - t
 
-    from recon.data import coord_item
+    from recon.data.items import coord_item
 
     def npy_item(i):  # the same item from the .npy files, decoded by the same function
         return coord_item(np.load(npy / f"{i}_rgb.npy", mmap_mode="r"), np.load(npy / f"{i}_coord.npy", mmap_mode="r"),

@@ -10,18 +10,18 @@ or ``--data``. The completion items come from a stage-2 folder written beside it
 
 For each kind, each of ``--workers`` and each source (shards through ``recon.data``, or the
 decoded items in memory): shuffled epochs through one DataLoader with persistent workers
-(as ``recon.training`` makes it), timed apart: the first epoch (worker start, shards opened,
+(as ``recon.train`` makes it), timed apart: the first epoch (worker start, shards opened,
 each worker checking the checksums of the datasets it reads) and the later ones (steady
 state), of
 
 * ``loader``: the batches alone, every item (what the input side can deliver to a fast GPU);
 * ``step``: a training step of the ``cpu-small`` net on every batch (forward, loss,
-  backward, Adam; ``recon.training``'s net and loss) on this machine's CPU, over the first
+  backward, Adam; ``recon.train``'s net and loss) on this machine's CPU, over the first
   ``--step-batches`` batches' worth of items (a CPU step at 256 px takes seconds).
 
-Training reads the shards with ``encoded=False`` (``recon.training``): a worker hands over
+Training reads the shards with ``encoded=False`` (``recon.train``): a worker hands over
 the stored arrays (uint8 colours, float16 coordinates, float32 depth) and the batch is
-encoded on the training device (``recon.data.encode_batch``), 2.5x fewer bytes per coord
+encoded on the training device (``recon.data.items.encode_batch``), 2.5x fewer bytes per coord
 image through the DataLoader's shared memory than the float32 tensors of the encoded items.
 The sources, each through the same DataLoader:
 
@@ -34,7 +34,7 @@ The sources, each through the same DataLoader:
 
 The batches-alone loop leaves the encoding to the consumer (a GPU does it in well under a
 millisecond per batch); the training-step loop encodes on this CPU before the step.
-The reader decodes whole chunks itself (``recon.fastread``), without HDF5's chunk cache,
+The reader decodes whole chunks itself (``recon.data.fastread``), without HDF5's chunk cache,
 so later epochs decode every chunk again as an epoch over a large build does.
 
 ``--uncompressed`` adds the coord batches alone from an uncompressed copy of the same shards
@@ -60,8 +60,11 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from datagen import shards
 from datagen.build import build
 from datagen.sources import catalogue_entry
-from recon import training as tr
-from recon.data import CoordDataset, ModelRows, Stage2Dataset, encode_batch
+from recon.train.config import PRESETS, TrainConfig, net_spec, resolve_config
+from recon.train.loop import _item_shape
+from recon.train.losses import loss_fn, net_input
+from recon.data.items import encode_batch
+from recon.data.datasets import CoordDataset, ModelRows, Stage2Dataset
 from recon.nets import build_net
 
 
@@ -122,16 +125,16 @@ def _uncompressed_copy(src: Path, out: Path) -> None:
 
 
 def _step_fn(kind: str, item: dict, batch_size: int):
-    res, views = tr._item_shape(kind, item)
-    cfg = tr.resolve_config(kind, tr.TrainConfig(preset="cpu-small", batch_size=batch_size), res)
+    res, views = _item_shape(kind, item)
+    cfg = resolve_config(kind, TrainConfig(preset="cpu-small", batch_size=batch_size), res)
     torch.manual_seed(0)
-    net = build_net(kind, **tr.net_spec(kind, cfg, views))
+    net = build_net(kind, **net_spec(kind, cfg, views))
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, betas=cfg.betas)
 
     def step(batch, encoded):
         if not encoded:
             batch = encode_batch(kind, batch)
-        loss = tr.loss_fn(kind, net(tr.net_input(kind, batch)), batch)
+        loss = loss_fn(kind, net(net_input(kind, batch)), batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -230,7 +233,7 @@ def main():
         res = coord.index.attrs.get("resolution")
         print(f"{len(coord)} coord items, {len(mdcn)} MDCN items ({res} px); torch threads {torch.get_num_threads()}; "
               f"{args.epochs} epochs per figure; {os.cpu_count()} cores")
-        bs = {k: tr.PRESETS["cpu-small"]["batch_size"][k] for k in ("coord", "mdcn")}
+        bs = {k: PRESETS["cpu-small"]["batch_size"][k] for k in ("coord", "mdcn")}
         coord_rates = run("coord", coord, coord_f32, bs["coord"], args.workers, args.epochs, 1, args.step_batches,
                           args.step_workers)
         mdcn_rates = run("mdcn", mdcn, mdcn_f32, bs["mdcn"], args.workers, args.epochs, 8, args.step_batches,

@@ -32,6 +32,7 @@ from pathlib import Path
 from common.files import atomic_write
 from common.options import option
 from datagen.settings import backend_option, jobs_option, limit_option, scheduler_option
+from recon.device import device_option
 
 from .comparison import comparison_markdown
 from .steps import Step
@@ -58,7 +59,7 @@ class PaperConfig:
     epochs: int | None = option(None, range=(1, 10**6), unit="epochs", default_text="the preset's; 1 with --tiny",
                                 help="override the preset's epochs (the LR then decays over the second half), "
                                      "for trial runs")
-    device: str = option("auto", choices=("auto", "cpu", "cuda"), help="training / evaluation device")
+    device: str = device_option("auto", help="training / evaluation device")
     preset: str = option("paper", cli=False, help="training preset")
     # renders with TINY_RENDER, nets of TINY_NET: the whole chain in about a minute on a CPU
     tiny: bool = option(False, help="smoke settings: 32 x 32 renders, tiny nets, 1 epoch unless --epochs "
@@ -78,7 +79,7 @@ def epochs_of(cfg: PaperConfig) -> int | None:
 
 
 def _train_config(cfg: PaperConfig, views: str, kind: str = "coord"):
-    from recon.training import TrainConfig
+    from recon.train.config import TrainConfig
 
     epochs = epochs_of(cfg)
     batch = lr = None

@@ -132,9 +132,9 @@ def measure_method(row: dict, repeats: int = 1) -> dict:
     import torch
 
     from common import camera
-    from recon import geometry, metrics
-    from recon.fusion import FusionConfig
-    from recon.infer import fusion_for_resolution, oracle
+    from recon.ops import geometry, metrics
+    from recon.ops.fusion import FusionConfig
+    from recon.inference.reconstructor import fusion_for_resolution, oracle
 
     res = int(row["view_depth"].shape[-1])
     K = camera.intrinsics(res)
@@ -211,7 +211,7 @@ def make_plan(cfg: PaperConfig, render_models: int = 2, train_steps: int = 2) ->
     ``total_seconds``, ``total_bytes``.
     """
     from recon.nets import NET_SIZES
-    from recon.training import PRESETS
+    from recon.train.config import PRESETS
 
     measure = "tiny" if cfg.tiny else "full"
     steps = make_steps(cfg)

@@ -17,8 +17,8 @@ from typing import Callable
 from .steps import Estimate, Step, load_state
 
 def resolve_device(name: str) -> str:
-    """The device name ``--device`` stands for (:func:`recon.infer.resolve_device`)."""
-    from recon.infer import resolve_device as resolve
+    """The device name ``--device`` stands for (:func:`recon.device.resolve_device`)."""
+    from recon.device import resolve_device as resolve
 
     return str(resolve(name, "--device"))
 
@@ -111,19 +111,19 @@ class Build(Step):
 
 @dataclass(kw_only=True)
 class Train(Step):
-    """Train one net (:func:`recon.training.train`); a run that stops before its schedule ends is an error."""
+    """Train one net (:func:`recon.train.loop.train`); a run that stops before its schedule ends is an error."""
 
     kind: str
     data: Path
     run_folder: Path
     views: str
     config: Callable[[], object]
-    """the run's :class:`recon.training.TrainConfig` (made when the step runs)."""
+    """the run's :class:`recon.train.config.TrainConfig` (made when the step runs)."""
     source: Path
     """the build the training data come from (the estimate's item counts)."""
 
     def run(self):
-        from recon.training import train
+        from recon.train.loop import train
 
         res = train(self.kind, self.data, self.run_folder, self.config())
         if not res.get("finished"):
@@ -157,10 +157,10 @@ class Stage2(Step):
     device: str = "cpu"
 
     def run(self):
-        from recon.stage2_data import make_stage2
+        from recon.data.stage2_build import Stage2Options, make_stage2
 
-        make_stage2(self.data, self.good, self.bad, self.out, device=resolve_device(self.device), overwrite=True,
-                    progress=True)
+        make_stage2(self.data, self.good, self.bad, self.out,
+                    Stage2Options(device=resolve_device(self.device), overwrite=True, progress=True))
 
     def done(self) -> bool:
         from datagen import shards
@@ -184,7 +184,7 @@ class Evaluate(Step):
     runs: list[Path]
     out: Path
     options: dict = field(default_factory=dict)
-    """further arguments of :func:`recon.evaluation.evaluate` (limit, icp_iterations, filter_ablation)."""
+    """further fields of :class:`recon.evaluation.scoring.EvaluateOptions` (limit, icp_iterations, filter_ablation)."""
     device: str = "cpu"
     optional: bool = False
     """skipped (and counted done) when ``data`` was not built."""
@@ -199,13 +199,13 @@ class Evaluate(Step):
         return self.optional and not (self.data / shards.MANIFEST).is_file()
 
     def run(self):
-        from recon.evaluation import evaluate
+        from recon.evaluation.scoring import EvaluateOptions, evaluate
 
         if self._skipped():
             print(f"    {self.data} was not built (no models); skipped", flush=True)
             return
-        evaluate(self.data, list(self.runs), self.out, oracle=self.oracle, device=resolve_device(self.device),
-                 **self.options)
+        evaluate(self.data, list(self.runs), self.out,
+                 EvaluateOptions(oracle=self.oracle, device=resolve_device(self.device), **self.options))
 
     def done(self) -> bool:
         return (self.out / "metrics.json").is_file() or self._skipped()

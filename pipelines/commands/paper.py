@@ -70,8 +70,7 @@ def _main(argv) -> int:
     for name, path in (("--shapenet", cfg.shapenet), ("--pix3d", cfg.pix3d)):
         if path is not None:
             check_folder(path, name)
-    if args.device == "cuda":  # checked here, before any step runs
-        resolve_device(args.device)
+    resolve_device(args.device)  # checked here, before any step runs
     steps = make_steps(cfg)
     check_steps(steps, args.only, args.start)
     if args.list:

@@ -1,7 +1,7 @@
 """``python -m recon train coord|mdcn|mtdcn``: train the 2D-3D net, MDCN or MTDCN.
 
-The command line of :func:`recon.training.train` (run folders, resuming, DDP: see
-:mod:`recon.training`).
+The command line of :func:`recon.train.loop.train` (run folders, resuming, DDP: see
+:mod:`recon.train`).
 """
 
 from __future__ import annotations
@@ -13,13 +13,15 @@ from dataclasses import dataclass
 from common.errors import ArgumentParser, run_command, setup_logging
 from common.files import check_folder, check_writable
 from common.options import add_options, from_args, option
+from recon.device import resolve_device
 from recon.nets import NET_SIZES
-from recon.training import KINDS, NET_SPEC_RANGES, TrainConfig, train
+from recon.train.config import KINDS, NET_SPEC_RANGES, TrainConfig
+from recon.train.loop import train
 
 
 @dataclass(kw_only=True)
 class TrainCommand:
-    """The options of ``python -m recon train`` besides the :class:`~recon.training.TrainConfig` ones."""
+    """The options of ``python -m recon train`` besides the :class:`~recon.train.config.TrainConfig` ones."""
 
     kind: str = option(positional=True, choices=KINDS,
                        help="coord: the 2D-3D net; mdcn / mtdcn: the completion nets")
@@ -44,7 +46,7 @@ class TrainCommand:
 def _parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0])
     add_options(p, TrainCommand)
-    add_options(p.add_argument_group("training settings (recon.training.TrainConfig)"), TrainConfig)
+    add_options(p.add_argument_group("training settings (recon.train.config.TrainConfig)"), TrainConfig)
     return p
 
 
@@ -60,12 +62,9 @@ def _main(argv) -> int:
     cfg = from_args(TrainConfig, args)
     cfg.net_size = command.net_size(cfg.preset)
     setup_logging(logging.WARNING if cfg.quiet else logging.INFO)
+    resolve_device(cfg.device, "--device")  # checked here; the run keeps the name (config.json)
     check_folder(command.data, what="data folder")
     check_writable(command.out)
-    if cfg.device == "cuda":
-        from recon.infer import resolve_device
-
-        resolve_device(cfg.device, "--device")
     res = train(command.kind, command.data, command.out, cfg)
     print(json.dumps(res, indent=2))
     return 0

@@ -9,6 +9,8 @@ and device-agnostic:
   RGB + mask -> the partial coloured cloud ``P_dt`` (one point per masked pixel).
 * :func:`joint_projection`: ``P_dt`` -> depth, texture and point index in V
   (normally the 8 fixed) views with the U x U sub-pixel rule and a true z-test.
+* :func:`u_option`: ``--U``, the sub-pixel buffer size, as the options of ``stage2`` and
+  ``evaluate`` declare it (at most :data:`MAX_U`).
 
 :func:`joint_projection` computes in float64 exactly as the numpy reference does,
 so its depth (float32) and index maps equal ``datagen.groundtruth.project_points``
@@ -22,6 +24,7 @@ from collections.abc import Sequence
 
 import torch
 
+from common.options import option
 from common.projection import NEAR
 
 log = logging.getLogger(__name__)
@@ -30,6 +33,12 @@ log = logging.getLogger(__name__)
 EMPTY_KEY = torch.iinfo(torch.int64).max
 #: Largest sub-pixel buffer size U the commands accept (the buffer's memory grows with U**2; the paper uses 5).
 MAX_U = 16
+
+
+def u_option():
+    """``--U`` of an options dataclass: the sub-pixel buffer size of the joint projection."""
+    return option(5, help="sub-pixel buffer size of the joint projection", unit="sub-pixels per side",
+                  range=(1, MAX_U))
 
 
 def _as_tensor(x, dtype=None, device=None) -> torch.Tensor:

@@ -5,16 +5,16 @@ Steps of :meth:`Reconstructor.reconstruct_batch` (paper, Fig. 2):
 
 1. the 2D-3D net (``coord`` run) predicts the object coordinates of every pixel
    of the input image; the silhouette keeps the object pixels: the partial
-   shape ``P_d`` (:func:`recon.fusion.partial_from_coords`), coloured by the
+   shape ``P_d`` (:func:`recon.ops.fusion.partial_from_coords`), coloured by the
    input image (``P_dt``);
 2. the joint texture-shape mapping and the joint projection (U = 5,
-   :mod:`recon.geometry`) render ``P_dt`` into the 8 fixed views:
+   :mod:`recon.ops.geometry`) render ``P_dt`` into the 8 fixed views:
    ``part_depth`` / ``part_texture``;
 3. MDCN completes the depth views (``mdcn_depth``) and MTDCN the depth and
    texture views (``mtdcn_depth``, ``mtdcn_texture``); outputs are decoded with
-   :mod:`recon.encoding` (depth valid where the encoding exceeds its threshold);
-4. joint fusion (:func:`recon.fusion.fuse`) with the filters of the
-   :class:`~recon.fusion.FusionConfig`: ``S_d`` (MDCN depth, geometry only),
+   :mod:`recon.data.encoding` (depth valid where the encoding exceeds its threshold);
+4. joint fusion (:func:`recon.ops.fusion.fuse`) with the filters of the
+   :class:`~recon.ops.fusion.FusionConfig`: ``S_d`` (MDCN depth, geometry only),
    ``S_dt`` (MTDCN depth and texture), ``S_d+t`` (MDCN geometry, MTDCN colour).
 
 Steps 1 and 2 are :func:`predict_coords` and :func:`partial_views`: the one path
@@ -47,9 +47,11 @@ import torch
 from common import camera, pointview
 from common.errors import InputError
 
-from . import encoding, fusion, geometry
-from .fusion import FusionConfig
-from .training import check_run, load_run
+from recon.data import encoding
+from recon.ops import fusion, geometry
+from recon.device import resolve_device
+from recon.ops.fusion import FusionConfig
+from recon.train.runs import check_run, load_run
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +81,7 @@ def run_resolution(meta: dict) -> tuple[int, int] | None:
         data = meta.get("data")
         if isinstance(data, str) and os.path.isdir(data):
             try:
-                from .data import BuildIndex
+                from recon.data.index import BuildIndex
 
                 res = BuildIndex(data).attrs.get("resolution")
             except Exception as e:  # a moved or damaged data folder only loses the check
@@ -91,28 +93,6 @@ def run_resolution(meta: dict) -> tuple[int, int] | None:
         return int(res), int(res)
     res = [int(r) for r in np.ravel(res)]
     return (res[0], res[1]) if len(res) >= 2 else (res[0], res[0])
-
-
-def resolve_device(device, culprit: str = "device") -> torch.device:
-    """``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``, ``"cuda:N"`` or a torch device.
-
-    Raises :class:`InputError` naming ``culprit`` (``--device`` for a command) for a name torch
-    does not know or a CUDA device that is not there.
-    """
-    if isinstance(device, torch.device):
-        return device
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError, ValueError):
-        raise InputError(culprit, f"unknown device {device!r} (auto, cpu, cuda or cuda:N)") from None
-    if dev.type == "cuda" and (not torch.cuda.is_available()
-                               or (dev.index is not None and dev.index >= torch.cuda.device_count())):
-        raise InputError(culprit, f"{device}: no such CUDA device here")
-    if dev.type not in ("cpu", "cuda"):
-        raise InputError(culprit, f"unsupported device {device!r} (auto, cpu, cuda or cuda:N)")
-    return dev
 
 
 def fusion_for_resolution(config: FusionConfig, width: int, reference: int = REFERENCE_RESOLUTION) -> FusionConfig:
@@ -150,7 +130,7 @@ def predict_coords(net, rgb, device="cpu") -> np.ndarray:
 @torch.no_grad()
 def partial_views(coord, rgb, mask, K, extrinsics, U: int = 5, device="cpu"):
     """The coloured partial clouds of input images in the fixed views: the joint texture-shape
-    mapping and the joint projection (:mod:`recon.geometry`), on ``device``.
+    mapping and the joint projection (:mod:`recon.ops.geometry`), on ``device``.
 
     Args:
         coord: (B, H, W, 3) float object coordinates (only the ``mask`` pixels are read).
@@ -213,7 +193,8 @@ class Reconstructor:
             then left out of the results; without ``coord_run`` only :meth:`oracle`
             and reconstructions from given coordinates work).
         device: ``"cpu"``, ``"cuda"``, ``"auto"`` or a torch device.
-        fusion: :class:`~recon.fusion.FusionConfig` at the reference resolution 256 (default: a new ``FusionConfig()``).
+        fusion: :class:`~recon.ops.fusion.FusionConfig` at the reference resolution 256 (default: a new
+            ``FusionConfig()``).
         U: sub-pixel buffer of the joint projection (paper: 5).
         K: (3, 3) intrinsics; default ``common.camera.intrinsics(W, H)`` at the input size.
         extrinsics: (8, 4, 4) world-to-camera of the fixed views; default
@@ -273,7 +254,7 @@ class Reconstructor:
 
         Raises :class:`InputError` for a missing run or two runs of the same kind.
         """
-        from . import checkpoint as ck
+        from recon.train import checkpoint as ck
 
         by_kind: dict[str, str] = {}
         for run in runs:
