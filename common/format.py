@@ -6,14 +6,18 @@ import math
 
 
 def duration(seconds, missing: str = "?") -> str:
-    """``"45s"``, ``"3m07s"``, ``"2h05m"``, ``"3d04h"``; ``missing`` when ``seconds`` is not a finite number."""
+    """``"4.7s"``, ``"45s"``, ``"3m07s"``, ``"2h05m"``, ``"3d04h"`` (tenths under 10 s); ``missing`` when
+    ``seconds`` is not a finite number."""
     try:
         value = float(seconds)
     except (TypeError, ValueError):
         return missing
     if not math.isfinite(value):
         return missing
-    s = int(round(max(value, 0.0)))
+    value = max(value, 0.0)
+    if round(value, 1) < 10:
+        return f"{value:.1f}s"
+    s = int(round(value))
     if s < 60:
         return f"{s}s"
     if s < 3600:

@@ -64,7 +64,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from datagen.shards import ShardError
+from datagen.shards import ShardError, schema
 from recon.data.index import BuildIndex, ShardReader
 from recon.data.items import coord_item, encode_views
 
@@ -73,8 +73,9 @@ __all__ = ["CoordDataset", "GTViewsDataset", "MODEL_COLUMNS", "ModelRows", "Stag
            "split_counts"]
 
 
-#: Columns of a model row returned by :class:`ModelRows`.
-MODEL_COLUMNS = ("rgb", "mask", "coord", "coord_mask", "in_extrinsic", "view_depth", "view_texture", "points")
+#: Columns of a model row returned by :class:`ModelRows`: the required arrays of the shard schema
+#: (:data:`datagen.shards.schema.MODEL_COLUMNS`).
+MODEL_COLUMNS = tuple(name for name, c in schema.MODEL_COLUMNS.items() if c.required and c.dtype != "str")
 
 
 class _ShardDataset(Dataset):

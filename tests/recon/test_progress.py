@@ -66,8 +66,9 @@ def test_disabled_logs_nothing_and_bad_intervals_are_refused(caplog):
     for bad in (-1, float("nan"), 10**6, "soon"):
         with pytest.raises(InputError, match="--progress-every"):
             pg.check_every(bad)
-    assert [pg.duration(s) for s in (0, 59.4, 61, 3599, 3600 * 2 + 300, float("inf"))] == \
-        ["0s", "59s", "1m01s", "59m59s", "2h05m", "?"]
+    assert [pg.duration(s) for s in (0, 4.74, 9.96, 59.4, 61, 3599, 3600 * 2 + 300, 86400 * 3 + 4 * 3600,
+                                     float("inf"))] == \
+        ["0.0s", "4.7s", "10s", "59s", "1m01s", "59m59s", "2h05m", "3d04h", "?"]
 
 
 def _cfg(**kw):
