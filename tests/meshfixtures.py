@@ -531,7 +531,7 @@ def make_grid_mesh(n_faces: int = 100_000, *, textured: bool = True, seed: int =
     """In-memory benchmark mesh: a bumpy square grid of about ``n_faces`` triangles,
     split in two parts: the left half textured (uv = xy, quadrant texture), the
     right half with vertex colours."""
-    from datagen.meshdata import Mesh, MeshPart
+    from datagen.mesh.meshdata import Mesh, MeshPart
 
     side = max(2, int(round(np.sqrt(n_faces / 2))))
     parts = []

@@ -22,7 +22,7 @@ Missing materials (common in real ShapeNet copies): a missing MTL file or
 texture image does not refuse the model. It loads with a default material and
 ``Mesh.degraded`` says why, one line per missing file: a part whose texture is
 missing takes its material's ``Kd`` (glTF: ``baseColorFactor``), or
-:data:`~datagen.meshdata.DEFAULT_COLOR` (neutral grey 0.7) when there is none;
+:data:`~datagen.mesh.meshdata.DEFAULT_COLOR` (neutral grey 0.7) when there is none;
 every material of a missing MTL file takes the grey. ``strict_materials=True``
 refuses such a model instead. A texture that exists but is not a decodable
 image, or lies outside ``root``, is refused either way.
@@ -31,7 +31,8 @@ Frames: all coordinates are in the object frame; :func:`normalise` centres the
 bounding box of the vertices that faces use on the origin and scales its
 diagonal to 1 (docs/DESIGN.md, "Frames and units").
 
-Modules, in the order a file goes through them:
+Modules, in the order a file goes through them (after ``meshdata``: :class:`Mesh`,
+:class:`MeshPart`, :data:`DEFAULT_COLOR`, the plain data every stage passes around):
 
 * ``load``: :func:`load_mesh` (checks the path, picks the reader by suffix) and
   :func:`prepare_mesh`;
@@ -46,32 +47,37 @@ Modules, in the order a file goes through them:
 * ``sampling``: :func:`sample_surface`, :func:`sample_points`,
   :func:`sample_texture` (with the optional compiled kernels);
 * ``errors``: :class:`MeshError` and :func:`display_path`.
+
+The names below are imported from their modules on first use, so that importing
+``datagen.mesh.meshdata`` (the renderer and the procedural shapes do) does not
+load the readers, trimesh or the compiled kernels.
 """
 
 from __future__ import annotations
 
-from datagen.meshdata import DEFAULT_COLOR, Mesh, MeshPart
+import importlib
 
-from .errors import MeshError, display_path
-from .load import MAX_FACES, MAX_TEXTURE_PIXELS, SUPPORTED_SUFFIXES, load_mesh, prepare_mesh
-from .normalisation import normalise
-from .sampling import _interp, sample_points, sample_surface, sample_texture  # noqa: F401 (_interp: its tests)
-from .validate import validate_mesh
+#: name -> the module of this package that defines it
+_WHERE = {
+    "DEFAULT_COLOR": "meshdata", "Mesh": "meshdata", "MeshPart": "meshdata",
+    "MeshError": "errors", "display_path": "errors",
+    "MAX_FACES": "load", "MAX_TEXTURE_PIXELS": "load", "SUPPORTED_SUFFIXES": "load", "load_mesh": "load",
+    "prepare_mesh": "load",
+    "normalise": "normalisation",
+    "_interp": "sampling", "sample_points": "sampling", "sample_surface": "sampling", "sample_texture": "sampling",
+    "validate_mesh": "validate",
+}
 
-__all__ = [
-    "DEFAULT_COLOR",
-    "MAX_FACES",
-    "MAX_TEXTURE_PIXELS",
-    "SUPPORTED_SUFFIXES",
-    "Mesh",
-    "MeshError",
-    "MeshPart",
-    "display_path",
-    "load_mesh",
-    "normalise",
-    "prepare_mesh",
-    "sample_points",
-    "sample_surface",
-    "sample_texture",
-    "validate_mesh",
-]
+__all__ = sorted(k for k in _WHERE if not k.startswith("_"))
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))

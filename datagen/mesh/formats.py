@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from common import limits
-from datagen.meshdata import DEFAULT_COLOR, MeshPart
+from .meshdata import DEFAULT_COLOR, MeshPart
 
 from .errors import MeshError, _one_line
 from .headers import _precheck

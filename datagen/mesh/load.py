@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 from common import limits
-from datagen.meshdata import Mesh
+from .meshdata import Mesh
 
 from .errors import MeshError, _capped, _one_line, display_path
 from .formats import _load_with_trimesh

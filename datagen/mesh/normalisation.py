@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from datagen.meshdata import Mesh, MeshPart
+from .meshdata import Mesh, MeshPart
 
 from .errors import MeshError
 

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from datagen.meshdata import DEFAULT_COLOR, MeshPart
+from .meshdata import DEFAULT_COLOR, MeshPart
 
 from .errors import MeshError, _one_line, display_path
 from .materials import _read_mtllibs, _read_texture

@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from datagen.meshdata import Mesh
+from .meshdata import Mesh
 
 from .errors import MeshError
 

@@ -7,7 +7,7 @@ import logging
 
 import numpy as np
 
-from datagen.meshdata import Mesh, MeshPart
+from .meshdata import Mesh, MeshPart
 
 from .errors import MeshError, display_path
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..meshdata import MeshPart
+from ..mesh.meshdata import MeshPart
 
 def srgb_to_linear(x: np.ndarray) -> np.ndarray:
     """sRGB display values in [0, 1] to linear (float64, same shape)."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from common import camera
-from ..meshdata import Mesh
+from ..mesh.meshdata import Mesh
 from . import variant as selection
 from .meshes import linear_to_srgb_u8, make_mitsuba_mesh
 from .samplers import DEFAULT_SAMPLER, check_sampler

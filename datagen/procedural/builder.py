@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import primitives as P
-from ..meshdata import MeshPart
+from . import primitives as P
+from ..mesh.meshdata import MeshPart
 from .textures import _colour, texture_checks, texture_fabric, texture_keys, texture_screen, texture_stripes, texture_wood
 
 

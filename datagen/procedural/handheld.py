@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import primitives as P
-from ..primitives import box, rot, tube
+from . import primitives as P
+from .primitives import box, rot, tube
 from .builder import _Builder
 
 

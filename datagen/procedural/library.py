@@ -8,7 +8,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..meshdata import Mesh
+from ..mesh.meshdata import Mesh
 from .builder import _Builder, _materialise
 from .devices import _display, _lamp, _laptop, _loudspeaker, _telephone
 from .furniture import _bed, _bench, _bookshelf, _cabinet, _chair, _sofa, _table

@@ -8,7 +8,7 @@ import logging
 
 import numpy as np
 
-from ..meshdata import Mesh
+from ..mesh.meshdata import Mesh
 from .library import CATEGORIES, _check_category, make_shape
 
 log = logging.getLogger(__package__)

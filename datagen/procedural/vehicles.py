@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import primitives as P
-from ..primitives import box, cone, rot, sweep, torus, tube
-from ..primitives import ellipsoid as ell
+from . import primitives as P
+from .primitives import box, cone, rot, sweep, torus, tube
+from .primitives import ellipsoid as ell
 from .builder import _Builder
 
 

@@ -10,8 +10,8 @@ import trimesh
 from PIL import Image
 
 from common.ply import write_ply
-from datagen.export import export
-from datagen.inspection import read_sample
+from datagen.inspection.export import export
+from datagen.inspection.samples import read_sample
 
 
 @pytest.fixture(scope="module")

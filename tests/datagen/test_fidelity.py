@@ -102,7 +102,7 @@ def test_the_referee_judges_the_fixed_views_by_their_rule():
     centre rays' under either rule."""
     import trimesh
 
-    from datagen.meshdata import Mesh, MeshPart
+    from datagen.mesh.meshdata import Mesh, MeshPart
 
     box = trimesh.creation.box(extents=[0.9, 0.008, 0.008])
     d = np.array([1.0, 0.35, -0.2])

@@ -15,7 +15,7 @@ from scipy import ndimage
 from common import camera
 from datagen.build import _plan_hash, mesh_for_ref, parse_model_spec
 from datagen.groundtruth import GTConfig
-from datagen.meshdata import Mesh, MeshPart
+from datagen.mesh.meshdata import Mesh, MeshPart
 from datagen.mitsuba import MitsubaScene
 from datagen.render import RenderConfig, render_model
 

@@ -7,7 +7,7 @@ import pytest
 from common import camera
 from common import projection
 from datagen.mesh import sample_surface
-from datagen.meshdata import Mesh, MeshPart
+from datagen.mesh.meshdata import Mesh, MeshPart
 
 numba = pytest.importorskip("numba")
 

@@ -14,7 +14,7 @@ import pytest
 
 from datagen import mesh as M
 from datagen.mesh import MeshError, display_path, load_mesh, normalise, prepare_mesh, sample_points, sample_surface, sample_texture
-from datagen.meshdata import Mesh, MeshPart
+from datagen.mesh.meshdata import Mesh, MeshPart
 from tests import meshfixtures as mf
 
 

@@ -13,7 +13,7 @@ import trimesh
 
 from common import camera
 from datagen import mitsuba as mr
-from datagen.meshdata import Mesh, MeshPart
+from datagen.mesh.meshdata import Mesh, MeshPart
 
 VARIANTS = ["scalar_rgb", "llvm_ad_rgb"]
 

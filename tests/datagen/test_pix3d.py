@@ -239,7 +239,7 @@ def test_rgb_is_the_prepared_photo(built):
 def test_inspect_shows_photo_mask_and_aligned_coordinates(built, tmp_path):
     from PIL import Image
 
-    from datagen.inspection import inspect
+    from datagen.inspection.samples import inspect
     from common.pictures import colorize_coord
 
     key = sorted(built["rows"])[0]

@@ -7,9 +7,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from datagen import primitives as P
+from datagen.procedural import primitives as P
 from datagen import procedural as pr
-from datagen.meshdata import Mesh
+from datagen.mesh.meshdata import Mesh
 
 N_INST = 6
 #: Families built standing on the plane y = 0.

@@ -131,7 +131,7 @@ def test_bad_mesh_leaves_no_output(tmp_path):
 
 
 def test_bad_check_stride_is_refused_before_rendering(tmp_path):
-    from datagen import cli
+    from datagen.commands import parser as cli
 
     out = tmp_path / "never"
     assert cli.main(["render", "procedural/table/1", "--out", str(out), "--check-stride", "0"]) == 2
@@ -158,7 +158,7 @@ def test_datagen_renders_without_torch(tmp_path):
 def test_render_defaults_are_said_once():
     """The render command's defaults are RenderConfig's, and the catalogue's default render block
     writes the same settings (data_manifest.yaml lists them for its readers)."""
-    from datagen.cli import build_parser
+    from datagen.commands.parser import build_parser
     from common.options import from_args
     from datagen.settings import GTConfig, read_render_block
     from datagen.sources import catalogue_entry, load_catalogue

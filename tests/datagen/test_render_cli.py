@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from datagen import shards
-from datagen.cli import main
+from datagen.commands.parser import main
 from tests import meshfixtures as mf
 from tests import sourcefixtures as fx
 

@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from datagen import build as B
-from datagen import cli
+from datagen.commands import parser as cli
 from common.errors import InputError
 from common.options import check_values, declared, help_text, problem
 from datagen.settings import (BLOCK_KEYS, RENDER_KEYS, BuildOptions, BuildSettings, CapsOptions, GTConfig,

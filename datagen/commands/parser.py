@@ -55,7 +55,7 @@ RENDER_FILES = ("shard-*.h5", "preview.png")
 def cmd_render(args) -> int:
     from .build import add_mesh_columns, mesh_for_ref, parse_model_spec
     from .mitsuba import select_variant, variant_info
-    from .inspection import sample_preview
+    from datagen.inspection.samples import sample_preview
     from .mitsuba.scene import freeze_long_lived
     from .render import add_check_columns, render_model
 
@@ -168,7 +168,7 @@ def cmd_verify(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from .inspection import inspect
+    from datagen.inspection.samples import inspect
 
     check_folder(args.dir, what="dataset folder")
     if args.png is not None:
@@ -178,7 +178,7 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from .export import export
+    from datagen.inspection.export import export
 
     check_folder(args.dir, what="dataset folder")
     out = check_writable(args.out, "--out")

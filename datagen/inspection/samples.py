@@ -8,7 +8,7 @@ import numpy as np
 
 from common.pictures import colorize_coord, colorize_depth, grid, white_background
 
-from . import shards
+from .. import shards
 from common.errors import InputError
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from common.files import publish_folder
-from .inspection import read_sample
+from .samples import read_sample
 from common.ply import write_ply
 
 
