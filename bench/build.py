@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from datagen.build import THREADS_ENV, available_cores, build
+from datagen.settings import BuildOptions
 from datagen.render import RenderConfig
 from datagen.sources import catalogue_entry
 
@@ -59,13 +60,13 @@ def main():
     rates = {}
     try:
         # warm this process's compiled kernels first, so that the first timed run is not charged for them
-        build("bench", tmp / "warm", entry={**entry, "render": now}, jobs=1, limit=2, progress=False)
+        build("bench", tmp / "warm", BuildOptions(entry={**entry, "render": now}, jobs=1, limit=2, quiet=True))
         for label, jobs, threads, render in runs:
             os.environ.pop(THREADS_ENV, None)
             if threads:
                 os.environ[THREADS_ENV] = str(threads)
             t = time.perf_counter()
-            m = build("bench", tmp / f"run{len(rates)}", entry={**entry, "render": render}, jobs=jobs, progress=False)
+            m = build("bench", tmp / f"run{len(rates)}", BuildOptions(entry={**entry, "render": render}, jobs=jobs, quiet=True))
             dt = time.perf_counter() - t
             os.environ.pop(THREADS_ENV, None)
             n = sum(s["rows"] for s in m["shards"])

@@ -31,6 +31,7 @@ import numpy as np
 
 from datagen import shards
 from datagen.build import build
+from datagen.settings import BuildOptions
 from datagen.sources import catalogue_entry
 
 #: (label, compression, level, shuffle)
@@ -44,7 +45,7 @@ CANDIDATES = [
 
 def _small_build(out: Path) -> None:
     entry = catalogue_entry("procedural")  # the default render settings (256 px, 8 views)
-    build("bench-read", out, entry=entry, limit=1, jobs=2, progress=False)
+    build("bench-read", out, BuildOptions(entry=entry, limit=1, jobs=2, quiet=True))
 
 
 def _model_columns(data: Path, n: int) -> tuple[dict, dict]:

@@ -75,6 +75,7 @@ def dask_memory(n_models: int, jobs: int, recycle: int, res: int, views: int, sp
     import threading
 
     from datagen.build import build
+    from datagen.settings import BuildOptions
     from datagen.procedural import CATEGORIES
 
     cats = list(CATEGORIES)[:10]
@@ -99,7 +100,7 @@ def dask_memory(n_models: int, jobs: int, recycle: int, res: int, views: int, sp
     th.start()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        m = build("soak", Path(tmp) / "out", entry=entry, jobs=jobs, backend="dask", recycle=recycle, progress=False)
+        m = build("soak", Path(tmp) / "out", BuildOptions(entry=entry, jobs=jobs, backend="dask", recycle=recycle, quiet=True))
     stop.set()
     th.join()
     rows = sum(s["rows"] for s in m["shards"])
@@ -119,6 +120,7 @@ def kill_resume(kills: int, seed: int) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from datagen import shards
     from datagen.build import build
+    from datagen.settings import BuildOptions
     from tests.datagen.test_build import assert_same_dataset
 
     tmp = Path(tempfile.mkdtemp())
@@ -133,7 +135,7 @@ def kill_resume(kills: int, seed: int) -> dict:
                               "render": {"views": 2, "resolution": 32, "spp": 4, "points": 1000,
                                          "shard_size": 2, "seed": 7}}}}))
     ref = tmp / "ref"
-    build("soak", ref, catalogue=cat, progress=False)
+    build("soak", ref, BuildOptions(catalogue=cat, quiet=True))
     out = tmp / "killed"
     cmd = [sys.executable, "-m", "datagen", "build", "soak", "--out", str(out), "--catalogue", str(cat), "--quiet"]
     rng = random.Random(seed)

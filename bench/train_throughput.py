@@ -59,6 +59,7 @@ from torch.utils.data import DataLoader, Dataset, Subset
 
 from datagen import shards
 from datagen.build import build
+from datagen.settings import BuildOptions
 from datagen.sources import catalogue_entry
 from recon import training as tr
 from recon.data import CoordDataset, ModelRows, Stage2Dataset, encode_batch
@@ -83,7 +84,7 @@ def _build(out: Path, per_category: int) -> None:
     entry = catalogue_entry("procedural")
     entry["source"] = {**entry["source"], "per_category": per_category, "per_category_unseen": 0}
     entry["render"] = {**entry.get("render", {}), "points": 10_000, "shard_size": 4}
-    build("bench-train-throughput", out, entry=entry, jobs=2, progress=False)
+    build("bench-train-throughput", out, BuildOptions(entry=entry, jobs=2, quiet=True))
 
 
 def _stage2_from(data: Path, out: Path, rows_per_shard: int = 4) -> None:

@@ -1,4 +1,4 @@
-"""Progress of the long loops (training, stage 2, evaluation).
+"""Progress of the long loops (training, stage 2, evaluation, builds).
 
 On a terminal a tqdm bar shows it; otherwise (stderr redirected to a file, a
 pipeline's log) :class:`ProgressLog` writes a line through ``logging`` every
@@ -124,22 +124,30 @@ class ProgressLog:
 
 class Progress:
     """A tqdm bar when ``enabled`` and stderr is a terminal, otherwise (when ``enabled``)
-    a :class:`ProgressLog`: the progress of stage 2 and of the evaluation."""
+    a :class:`ProgressLog`: the progress of stage 2, of the evaluation and of a build.
+    ``done`` of the ``total`` units were done before (a resumed run)."""
 
     def __init__(self, what: str, total: int, unit: str, enabled: bool = True, every: float = DEFAULT_EVERY,
-                 terminal: bool | None = None):
+                 terminal: bool | None = None, done: int = 0):
         terminal = on_terminal() if terminal is None else terminal
         self.bar = None
         if enabled and terminal:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, desc=what, unit=unit)
-        self.lines = ProgressLog(what, total, unit, every, enabled=enabled and not terminal)
+            self.bar = tqdm(total=total, desc=what, unit=unit, initial=done)
+        self.lines = ProgressLog(what, total, unit, every, done=done, enabled=enabled and not terminal)
 
     def update(self, n: int = 1, where: str = "") -> None:
         if self.bar is not None:
             self.bar.update(n)
         self.lines.update(n, where)
+
+    def write(self, text: str) -> None:
+        """Print ``text`` on stdout (above the bar, when there is one)."""
+        if self.bar is not None:
+            self.bar.write(text)
+        else:
+            print(text)
 
     def close(self) -> None:
         if self.bar is not None:

@@ -2,7 +2,7 @@
 
 import sys
 
-from datagen.commands.parser import main
+from .commands.parser import main
 
 if __name__ == "__main__":
     sys.exit(main())

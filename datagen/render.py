@@ -1,6 +1,6 @@
 """Render one model completely: input RGB views, ground-truth maps, ray-traced check.
 
-``render_model`` turns one normalised :class:`~datagen.meshdata.Mesh` into one
+``render_model`` turns one normalised :class:`~datagen.mesh.meshdata.Mesh` into one
 row of a shard (the schema of docs/DESIGN.md) plus the agreement figures of
 the point-projection maps against Mitsuba ray casts, with the settings of a
 :class:`~datagen.settings.RenderConfig`. It touches no files.

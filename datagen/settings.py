@@ -4,9 +4,9 @@
   block of a catalogue entry, the options of ``python -m datagen render``);
 * :class:`BuildSettings`: the two keys of a catalogue ``render`` block that are the build's
   (``shard_size``, ``seed``);
-* :class:`RenderCommand`, :class:`BuildOptions` and :class:`CapsOptions`: the other options
-  of ``render`` and ``build`` (:class:`BuildOptions` also checks :func:`datagen.build.build`'s
-  arguments).
+* :class:`RenderCommand`, :class:`BuildCommand`, :class:`BuildOptions` and :class:`CapsOptions`:
+  the other options of ``render`` and ``build`` (:class:`BuildOptions` is also
+  :func:`datagen.build.build`'s ``options``).
 
 Each field's ``help`` is its documentation; its annotation, range and choices are what
 the command line (:func:`common.options.add_options`), the catalogue
@@ -264,11 +264,18 @@ def limit_option(help: str = "at most N models per category"):
 
 
 @dataclass(kw_only=True)
-class BuildOptions:
-    """``python -m datagen build``'s options (and those :func:`datagen.build.build` checks)."""
+class BuildCommand:
+    """``python -m datagen build``'s arguments besides the :class:`BuildOptions`: the dataset and its folder."""
 
     name: str = option(positional=True, help="a dataset of the catalogue")
     out: str = option(help="the dataset folder (a rerun into it resumes the build)")
+
+
+@dataclass(kw_only=True)
+class BuildOptions:
+    """The options of a build: :func:`datagen.build.build`'s ``options``, and ``python -m datagen
+    build``'s besides the :class:`BuildCommand` ones."""
+
     source_root: str | None = option(None, default_text="the entry's source.root",
                                      help="ShapeNetCore / Pix3D / mesh folder root")
     jobs: int = jobs_option()
@@ -277,6 +284,8 @@ class BuildOptions:
     limit: int | None = limit_option()
     catalogue: str | None = option(None, default_text="data_manifest.yaml",
                                    help="another catalogue file instead of data_manifest.yaml")
+    entry: dict | None = option(None, cli=False, default_text="the catalogue's entry of the name",
+                                help="the catalogue entry to build")
     quiet: bool = option(False, help="no progress bar")
     strict_materials: bool = option(False, marks=(RESUME,), help=(
         STRICT_MATERIALS_HELP + " (or the catalogue entry's strict_materials: true)"))

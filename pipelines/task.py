@@ -83,6 +83,7 @@ class Build(Step):
 
     def run(self):
         from datagen.build import build, plan
+        from datagen.settings import BuildOptions
         from datagen.sources import catalogue_entry
 
         entry = self.entry or catalogue_entry(self.dataset)
@@ -90,8 +91,8 @@ class Build(Step):
             print(f"    {self.dataset}: the source lists no models of these categories; skipped "
                   f"(and the evaluations on {self.out})", flush=True)
             return
-        build(self.dataset, self.out, source_root=self.source_root, jobs=self.jobs, backend=self.backend,
-              scheduler=self.scheduler, limit=self.limit, entry=self.entry)
+        build(self.dataset, self.out, BuildOptions(source_root=self.source_root, jobs=self.jobs, backend=self.backend,
+                                                   scheduler=self.scheduler, limit=self.limit, entry=self.entry))
 
     def done(self) -> bool:
         from datagen import shards

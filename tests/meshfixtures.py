@@ -467,7 +467,7 @@ def write_missing_material_corpus(folder) -> dict[str, dict]:
 
     Returns {path: {"missing": the missing file's name, "color": the colour
     the model's only part must take}}: the MTL's ``Kd`` when only the texture
-    is missing, else the neutral grey of ``datagen.meshdata.DEFAULT_COLOR``.
+    is missing, else the neutral grey of ``datagen.mesh.meshdata.DEFAULT_COLOR``.
     """
     folder = Path(folder)
     out: dict[str, dict] = {}

@@ -1,5 +1,5 @@
 """PLY, OFF, STL, GLB and glTF through trimesh, after the header checks of :mod:`.headers`:
-one :class:`~datagen.meshdata.MeshPart` per geometry instance (node transforms applied), with
+one :class:`~datagen.mesh.meshdata.MeshPart` per geometry instance (node transforms applied), with
 its texture, base colour, vertex or face colours."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The OBJ reader: the file's lines by kind, its materials (``usemtl``, ``mtllib``) and one
-:class:`~datagen.meshdata.MeshPart` per material; the numbers go through :mod:`.obj_parse`."""
+:class:`~datagen.mesh.meshdata.MeshPart` per material; the numbers go through :mod:`.obj_parse`."""
 
 from __future__ import annotations
 

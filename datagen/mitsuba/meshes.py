@@ -1,4 +1,4 @@
-"""Mitsuba meshes of :class:`~datagen.meshdata.MeshPart` (two-sided diffuse, texture, vertex
+"""Mitsuba meshes of :class:`~datagen.mesh.meshdata.MeshPart` (two-sided diffuse, texture, vertex
 colours or a plain colour) and the sRGB conversions of their colours and of the renders."""
 
 from __future__ import annotations

@@ -102,7 +102,7 @@ class MitsubaScene:
     def __init__(self, mesh: Mesh, resolution: int = 256, *, variant: str | None = None,
                  sampler: str = DEFAULT_SAMPLER):
         if not isinstance(mesh, Mesh):
-            raise TypeError(f"mesh must be a datagen.meshdata.Mesh, got {type(mesh).__name__}")
+            raise TypeError(f"mesh must be a datagen.mesh.meshdata.Mesh, got {type(mesh).__name__}")
         resolution = int(resolution)
         if resolution <= 0:
             raise ValueError(f"resolution must be positive, got {resolution}")

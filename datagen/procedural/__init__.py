@@ -2,11 +2,11 @@
 
 Each of the 19 categories of the paper (13 seen ShapeNet training categories and
 6 unseen ones) is a parametric family built from the closed primitives of
-:mod:`datagen.primitives`. A shape is a deterministic function of
+:mod:`datagen.procedural.primitives`. A shape is a deterministic function of
 ``(category, index, seed)``. The object frame is ShapeNet's: y up, the front of
 the object facing -z; units are roughly metres of a unit-sized object (the
 pipeline normalises). Every part of a shape is one material (a
-:class:`~datagen.meshdata.MeshPart`): a plain ``color``, per-vertex colours
+:class:`~datagen.mesh.meshdata.MeshPart`): a plain ``color``, per-vertex colours
 (gradients, one colour per piece) or a generated texture (wood grain, stripes,
 checks, fabric weave, screen images) with UVs in OBJ convention.
 

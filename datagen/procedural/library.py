@@ -67,9 +67,9 @@ def make_shape(category: str, index: int, seed: int = 0) -> Mesh:
         index: instance number (>= 0) within the family.
         seed: dataset-wide seed; a different seed gives a different instance set.
     Returns:
-        A :class:`~datagen.meshdata.Mesh` in the ShapeNet object frame (y up,
+        A :class:`~datagen.mesh.meshdata.Mesh` in the ShapeNet object frame (y up,
         front towards -z), not normalised but roughly unit-sized, with one
-        :class:`~datagen.meshdata.MeshPart` per material; vertices (n, 3)
+        :class:`~datagen.mesh.meshdata.MeshPart` per material; vertices (n, 3)
         float64, faces (m, 3) int64, uv (n, 2) float64 in [0, 1] (OBJ v
         convention), vertex_colors (n, 3) float32 or None, texture (h, w, 3)
         uint8 or None. ``source`` is ``"procedural/<category>/<index>/<seed>"``.

@@ -3,6 +3,7 @@
 import pytest
 
 from datagen.build import build
+from datagen.settings import BuildOptions
 from tests.datagen.test_build import write_catalogue
 
 
@@ -15,5 +16,5 @@ def catalogue(tmp_path_factory):
 def reference(tmp_path_factory, catalogue):
     """The ``tiny`` dataset built once, with one job and nothing disturbing it."""
     out = tmp_path_factory.mktemp("ref") / "tiny"
-    build("tiny", out, catalogue=catalogue, jobs=1, progress=False)
+    build("tiny", out, BuildOptions(catalogue=catalogue, jobs=1, quiet=True))
     return out

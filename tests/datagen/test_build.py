@@ -2,6 +2,7 @@
 
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import yaml
 
 from datagen import shards
 from datagen.build import build
+from datagen.settings import BuildOptions
 from datagen.shards.verify import verify
 from tests import meshfixtures
 
@@ -92,14 +94,14 @@ def test_reference_build_is_sound(reference):
 def test_jobs_do_not_change_the_dataset(tmp_path, catalogue, reference):
     """Two workers, recycled after every shard, give the bit-identical dataset of one."""
     out = tmp_path / "j2"
-    build("tiny", out, catalogue=catalogue, jobs=2, progress=False, recycle=1)
+    build("tiny", out, BuildOptions(catalogue=catalogue, jobs=2, quiet=True, recycle=1))
     assert_same_dataset(reference, out)
 
 
 def test_dask_local_cluster_gives_the_same_dataset(tmp_path, catalogue, reference):
     pytest.importorskip("dask.distributed")
     out = tmp_path / "dask"
-    build("tiny", out, catalogue=catalogue, jobs=2, backend="dask", progress=False)
+    build("tiny", out, BuildOptions(catalogue=catalogue, jobs=2, backend="dask", quiet=True))
     assert_same_dataset(reference, out)
 
 
@@ -126,10 +128,27 @@ def test_sigkill_and_resume_gives_the_same_dataset(tmp_path, catalogue, referenc
     assert_same_dataset(reference, out)
 
 
+def test_a_build_logs_its_progress_in_lines_when_stderr_is_no_terminal(tmp_path, catalogue, reference):
+    """Redirected stderr: progress lines (done/total, rate, time left) through the log, no carriage returns."""
+    out = tmp_path / "logged"
+    code = ("import sys; import datagen.build.executors as e; e.PROGRESS_EVERY = 0\n"
+            "from datagen.commands.parser import main\n"
+            f"sys.exit(main(['build', 'tiny', '--out', {str(out)!r}, '--catalogue', {str(catalogue)!r}]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "\r" not in r.stderr
+    total = sum(s["rows"] for s in shards.read_manifest(reference)["shards"])
+    lines = [line for line in r.stderr.splitlines() if " build: " in line]
+    assert len(lines) == -(-total // TINY_RENDER["shard_size"]) + 1, r.stderr  # one per shard, then the last
+    assert all(re.search(rf"build: \d+/{total} models \(\d+%\), \S+ models/s, ETA \S+$", x) for x in lines[:-1])
+    assert re.search(rf"build: done, {total}/{total} models in \S+$", lines[-1]), lines[-1]
+    assert_same_dataset(reference, out)
+
+
 def test_rerun_of_a_complete_build_renders_nothing(reference, catalogue):
     before = {p.name: p.stat().st_mtime_ns for p in reference.glob("shard-*.h5")}
     figures = shards.read_manifest(reference)["raycast_agreement"]
-    build("tiny", reference, catalogue=catalogue, progress=False)
+    build("tiny", reference, BuildOptions(catalogue=catalogue, quiet=True))
     after = {p.name: p.stat().st_mtime_ns for p in reference.glob("shard-*.h5")}
     assert before == after
     # the kept shards carry their ray-cast figures, so the rewritten manifest still sums them all
@@ -255,7 +274,7 @@ def test_shapenet_fixture_builds(tmp_path):
                               "categories": {"seen": ["chair", "airplane"]}, "render": dict(TINY_RENDER)}
     cat.write_text(yaml.safe_dump(data))
     out = tmp_path / "sn"
-    m = build("sn", out, source_root=root, catalogue=cat, progress=False)
+    m = build("sn", out, BuildOptions(source_root=root, catalogue=cat, quiet=True))
     assert sum(s["rows"] for s in m["shards"]) >= 2
     assert not m["failures"], m["failures"]
     assert verify(out) == []
@@ -280,7 +299,7 @@ def test_missing_materials_degraded_or_strict(tmp_path):
     keys = {str(Path(p).relative_to(root).as_posix()): w["missing"] for p, w in missing.items()}
 
     out = tmp_path / "out"
-    m = build("meshes", out, catalogue=cat_path, progress=False)
+    m = build("meshes", out, BuildOptions(catalogue=cat_path, quiet=True))
     assert m["failures"] == [] and sum(s["rows"] for s in m["shards"]) == 4
     assert m["config"]["strict_materials"] is False
     listed = {d["key"]: d["reason"] for d in m["degraded"]}
@@ -291,10 +310,10 @@ def test_missing_materials_degraded_or_strict(tmp_path):
             for k, r in rows.items()} == {**listed, "good/box.obj": ""}
     assert verify(out) == []
     with pytest.raises(BuildError, match="strict_materials"):
-        build("meshes", out, catalogue=cat_path, progress=False, strict_materials=True)
+        build("meshes", out, BuildOptions(catalogue=cat_path, quiet=True, strict_materials=True))
 
     # the catalogue field (the CLI's --strict-materials passes strict_materials=True the same way)
-    m = build("strict", tmp_path / "strict", catalogue=cat_path, progress=False)
+    m = build("strict", tmp_path / "strict", BuildOptions(catalogue=cat_path, quiet=True))
     assert m["config"]["strict_materials"] is True and m["degraded"] == []
     failed = {f["key"]: f["reason"] for f in m["failures"]}
     assert set(failed) == set(keys) and all(name in failed[k] for k, name in keys.items())
@@ -303,7 +322,7 @@ def test_missing_materials_degraded_or_strict(tmp_path):
     data["datasets"]["strict"]["strict_materials"] = "yes"
     cat_path.write_text(yaml.safe_dump(data))
     with pytest.raises(CatalogueError, match="strict_materials"):
-        build("strict", tmp_path / "x", catalogue=cat_path, progress=False)
+        build("strict", tmp_path / "x", BuildOptions(catalogue=cat_path, quiet=True))
 
 
 def test_worker_threads_share_the_cores_among_local_workers(monkeypatch):
@@ -342,7 +361,7 @@ def test_the_sampler_is_part_of_the_plan():
     import json
 
     from datagen import shards
-    from datagen.build import _plan_hash
+    from datagen.build.planning import _plan_hash
 
     old = {"views": 2, "spp": 4}
     blob = json.dumps({"render": old, "seed": 0, "keys": ["k"], "schema": shards.SCHEMA_VERSION}, sort_keys=True)

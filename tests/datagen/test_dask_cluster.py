@@ -16,6 +16,7 @@ import pytest
 
 from datagen import shards
 from datagen.build import BuildError, build
+from datagen.settings import BuildOptions
 from tests.datagen.test_build import assert_same_dataset
 
 distributed = pytest.importorskip("distributed")
@@ -71,7 +72,7 @@ def test_external_cluster_with_a_killed_worker_gives_the_local_dataset(tmp_path,
 
         watcher = threading.Thread(target=kill_one_worker, daemon=True)
         watcher.start()
-        m = build("tiny", out, catalogue=catalogue, backend="dask", scheduler=address, progress=False, recycle=1)
+        m = build("tiny", out, BuildOptions(catalogue=catalogue, backend="dask", scheduler=address, quiet=True, recycle=1))
         watcher.join(timeout=60)
         assert 1 <= killed.get("shards_then", 0) < planned, killed  # killed in the middle of the build
         assert m["complete"] and m["compression"] == shards.COMPRESSION
@@ -107,7 +108,7 @@ def test_a_worker_that_cannot_import_the_package_stops_the_build_in_one_line(tmp
         t = time.monotonic()
         with pytest.raises(BuildError, match=r"Dask worker tcp://127\.0\.0\.1:\d+ cannot import datagen "
                                              r"\(ImportError: not the datagen of the build\)"):
-            build("tiny", tmp_path / "out", catalogue=catalogue, backend="dask", scheduler=address, progress=False)
+            build("tiny", tmp_path / "out", BuildOptions(catalogue=catalogue, backend="dask", scheduler=address, quiet=True))
         assert time.monotonic() - t < 60
         assert not list((tmp_path / "out").glob("shard-*.h5"))
     finally:
@@ -117,7 +118,7 @@ def test_a_worker_that_cannot_import_the_package_stops_the_build_in_one_line(tmp
 
 @pytest.mark.skipif(not DASK.exists(), reason=f"{DASK} (the dask command of this environment) is missing")
 def test_a_cluster_without_workers_stops_the_build_in_one_line(tmp_path, catalogue, monkeypatch):
-    import datagen.build as build_module
+    import datagen.build.executors as build_module
 
     monkeypatch.setattr(build_module, "WORKER_WAIT", 2)
     address = f"tcp://127.0.0.1:{_port()}"
@@ -129,7 +130,7 @@ def test_a_cluster_without_workers_stops_the_build_in_one_line(tmp_path, catalog
         with Client(address, timeout=60):
             pass  # the scheduler is up
         with pytest.raises(BuildError, match=r"no Dask worker joined tcp://127\.0\.0\.1:\d+ within 2 s"):
-            build("tiny", tmp_path / "out", catalogue=catalogue, backend="dask", scheduler=address, progress=False)
+            build("tiny", tmp_path / "out", BuildOptions(catalogue=catalogue, backend="dask", scheduler=address, quiet=True))
     finally:
         for p in reversed(procs):
             _stop(p)

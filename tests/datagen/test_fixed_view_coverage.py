@@ -13,7 +13,8 @@ import trimesh
 from scipy import ndimage
 
 from common import camera
-from datagen.build import _plan_hash, mesh_for_ref, parse_model_spec
+from datagen.build import mesh_for_ref, parse_model_spec
+from datagen.build.planning import _plan_hash
 from datagen.groundtruth import GTConfig
 from datagen.mesh.meshdata import Mesh, MeshPart
 from datagen.mitsuba import MitsubaScene

@@ -15,6 +15,7 @@ import pytest
 
 from datagen import shards
 from datagen.build import build
+from datagen.settings import BuildOptions
 from datagen.shards.verify import verify
 from tests.cliharness import ROOT, assert_refused, run
 from tests.datagen.test_build import read_all
@@ -57,7 +58,7 @@ def test_tampered_shard_is_rebuilt_on_resume(tmp_path, catalogue, reference, cap
         f["key"][0] = keys[1]  # a key changed on disk: same plan_hash, other contents
     assert any("sha256" in p for p in verify(out))
     with caplog.at_level(logging.WARNING, logger="datagen.build"):
-        build("tiny", out, catalogue=catalogue, progress=False)
+        build("tiny", out, BuildOptions(catalogue=catalogue, quiet=True))
     assert any("shard-00000.h5: rebuilding it: its sha256" in r.getMessage() for r in caplog.records), caplog.text
     assert verify(out) == []
     _same(out, reference)
@@ -77,7 +78,7 @@ def test_shard_with_other_keys_is_rebuilt_even_with_a_matching_manifest(tmp_path
     m["shards"][1]["bytes"] = path.stat().st_size
     shards.write_manifest(out, m)
     with caplog.at_level(logging.WARNING, logger="datagen.build"):
-        build("tiny", out, catalogue=catalogue, progress=False)
+        build("tiny", out, BuildOptions(catalogue=catalogue, quiet=True))
     assert any("shard-00001.h5: rebuilding it" in r.getMessage() for r in caplog.records), caplog.text
     _same(out, reference)
 
@@ -90,7 +91,7 @@ def test_leftovers_of_killed_runs_are_cleaned(tmp_path, catalogue, reference):
         p.write_bytes(b"half")
     (out / "shard-00001.h5.partial-dir").mkdir()
     assert any("leftover" in p for p in verify(out))
-    build("tiny", out, catalogue=catalogue, progress=False)
+    build("tiny", out, BuildOptions(catalogue=catalogue, quiet=True))
     assert not any(p.exists() for p in junk) and not (out / "shard-00001.h5.partial-dir").exists()
     assert verify(out) == []
 

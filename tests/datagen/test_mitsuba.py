@@ -368,7 +368,7 @@ def _child(code: str, **env) -> subprocess.CompletedProcess:
 SELECT_CODE = (
     "import json, numpy as np, trimesh\n"
     "from datagen import mitsuba as mr\n"
-    "from datagen.meshdata import Mesh, MeshPart\n"
+    "from datagen.mesh.meshdata import Mesh, MeshPart\n"
     "v = mr.select_variant()\n"
     "s = trimesh.creation.icosphere(2, 0.3)\n"
     "rgb, mask = mr.render_rgb_bare(Mesh([MeshPart(s.vertices, s.faces)]), "

@@ -114,11 +114,12 @@ def built(tmp_path_factory):
     import h5py
 
     from datagen.build import build
+    from datagen.settings import BuildOptions
     from datagen.shards import decode_strings
 
     base = tmp_path_factory.mktemp("pix3d")
     info = p3.make_pix3d_photos(base / "root")
-    man = build("pix3d", base / "out", source_root=base / "root", entry=p3.pix3d_entry(RES), progress=False)
+    man = build("pix3d", base / "out", BuildOptions(source_root=base / "root", entry=p3.pix3d_entry(RES), quiet=True))
     rows = {}
     for s in man["shards"]:
         with h5py.File(base / "out" / s["file"], "r") as f:

@@ -144,7 +144,7 @@ def test_datagen_renders_without_torch(tmp_path):
     """datagen imports and renders with torch made unimportable."""
     code = (
         "import sys; sys.modules['torch'] = None\n"
-        "from datagen import cli\n"
+        "from datagen.commands import parser as cli\n"
         f"rc = cli.main(['render', 'procedural/lamp/0', '--out', {str(tmp_path / 'x')!r}, '--views', '1',"
         " '--res', '32', '--spp', '4', '--points', '1000'])\n"
         "assert 'torch' not in [m for m in sys.modules if sys.modules[m] is not None]\n"

@@ -21,11 +21,13 @@ import pytest
 import yaml
 
 from datagen import build as B
+from datagen.build import builder
+from datagen.build.planning import _plan_hash
 from datagen.commands import parser as cli
 from common.errors import InputError
 from common.options import check_values, declared, help_text, problem
-from datagen.settings import (BLOCK_KEYS, RENDER_KEYS, BuildOptions, BuildSettings, CapsOptions, GTConfig,
-                              RenderCommand, RenderConfig, SettingError, read_render_block)
+from datagen.settings import (BLOCK_KEYS, RENDER_KEYS, BuildCommand, BuildOptions, BuildSettings, CapsOptions,
+                              GTConfig, RenderCommand, RenderConfig, SettingError, read_render_block)
 
 #: ``RenderConfig().to_dict()`` of the code the declarations replaced.
 OLD_DEFAULT = {
@@ -91,21 +93,17 @@ def capture(monkeypatch):
         got.update(render=cfg.to_dict(), seed=seed)
         raise _Captured
 
-    sig = inspect.signature(B._build_locked)
-
-    def build_locked(*a, **kw):
-        b = sig.bind(*a, **kw).arguments
-        chunks = [b["refs"][i:i + b["shard_size"]] for i in range(0, len(b["refs"]), b["shard_size"])]
-        got.update({k: b[k] for k in ("cfg_dict", "build_seed", "shard_size", "jobs", "backend", "scheduler",
-                                      "progress", "recycle", "strict_materials")})
-        got["hashes"] = [B._plan_hash(b["cfg_dict"], b["build_seed"], [r.key for r in c], b["strict_materials"],
-                                      b["photo"]) for c in chunks]
+    def build_locked(out, plan, options):
+        got.update(cfg_dict=plan.render, build_seed=plan.seed, shard_size=plan.shard_size,
+                   strict_materials=plan.strict_materials, progress=not options.quiet,
+                   **{k: getattr(options, k) for k in ("jobs", "backend", "scheduler", "recycle")})
+        got["hashes"] = plan.hashes()
         raise _Captured
 
     monkeypatch.setattr(B, "mesh_for_ref", mesh_for_ref)
     monkeypatch.setattr(datagen.render, "render_model", render_model)
     monkeypatch.setattr(datagen.mitsuba, "select_variant", lambda *a: "scalar_rgb")
-    monkeypatch.setattr(B, "_build_locked", build_locked)
+    monkeypatch.setattr(builder, "_build_locked", build_locked)
     for cap in ("DENSEPC_MAX_FACES", "DENSEPC_MAX_IMAGE_PIXELS", "DENSEPC_MAX_MESH_BYTES"):
         monkeypatch.setenv(cap, "1")  # (recorded, so that what the command sets is undone afterwards)
         monkeypatch.delenv(cap)
@@ -332,8 +330,8 @@ def test_the_package_catalogue_keeps_its_plan_hashes(name):
 
     cfg, seed, size, refs = B.plan(catalogue_entry(name), name=name)
     chunks = [refs[i:i + size] for i in range(0, len(refs), size)]
-    centre = [B._plan_hash(_centre(cfg), seed, [r.key for r in c]) for c in (chunks[0], chunks[-1])]
-    coverage = [B._plan_hash(cfg, seed, [r.key for r in c]) for c in (chunks[0], chunks[-1])]
+    centre = [_plan_hash(_centre(cfg), seed, [r.key for r in c]) for c in (chunks[0], chunks[-1])]
+    coverage = [_plan_hash(cfg, seed, [r.key for r in c]) for c in (chunks[0], chunks[-1])]
     assert (len(refs), centre, coverage) == PACKAGE_PLANS[name]
 
 
@@ -343,8 +341,8 @@ def test_a_strict_build_keeps_its_plan_hash():
     from datagen.sources import catalogue_entry
 
     cfg, seed, size, refs = B.plan(catalogue_entry("smoke"), name="smoke")
-    assert B._plan_hash(_centre(cfg), seed, [r.key for r in refs[:size]], True) == "b0808d9cc1bbf064"
-    assert B._plan_hash(cfg, seed, [r.key for r in refs[:size]], True) == "046434f4c4535227"
+    assert _plan_hash(_centre(cfg), seed, [r.key for r in refs[:size]], True) == "b0808d9cc1bbf064"
+    assert _plan_hash(cfg, seed, [r.key for r in refs[:size]], True) == "046434f4c4535227"
 
 
 # ----------------------------------------------------------------------------
@@ -363,7 +361,7 @@ def test_every_help_line_says_its_default_and_unit():
             if a.dest in ("help", "command") or not a.option_strings:
                 continue
             assert "(default:" in a.help or "(required)" in a.help, (name, a.option_strings, a.help)
-    for cls in (RenderCommand, RenderConfig, GTConfig, BuildOptions, CapsOptions):
+    for cls in (RenderCommand, RenderConfig, GTConfig, BuildCommand, BuildOptions, CapsOptions):
         for f, o in declared(cls):
             text = help_text(f, o)
             assert o.help.rstrip(".") in text.replace("%%", "%")
@@ -374,7 +372,7 @@ def test_every_help_line_says_its_default_and_unit():
 
 
 def test_building_the_command_line_imports_neither_numba_nor_mitsuba():
-    code = ("import sys; from datagen import cli; cli.build_parser()\n"
+    code = ("import sys; from datagen.commands import parser; parser.build_parser()\n"
             "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'mitsuba', 'drjit', 'torch', "
             "'h5py') or m.startswith(('datagen.groundtruth', 'datagen.render', 'datagen.build')))\n"
             "assert not heavy, heavy")
@@ -383,14 +381,9 @@ def test_building_the_command_line_imports_neither_numba_nor_mitsuba():
 
 
 def test_build_takes_the_declared_options():
-    params = inspect.signature(B.build).parameters
-    for f, o in declared(BuildOptions):
-        if f.name in ("quiet", "name", "out"):
-            continue  # (quiet is progress=False; name and out are positional)
-        assert f.name in params, f.name
-        if f.name not in ("strict_materials",):  # (None there: the entry's)
-            assert params[f.name].default == f.default, f.name
-    assert params["progress"].default is True
+    params = list(inspect.signature(B.build).parameters.values())
+    assert [p.name for p in params] == ["name", "out", "options"] and params[2].default is None
+    assert [f.name for f, o in declared(BuildOptions) if not o.cli] == ["entry", "recycle"]
 
 
 def test_check_values_names_the_option_or_argument():
@@ -404,7 +397,7 @@ def test_check_values_names_the_option_or_argument():
             check_values(BuildOptions, **kw)
         assert (e.value.culprit, e.value.problem) == (culprit, text)
     with pytest.raises(InputError, match="--jobs: must be in 1..1024, got 0"):
-        B.check_build_args("never", jobs=0)
+        B.check_build_args("never", BuildOptions(jobs=0))
 
 
 def test_problem_reads_the_annotation_range_choices_and_check():

@@ -28,8 +28,9 @@ TINY_NET = dict(n_down=3, base=4, max_channels=16, dropout_inner=1)
 
 def build_smoke(folder):
     from datagen.build import build
+    from datagen.settings import BuildOptions
 
-    build("smoke", folder, progress=False)
+    build("smoke", folder, BuildOptions(quiet=True))
     return folder
 
 
@@ -202,6 +203,7 @@ def test_oracle_chamfer_bound_at_128(tmp_path):
     sampled points lie on a surface that none of the 8 fixed views sees (CD 1.93).
     """
     from datagen.build import build
+    from datagen.settings import BuildOptions
     from datagen.sources import catalogue_entry
 
     e = catalogue_entry("smoke")
@@ -209,7 +211,7 @@ def test_oracle_chamfer_bound_at_128(tmp_path):
     e["categories"] = {"seen": ["chair"], "unseen": ["table"]}
     e["source"] = dict(e["source"], per_category=1, per_category_unseen=1)
     e["render"] = dict(e["render"], resolution=128, points=100000, spp=4, views=1)
-    build("oracle128", tmp_path / "data", entry=e, progress=False)
+    build("oracle128", tmp_path / "data", BuildOptions(entry=e, quiet=True))
     rep = ev.evaluate(tmp_path / "data", oracle=True, out=None, split="all", icp=False, progress=False)
     cds = [r["cd"] for r in rep["records"] if r["method"] == "oracle"]
     assert len(cds) == 2

@@ -26,10 +26,11 @@ RES = 32
 @pytest.fixture(scope="module")
 def pix3d_build(tmp_path_factory):
     from datagen.build import build
+    from datagen.settings import BuildOptions
 
     base = tmp_path_factory.mktemp("pix3d")
     info = p3.make_pix3d_photos(base / "root", bad=False)
-    build("pix3d", base / "out", source_root=base / "root", entry=p3.pix3d_entry(RES, points=40000), progress=False)
+    build("pix3d", base / "out", BuildOptions(source_root=base / "root", entry=p3.pix3d_entry(RES, points=40000), quiet=True))
     return {"info": info, "data": base / "out"}
 
 

@@ -42,9 +42,10 @@ def read_ply(path):
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     from datagen.build import build
+    from datagen.settings import BuildOptions
 
     folder = tmp_path_factory.mktemp("smoke")
-    build("smoke", folder, progress=False)
+    build("smoke", folder, BuildOptions(quiet=True))
     return folder
 
 
