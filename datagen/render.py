@@ -82,8 +82,6 @@ def _pixel_cast(scene, extrinsics):
 
 def _render(mesh, config: RenderConfig, scene, in_E, seeds, t0):
     """:func:`render_model` with its scene, input views, seeds (points, dense sample, RGB) and start time."""
-    from . import mesh as meshlib
-
     res, gt = int(config.resolution), config.gt
     K = camera.intrinsics(res)
     fixed_E = camera.fixed_views()
@@ -95,18 +93,7 @@ def _render(mesh, config: RenderConfig, scene, in_E, seeds, t0):
     timings["rgb"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    s_pos, s_col, s_nrm = meshlib.sample_surface(mesh, config.points, s_points)
-    stored = np.concatenate([s_pos, s_col], axis=1).astype(np.float32)
-    proj_nrm = None
-    if gt.method == "paper":
-        proj_xyz, proj_rgb = s_pos, s_col
-    else:
-        n_dense = projection_sample_size(surface_area(mesh), res, gt)
-        pos, col, nrm = meshlib.sample_surface(mesh, max(n_dense - config.points, 0), s_dense)
-        proj_xyz = np.concatenate([s_pos, pos])
-        proj_rgb = np.concatenate([s_col, col])
-        if gt.plane_correction:
-            proj_nrm = np.concatenate([s_nrm, nrm])
+    stored, proj_xyz, proj_rgb, proj_nrm = _projection_sample(mesh, config, s_points, s_dense)
     timings["sample"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -129,37 +116,21 @@ def _render(mesh, config: RenderConfig, scene, in_E, seeds, t0):
         # the silhouette by the pixel-centre rule: the alpha decided only which pixels to cast through
         stats["edge_rays"] = edge_stats
         mask = in_depth > 0
+    rc = None
     if config.raycast_check or gt.method == "raycast":
         t = time.perf_counter()
         st = 1 if gt.method == "raycast" else int(config.check_stride)
-        rc_depth, rc_hit, rc_pos, _ = scene.ray_cast(all_E, with_part=False, stride=st)
+        rc = (st, *scene.ray_cast(all_E, with_part=False, stride=st)[:3])
         timings["raycast"] = time.perf_counter() - t
         if gt.method == "raycast":
-            view_depth = np.where(rc_hit[:8], rc_depth[:8], 0).astype(np.float32)
-            in_depth = np.where(rc_hit[8:], rc_depth[8:], 0).astype(np.float32)
-            view_texture = np.where((view_depth > 0)[..., None], view_texture, 0).astype(np.uint8)
+            view_depth, in_depth, view_texture = _raycast_maps(rc, view_texture)
         if config.raycast_check:
-            sub = (slice(None), slice(None, None, st), slice(None, None, st))
-            stats["raycast_check_stride"] = st
-            stats["view_depth_vs_raycast"] = agreement(view_depth[sub], rc_depth[:8], rc_hit[:8])
-            stats["coord_depth_vs_raycast"] = agreement(in_depth[sub], rc_depth[8:], rc_hit[8:])
-            inter = (mask[sub] & rc_hit[8:]).sum()
-            union = (mask[sub] | rc_hit[8:]).sum()
-            stats["silhouette_iou"] = float(inter / max(union, 1))
+            stats.update(_depth_check(rc, view_depth, in_depth, mask))
 
     t = time.perf_counter()
     coord, coord_mask = coords_from_depth(in_depth, K, in_E)
     if config.raycast_check:
-        cm, cd, cc = coord_mask[sub], in_depth[sub], coord[sub]
-        both = cm & rc_hit[8:]
-        err = np.linalg.norm(cc - rc_pos[8:], axis=-1)[both]
-        # a pixel's footprint at the depth of each compared pixel
-        foot = (cd[both] / K[0, 0]) if both.any() else np.zeros(0)
-        stats["coord_vs_raycast"] = {
-            "mean_error": float(err.mean()) if err.size else float("nan"),
-            "mean_pixel_footprint": float(foot.mean()) if foot.size else float("nan"),
-            "fraction_over_0.02": float((err > 0.02).mean()) if err.size else float("nan"),
-        }
+        stats["coord_vs_raycast"] = _coord_check(rc, coord, coord_mask, in_depth, K)
     timings["coord"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     stats["timings"] = {k: round(v, 4) for k, v in timings.items()}
@@ -175,3 +146,58 @@ def _render(mesh, config: RenderConfig, scene, in_E, seeds, t0):
         "points": stored.astype(np.float32),
     }
     return row, stats
+
+
+def _projection_sample(mesh, config: RenderConfig, s_points: int, s_dense: int):
+    """(the stored points (n, 6), and the xyz, colours and normals or None projected into the
+    views): the stored sample, plus for the dense method the rest of a sample sized by
+    :func:`projection_sample_size`."""
+    from . import mesh as meshlib
+
+    gt = config.gt
+    s_pos, s_col, s_nrm = meshlib.sample_surface(mesh, config.points, s_points)
+    stored = np.concatenate([s_pos, s_col], axis=1).astype(np.float32)
+    if gt.method == "paper":
+        return stored, s_pos, s_col, None
+    n_dense = projection_sample_size(surface_area(mesh), int(config.resolution), gt)
+    pos, col, nrm = meshlib.sample_surface(mesh, max(n_dense - config.points, 0), s_dense)
+    proj_nrm = np.concatenate([s_nrm, nrm]) if gt.plane_correction else None
+    return stored, np.concatenate([s_pos, pos]), np.concatenate([s_col, col]), proj_nrm
+
+
+def _raycast_maps(rc: tuple, view_texture: np.ndarray):
+    """(view depth, input-view depth, view texture) of the ``raycast`` method: the depths of
+    the ray cast ``rc`` (stride, depth, hit, position), the texture where it hits."""
+    _, rc_depth, rc_hit, _ = rc
+    view_depth = np.where(rc_hit[:8], rc_depth[:8], 0).astype(np.float32)
+    in_depth = np.where(rc_hit[8:], rc_depth[8:], 0).astype(np.float32)
+    view_texture = np.where((view_depth > 0)[..., None], view_texture, 0).astype(np.uint8)
+    return view_depth, in_depth, view_texture
+
+
+def _depth_check(rc: tuple, view_depth: np.ndarray, in_depth: np.ndarray, mask: np.ndarray) -> dict:
+    """The depth maps' and the silhouette's agreement with the ray cast ``rc``."""
+    st, rc_depth, rc_hit, _ = rc
+    sub = (slice(None), slice(None, None, st), slice(None, None, st))
+    inter = (mask[sub] & rc_hit[8:]).sum()
+    union = (mask[sub] | rc_hit[8:]).sum()
+    return {"raycast_check_stride": st,
+            "view_depth_vs_raycast": agreement(view_depth[sub], rc_depth[:8], rc_hit[:8]),
+            "coord_depth_vs_raycast": agreement(in_depth[sub], rc_depth[8:], rc_hit[8:]),
+            "silhouette_iou": float(inter / max(union, 1))}
+
+
+def _coord_check(rc: tuple, coord: np.ndarray, coord_mask: np.ndarray, in_depth: np.ndarray, K: np.ndarray) -> dict:
+    """The object coordinates' distance to the ray cast's hits, beside a pixel's footprint."""
+    st, _, rc_hit, rc_pos = rc
+    sub = (slice(None), slice(None, None, st), slice(None, None, st))
+    cm, cd, cc = coord_mask[sub], in_depth[sub], coord[sub]
+    both = cm & rc_hit[8:]
+    err = np.linalg.norm(cc - rc_pos[8:], axis=-1)[both]
+    # a pixel's footprint at the depth of each compared pixel
+    foot = (cd[both] / K[0, 0]) if both.any() else np.zeros(0)
+    return {
+        "mean_error": float(err.mean()) if err.size else float("nan"),
+        "mean_pixel_footprint": float(foot.mean()) if foot.size else float("nan"),
+        "fraction_over_0.02": float((err > 0.02).mean()) if err.size else float("nan"),
+    }

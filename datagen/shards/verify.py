@@ -202,7 +202,6 @@ def verify(folder, checksums: bool = True, notes: list | None = None) -> list[st
     entries = manifest.get("shards")
     if not isinstance(entries, list):
         return problems + [f"{mname}: 'shards' is not a list"]
-    listed = set()
     usable = []
     for s in entries:
         why = _entry_problem(folder, s)
@@ -210,36 +209,65 @@ def verify(folder, checksums: bool = True, notes: list | None = None) -> list[st
             problems.append(why)
         else:
             usable.append(s)
-            listed.add(s["file"])
-    # planned shards: shard-00000 .. shard-(n-1), each once
-    planned = manifest.get("shards_planned", len(entries)) if kind == "model" else len(entries)
+    listed = {s["file"] for s in usable}
+    problems += _plan_problems(manifest, kind, mname, len(entries), [s["file"] for s in usable])
+    problems += _count_problems(manifest, kind, mname, usable)
+    found, split_counts = _shard_problems(folder, usable, checksums, kind, notes)
+    problems += found
+    if kind == "stage2":
+        want = manifest.get("rows")
+        if isinstance(want, dict):
+            got = {k: v for k, v in split_counts.items() if v}
+            want = {str(k): int(v) for k, v in want.items() if int(v)}
+            if got != want and not problems:
+                problems.append(f"{mname}: rows per split {want} do not match the shards ({got})")
+    for extra in sorted(folder.glob("shard-*.h5")):
+        if extra.name not in listed:
+            problems.append(f"{extra.name}: not listed in the manifest")
+    for left in shards.leftovers(folder):
+        problems.append(f"{left.name}: leftover temporary file of an interrupted run")
+    return problems
+
+
+def _plan_problems(manifest: dict, kind: str, mname: Path, n_entries: int, names: list[str]) -> list[str]:
+    """The planned shards (shard-00000 .. shard-(n-1), each once) against the listed ``names``."""
+    problems = []
+    planned = manifest.get("shards_planned", n_entries) if kind == "model" else n_entries
     try:
         planned = int(planned)
     except (TypeError, ValueError):
         problems.append(f"{mname}: shards_planned {planned!r} is not a number")
-        planned = len(entries)
-    names = [s["file"] for s in usable]
+        planned = n_entries
+    listed = set(names)
     for i in range(planned):
         if shards.shard_name(i) not in listed:
             problems.append(f"{shards.shard_name(i)}: planned but not listed in the manifest (deleted?)")
-    for nm in sorted(set(names)):
+    for nm in sorted(listed):
         if names.count(nm) > 1:
             problems.append(f"{nm}: listed {names.count(nm)} times in the manifest")
         elif not (_SHARD_NAME.fullmatch(nm) and int(nm[6:11]) < planned):
             problems.append(f"{nm}: listed in the manifest but not part of the plan ({planned} shards)")
-    # row counts against the manifest's totals
+    return problems
+
+
+def _count_problems(manifest: dict, kind: str, mname: Path, usable: list) -> list[str]:
+    """The row counts of the shard entries against the manifest's totals."""
     try:
         listed_rows = sum(int(s.get("rows", 0)) for s in usable)
     except (TypeError, ValueError):
-        listed_rows = None
-        problems.append(f"{mname}: a shard entry has a row count that is not a number")
+        return [f"{mname}: a shard entry has a row count that is not a number"]
+    counts = manifest.get("counts")
+    if kind == "model" and isinstance(counts, dict) and counts:
+        total = sum(int(v) for c in counts.values() if isinstance(c, dict) for v in c.values())
+        if total != listed_rows:
+            return [f"{mname}: counts add up to {total} models, the shards hold {listed_rows}"]
+    return []
+
+
+def _shard_problems(folder: Path, usable: list, checksums: bool, kind: str, notes: list | None):
+    """(problems of each listed shard and keys found in two places, rows per split)."""
+    problems: list[str] = []
     split_counts: dict[str, int] = {}
-    if kind == "model":
-        counts = manifest.get("counts")
-        if isinstance(counts, dict) and counts and listed_rows is not None:
-            total = sum(int(v) for c in counts.values() if isinstance(c, dict) for v in c.values())
-            if total != listed_rows:
-                problems.append(f"{mname}: counts add up to {total} models, the shards hold {listed_rows}")
     keys_seen: dict = {}
     for s in usable:
         path = folder / s["file"]
@@ -259,16 +287,4 @@ def verify(folder, checksums: bool = True, notes: list | None = None) -> list[st
             if k in keys_seen:
                 problems.append(f"{path.name}: key {k!r} also in {keys_seen[k]}")
             keys_seen[k] = path.name
-    if kind == "stage2":
-        want = manifest.get("rows")
-        if isinstance(want, dict):
-            got = {k: v for k, v in split_counts.items() if v}
-            want = {str(k): int(v) for k, v in want.items() if int(v)}
-            if got != want and not problems:
-                problems.append(f"{mname}: rows per split {want} do not match the shards ({got})")
-    for extra in sorted(folder.glob("shard-*.h5")):
-        if extra.name not in listed:
-            problems.append(f"{extra.name}: not listed in the manifest")
-    for left in shards.leftovers(folder):
-        problems.append(f"{left.name}: leftover temporary file of an interrupted run")
-    return problems
+    return problems, split_counts

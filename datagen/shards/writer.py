@@ -75,6 +75,32 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
     The attribute ``checksums`` (:mod:`datagen.shards`) is added to ``attrs``.
     """
     path = Path(path)
+    n = _row_count(path, columns)
+    if encoder not in ("auto", "hdf5"):
+        raise ValueError(f"{path}: encoder must be 'auto' or 'hdf5', got {encoder!r}")
+    fd, tmp_name = tempfile.mkstemp(prefix=path.name + PARTIAL_SUFFIX + "-", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        # the arrays' checksums are computed in a second thread while the chunks are compressed
+        # and written (hashlib lets other threads run while it hashes a large buffer)
+        direct = encoder == "auto" and compression == "gzip" and _chunks.AVAILABLE
+        with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(_encode_threads() if direct else 1) as coder, \
+                h5py.File(tmp, "w", libver=LIBVER) as f:
+            filters = lambda a: _dataset_filters(path, a, compression, compression_level, shuffle)  # noqa: E731
+            digests, pending, written = _create_datasets(f, columns, filters, hasher, direct, compression_level)
+            _write_chunks(coder, written)
+            digests.update({name: d.result() for name, d in pending.items()})
+            _write_attrs(f, attrs, n, digests)
+        info = _finish(tmp, path, n, replace)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return info
+
+
+def _row_count(path: Path, columns: dict) -> int:
+    """The rows N of ``columns`` (ValueError naming a column of another length)."""
     n = None
     for name, arr in columns.items():
         m = len(arr)
@@ -82,76 +108,85 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
             n = m
         elif m != n:
             raise ValueError(f"{path}: column {name!r} has {m} rows, expected {n}")
-    n = n or 0
-    if encoder not in ("auto", "hdf5"):
-        raise ValueError(f"{path}: encoder must be 'auto' or 'hdf5', got {encoder!r}")
-    fd, tmp_name = tempfile.mkstemp(prefix=path.name + PARTIAL_SUFFIX + "-", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        digests, pending = {}, {}
-        # the arrays' checksums are computed in a second thread while the chunks are compressed
-        # and written (hashlib lets other threads run while it hashes a large buffer)
-        direct = encoder == "auto" and compression == "gzip" and _chunks.AVAILABLE
-        written = []  # [dataset, chunk offset, chunk values, filters, future of the stored bytes]
-        with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(_encode_threads() if direct else 1) as coder, \
-                h5py.File(tmp, "w", libver=LIBVER) as f:
-            for name, arr in columns.items():
-                if _is_string_column(arr):
-                    values = list(arr)
-                    f.create_dataset(name, data=np.asarray(values, dtype=object), dtype=STRING_DTYPE)
-                    digests[name] = _strings_digest(values)
-                    continue
-                a = np.ascontiguousarray(arr)
-                pending[name] = hasher.submit(_array_digest, a.dtype, a.shape, [_raw(a)])
-                kw = {}
-                if a.ndim >= 2 and a.size and compression:
-                    # one chunk per row, and per view for (N, V, H, W, ...) image stacks, so that
-                    # a training read of one view decompresses that view only
-                    kw["chunks"] = (1, 1) + a.shape[2:] if a.ndim >= 4 else (1,) + a.shape[1:]
-                    if compression == "gzip":
-                        kw.update(compression="gzip", compression_opts=compression_level)
-                    elif compression == "lzf":
-                        kw.update(compression="lzf")
-                    else:
-                        raise ValueError(f"{path}: compression must be 'gzip', 'lzf' or None, got {compression!r}")
-                    kw["shuffle"] = (compression == "gzip" and COMPRESSION["shuffle"]) if shuffle is None \
-                        else bool(shuffle)
-                    kw["fletcher32"] = True
-                offsets = _chunks.chunk_offsets(a.shape, kw["chunks"]) if direct and "chunks" in kw else None
-                if offsets is None:
-                    f.create_dataset(name, data=a, **kw)
-                    continue
-                ds = f.create_dataset(name, shape=a.shape, dtype=a.dtype, **kw)
-                enc = (kw["shuffle"], int(compression_level), True)
-                written += [[ds, o, a[tuple(slice(i, i + c) for i, c in zip(o, kw["chunks"]))], enc, None]
-                            for o in offsets]
-            # compressed largest first, so that the threads finish together; written in order
-            for job in sorted(written, key=lambda j: -j[2].nbytes):
-                job[4] = coder.submit(_chunks.encode_chunk, job[2], *job[3])
-            for ds, offset, _, _, coded in written:
-                ds.id.write_direct_chunk(offset, coded.result())
-            digests.update({name: d.result() for name, d in pending.items()})
-            for k, v in (attrs or {}).items():
-                f.attrs[k] = v
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["rows"] = n
-            f.attrs["complete"] = True
-            f.attrs[CHECKSUMS_ATTR] = json.dumps({"version": CHECKSUMS_VERSION, "datasets": digests,
-                                                  "attrs": _attrs_digests(f)}, sort_keys=True)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        digest = sha256_file(tmp)
-        size = tmp.stat().st_size
-        info = {"file": path.name, "rows": int(n), "sha256": digest, "bytes": int(size)}
-        if replace:
-            os.replace(tmp, path)
+    return n or 0
+
+
+def _dataset_filters(path: Path, a: np.ndarray, compression, compression_level: int, shuffle) -> dict:
+    """The ``create_dataset`` chunking and filters of array ``a`` (none for scalars per row)."""
+    kw = {}
+    if a.ndim >= 2 and a.size and compression:
+        # one chunk per row, and per view for (N, V, H, W, ...) image stacks, so that
+        # a training read of one view decompresses that view only
+        kw["chunks"] = (1, 1) + a.shape[2:] if a.ndim >= 4 else (1,) + a.shape[1:]
+        if compression == "gzip":
+            kw.update(compression="gzip", compression_opts=compression_level)
+        elif compression == "lzf":
+            kw.update(compression="lzf")
         else:
-            info = _publish_once(tmp, path, info)
-        _fsync_dir(path.parent)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+            raise ValueError(f"{path}: compression must be 'gzip', 'lzf' or None, got {compression!r}")
+        kw["shuffle"] = (compression == "gzip" and COMPRESSION["shuffle"]) if shuffle is None \
+            else bool(shuffle)
+        kw["fletcher32"] = True
+    return kw
+
+
+def _create_datasets(f, columns: dict, filters, hasher, direct: bool, compression_level: int):
+    """Create the datasets of ``columns`` in ``f``: strings and HDF5-encoded arrays written, the
+    chunks of the others listed for :func:`_write_chunks`. Returns (digests of the string
+    columns, futures of the arrays' digests, [dataset, chunk offset, chunk values, filters, None])."""
+    digests, pending, written = {}, {}, []
+    for name, arr in columns.items():
+        if _is_string_column(arr):
+            values = list(arr)
+            f.create_dataset(name, data=np.asarray(values, dtype=object), dtype=STRING_DTYPE)
+            digests[name] = _strings_digest(values)
+            continue
+        a = np.ascontiguousarray(arr)
+        pending[name] = hasher.submit(_array_digest, a.dtype, a.shape, [_raw(a)])
+        kw = filters(a)
+        offsets = _chunks.chunk_offsets(a.shape, kw["chunks"]) if direct and "chunks" in kw else None
+        if offsets is None:
+            f.create_dataset(name, data=a, **kw)
+            continue
+        ds = f.create_dataset(name, shape=a.shape, dtype=a.dtype, **kw)
+        enc = (kw["shuffle"], int(compression_level), True)
+        written += [[ds, o, a[tuple(slice(i, i + c) for i, c in zip(o, kw["chunks"]))], enc, None]
+                    for o in offsets]
+    return digests, pending, written
+
+
+def _write_chunks(coder, written: list) -> None:
+    """Compress the listed chunks on ``coder``'s threads, largest first so that the threads
+    finish together, and write them in order."""
+    for job in sorted(written, key=lambda j: -j[2].nbytes):
+        job[4] = coder.submit(_chunks.encode_chunk, job[2], *job[3])
+    for ds, offset, _, _, coded in written:
+        ds.id.write_direct_chunk(offset, coded.result())
+
+
+def _write_attrs(f, attrs: dict | None, n: int, digests: dict) -> None:
+    """The file attributes: ``attrs``, the schema version, rows, complete and the checksums."""
+    for k, v in (attrs or {}).items():
+        f.attrs[k] = v
+    f.attrs["schema_version"] = SCHEMA_VERSION
+    f.attrs["rows"] = n
+    f.attrs["complete"] = True
+    f.attrs[CHECKSUMS_ATTR] = json.dumps({"version": CHECKSUMS_VERSION, "datasets": digests,
+                                          "attrs": _attrs_digests(f)}, sort_keys=True)
+
+
+def _finish(tmp: Path, path: Path, n: int, replace: bool) -> dict:
+    """Sync the written ``tmp`` and publish it as ``path`` (only if absent unless ``replace``); its info."""
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    digest = sha256_file(tmp)
+    size = tmp.stat().st_size
+    info = {"file": path.name, "rows": int(n), "sha256": digest, "bytes": int(size)}
+    if replace:
+        os.replace(tmp, path)
+    else:
+        info = _publish_once(tmp, path, info)
+    _fsync_dir(path.parent)
     return info
 
 

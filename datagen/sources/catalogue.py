@@ -63,98 +63,139 @@ def _is_int(v) -> bool:
 
 def validate_entry(name: str, entry: Mapping, where: str = "catalogue") -> None:
     """Check one (defaults-merged) catalogue entry; CatalogueError naming the field otherwise."""
+    msg = _fields_problem(entry) or _categories_problem(entry["categories"])
+    if msg is None:
+        cats = entry["categories"]
+        seen, unseen = list(cats.get("seen") or []), list(cats.get("unseen") or [])
+        msg = (_source_problem(entry["source"], seen, unseen) or _build_problem(entry)
+               or _splits_problem(entry["splits"]) or _render_problem(entry["render"]))
+    if msg is not None:
+        raise CatalogueError(f"{where}: dataset {name!r}: {msg}")
 
-    def bad(msg):
-        return CatalogueError(f"{where}: dataset {name!r}: {msg}")
 
+def _fields_problem(entry) -> str | None:
+    """Why an entry is no mapping with the required fields, a description and a source type."""
     if not isinstance(entry, Mapping):
-        raise bad("entry must be a mapping")
+        return "entry must be a mapping"
     for k in ("description", "source", "categories", "splits", "render"):
         if k not in entry:
-            raise bad(f"missing field {k!r}")
+            return f"missing field {k!r}"
     if not isinstance(entry["description"], str) or not entry["description"].strip():
-        raise bad("description must be a non-empty string")
+        return "description must be a non-empty string"
     src = entry["source"]
     if not isinstance(src, Mapping):
-        raise bad("source must be a mapping with a 'type'")
+        return "source must be a mapping with a 'type'"
     if src.get("type") not in SOURCE_TYPES:
-        raise bad(f"source.type must be one of {SOURCE_TYPES}, got {src.get('type')!r}")
-    stype = src["type"]
-    cats = entry["categories"]
+        return f"source.type must be one of {SOURCE_TYPES}, got {src.get('type')!r}"
+    return None
+
+
+def _categories_problem(cats) -> str | None:
+    """Why ``categories`` is not lists of seen and unseen category names, apart."""
     if not isinstance(cats, Mapping) or set(cats) - {"seen", "unseen"}:
-        raise bad("categories must be a mapping with keys 'seen' and/or 'unseen'")
+        return "categories must be a mapping with keys 'seen' and/or 'unseen'"
     seen, unseen = list(cats.get("seen") or []), list(cats.get("unseen") or [])
     if not seen and not unseen:
-        raise bad("categories: give at least one seen or unseen category")
+        return "categories: give at least one seen or unseen category"
     if not all(isinstance(c, str) for c in seen + unseen):
-        raise bad("categories must be lists of strings")
+        return "categories must be lists of strings"
     if set(seen) & set(unseen):
-        raise bad(f"categories both seen and unseen: {sorted(set(seen) & set(unseen))}")
+        return f"categories both seen and unseen: {sorted(set(seen) & set(unseen))}"
+    return None
+
+
+def _source_problem(src: Mapping, seen: list, unseen: list) -> str | None:
+    """Why ``source`` does not fit its type or the categories, or names a path that is no string."""
+    stype = src["type"]
+    msg = None
     if stype == "procedural":
-        unknown = [c for c in seen + unseen if c not in PAPER_CATEGORIES]
-        if unknown:
-            raise bad(f"unknown procedural categories {unknown}; known: {list(PAPER_CATEGORIES)}")
-        if not _is_int(src.get("seed")):
-            raise bad("source.seed must be an int")
-        pc = src.get("per_category")
-        if _is_int(pc):
-            if pc < 0:
-                raise bad("source.per_category must be >= 0")
-        elif isinstance(pc, Mapping):
-            if set(seen) - set(pc):
-                raise bad(f"source.per_category lacks counts for {sorted(set(seen) - set(pc))}")
-            if not all(_is_int(v) and v >= 0 for v in pc.values()):
-                raise bad("source.per_category values must be ints >= 0")
-        else:
-            raise bad("source.per_category must be an int or a mapping category -> int")
-        if "split_models" in src and not (_is_int(src["split_models"]) and src["split_models"] >= 1):
-            raise bad("source.split_models must be an int >= 1")
-        pu = src.get("per_category_unseen", pc if _is_int(pc) else None)
-        lacking = [c for c in unseen if not (isinstance(pc, Mapping) and c in pc)]
-        if lacking and not (_is_int(pu) and pu >= 0):
-            raise bad(f"source.per_category_unseen must be an int >= 0 (no count for {lacking})")
+        msg = _procedural_problem(src, seen, unseen)
     elif stype == "shapenet":
         for c in seen + unseen:
             try:
                 shapenet_synset(c)
             except ValueError as exc:
-                raise bad(str(exc)) from None
+                return str(exc)
         if src.get("version", "auto") not in ("auto", "v1", "v2"):
-            raise bad("source.version must be auto, v1 or v2")
+            msg = "source.version must be auto, v1 or v2"
     elif stype == "pix3d":
         known = set(PIX3D_SEEN) | set(PIX3D_UNSEEN)
         unknown = [c for c in seen + unseen if c not in known]
         if unknown:
-            raise bad(f"unknown Pix3D categories {unknown}; known: {sorted(known)}")
+            msg = f"unknown Pix3D categories {unknown}; known: {sorted(known)}"
     elif stype == "folder":
         exts = src.get("extensions", list(MESH_EXTENSIONS))
         if not isinstance(exts, list) or not all(isinstance(e, str) for e in exts) or not exts:
-            raise bad("source.extensions must be a list of file extensions")
+            msg = "source.extensions must be a list of file extensions"
+    if msg is not None:
+        return msg
     for k in ("root", "denylist", "split_file"):
         if src.get(k) is not None and not isinstance(src[k], str):
-            raise bad(f"source.{k} must be a path string or null")
+            return f"source.{k} must be a path string or null"
+    return None
+
+
+def _procedural_problem(src: Mapping, seen: list, unseen: list) -> str | None:
+    """Why a procedural source's categories, seed or counts are bad."""
+    unknown = [c for c in seen + unseen if c not in PAPER_CATEGORIES]
+    if unknown:
+        return f"unknown procedural categories {unknown}; known: {list(PAPER_CATEGORIES)}"
+    if not _is_int(src.get("seed")):
+        return "source.seed must be an int"
+    pc = src.get("per_category")
+    if _is_int(pc):
+        if pc < 0:
+            return "source.per_category must be >= 0"
+    elif isinstance(pc, Mapping):
+        if set(seen) - set(pc):
+            return f"source.per_category lacks counts for {sorted(set(seen) - set(pc))}"
+        if not all(_is_int(v) and v >= 0 for v in pc.values()):
+            return "source.per_category values must be ints >= 0"
+    else:
+        return "source.per_category must be an int or a mapping category -> int"
+    if "split_models" in src and not (_is_int(src["split_models"]) and src["split_models"] >= 1):
+        return "source.split_models must be an int >= 1"
+    pu = src.get("per_category_unseen", pc if _is_int(pc) else None)
+    lacking = [c for c in unseen if not (isinstance(pc, Mapping) and c in pc)]
+    if lacking and not (_is_int(pu) and pu >= 0):
+        return f"source.per_category_unseen must be an int >= 0 (no count for {lacking})"
+    return None
+
+
+def _build_problem(entry: Mapping) -> str | None:
+    """Why the entry's ``strict_materials`` or ``limit`` is bad."""
     strict = problem(BuildOptions, "strict_materials", entry.get("strict_materials", False))
     if strict:
-        raise bad(f"strict_materials {strict}")
+        return f"strict_materials {strict}"
     limit = entry.get("limit")
     if limit is not None and not (_is_int(limit) and limit > 0) and not (
         isinstance(limit, Mapping) and all(_is_int(v) and v > 0 for v in limit.values())
     ):
-        raise bad("limit must be a positive int or a mapping category -> positive int")
-    sp = entry["splits"]
+        return "limit must be a positive int or a mapping category -> positive int"
+    return None
+
+
+def _splits_problem(sp) -> str | None:
+    """Why the ``splits`` block is bad."""
     if not isinstance(sp, Mapping) or sp.get("rule") not in ("sha256", "fixed-test"):
-        raise bad("splits.rule must be 'sha256' (hash split) or 'fixed-test' (every model test)")
+        return "splits.rule must be 'sha256' (hash split) or 'fixed-test' (every model test)"
     tf, vf = sp.get("test_fraction", DEFAULT_TEST_FRACTION), sp.get("val_fraction", DEFAULT_VAL_FRACTION)
     try:
         _check_fractions(float(tf), float(vf))
     except (TypeError, ValueError) as exc:
-        raise bad(f"splits: {exc}") from None
+        return f"splits: {exc}"
     if sp.get("unseen", "test") not in ("test", "sha256"):
-        raise bad("splits.unseen must be 'test' (all unseen models are test) or 'sha256'")
+        return "splits.unseen must be 'test' (all unseen models are test) or 'sha256'"
+    return None
+
+
+def _render_problem(render) -> str | None:
+    """Why the ``render`` block is bad (:func:`datagen.settings.read_render_block`)."""
     try:
-        read_render_block(entry["render"], required=True)
+        read_render_block(render, required=True)
     except SettingError as e:
-        raise bad(str(e)) from None
+        return str(e)
+    return None
 
 
 def load_catalogue(path: str | os.PathLike | None = None) -> dict:

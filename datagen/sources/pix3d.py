@@ -219,21 +219,8 @@ def list_pix3d(
     """
     root = Path(root)
     jpath = root / "pix3d.json"
-    try:
-        # names that are not valid UTF-8 survive as surrogate escapes and refuse their own record only
-        records = json.loads(jpath.read_bytes().decode("utf-8", "surrogateescape"))
-    except (OSError, ValueError) as exc:
-        raise SourceError(f"Pix3D index {jpath}: cannot read ({exc})") from None
-    if not isinstance(records, list):
-        raise SourceError(f"Pix3D index {jpath}: expected a list of records")
-    known = set(PIX3D_SEEN) | set(PIX3D_UNSEEN)
-    if categories is not None:
-        keep = {categories} if isinstance(categories, str) else set(categories)
-        unknown = keep - known
-        if unknown:
-            raise SourceError(f"categories: unknown Pix3D categories {sorted(unknown)}; known: {sorted(known)}")
-    else:
-        keep = known
+    records = _read_index(jpath)
+    keep = _kept_categories(categories)
     deny = resolve_denylist(denylist)
     refs = []
     seen_keys: set[str] = set()
@@ -252,37 +239,15 @@ def list_pix3d(
         if problem:
             _skip(skipped, where, problem)
             continue
-        cat = rec["category"]
-        img, mask, model = paths
-        mrel = Path(rec["model"])
-        parts = mrel.parts
-        if len(parts) >= 4 and parts[0] == "model":
-            name = "/".join(parts[2:-1])
-        else:
-            name = mrel.parent.as_posix()
-        if mrel.stem != "model":
-            name = f"{name}/{mrel.stem}"
-        model_key = f"pix3d/{cat}/{name}"
-        key = f"{model_key}/{Path(rec['img']).stem}"
+        model_key, key = _pix3d_keys(rec)
         if key in deny or model_key in deny:
             continue
         if key in seen_keys:
             _skip(skipped, where, f"duplicate image key {key}")
             continue
         seen_keys.add(key)
-        info = {k: rec[k] for k in _PIX3D_KEEP if k in rec and rec[k] is not None}
         try:
-            extra = make_extra(
-                image=str(img),
-                mask=str(mask),
-                model_key=model_key,
-                seen=cat in PIX3D_SEEN,
-                truncated=bool(rec["truncated"]),
-                occluded=bool(rec["occluded"]),
-                slightly_occluded=bool(rec.get("slightly_occluded", False)),
-                **info,
-            )
-            ref = ModelRef(key=key, category=cat, split="test", path=str(model), root=str(model.parent), extra=extra)
+            ref = _pix3d_ref(rec, paths, model_key, key)
         except (SourceError, TypeError) as exc:
             _skip(skipped, where, f"unusable field values ({' '.join(str(exc).split())})")
             continue
@@ -291,3 +256,60 @@ def list_pix3d(
                 len(skipped) if skipped is not None else -1)
     refs.sort(key=lambda r: r.key)
     return refs
+
+
+def _read_index(jpath: Path) -> list:
+    """The records of ``pix3d.json`` (SourceError when it is unreadable or no list)."""
+    try:
+        # names that are not valid UTF-8 survive as surrogate escapes and refuse their own record only
+        records = json.loads(jpath.read_bytes().decode("utf-8", "surrogateescape"))
+    except (OSError, ValueError) as exc:
+        raise SourceError(f"Pix3D index {jpath}: cannot read ({exc})") from None
+    if not isinstance(records, list):
+        raise SourceError(f"Pix3D index {jpath}: expected a list of records")
+    return records
+
+
+def _kept_categories(categories) -> set[str]:
+    """The Pix3D categories to list (all when None; SourceError naming unknown ones)."""
+    known = set(PIX3D_SEEN) | set(PIX3D_UNSEEN)
+    if categories is None:
+        return known
+    keep = {categories} if isinstance(categories, str) else set(categories)
+    unknown = keep - known
+    if unknown:
+        raise SourceError(f"categories: unknown Pix3D categories {sorted(unknown)}; known: {sorted(known)}")
+    return keep
+
+
+def _pix3d_keys(rec) -> tuple[str, str]:
+    """(model key, image key) of a usable record: ``pix3d/<category>/<model name>`` and that
+    plus ``/<image stem>``."""
+    mrel = Path(rec["model"])
+    parts = mrel.parts
+    if len(parts) >= 4 and parts[0] == "model":
+        name = "/".join(parts[2:-1])
+    else:
+        name = mrel.parent.as_posix()
+    if mrel.stem != "model":
+        name = f"{name}/{mrel.stem}"
+    model_key = f"pix3d/{rec['category']}/{name}"
+    return model_key, f"{model_key}/{Path(rec['img']).stem}"
+
+
+def _pix3d_ref(rec, paths: tuple, model_key: str, key: str) -> ModelRef:
+    """The ModelRef of a usable record (SourceError or TypeError for unusable field values)."""
+    cat = rec["category"]
+    img, mask, model = paths
+    info = {k: rec[k] for k in _PIX3D_KEEP if k in rec and rec[k] is not None}
+    extra = make_extra(
+        image=str(img),
+        mask=str(mask),
+        model_key=model_key,
+        seen=cat in PIX3D_SEEN,
+        truncated=bool(rec["truncated"]),
+        occluded=bool(rec["occluded"]),
+        slightly_occluded=bool(rec.get("slightly_occluded", False)),
+        **info,
+    )
+    return ModelRef(key=key, category=cat, split="test", path=str(model), root=str(model.parent), extra=extra)

@@ -209,7 +209,7 @@ def photo_row(ref, config, seed: int, strict_materials: bool = False, margin: fl
     from dataclasses import replace
 
     from .. import mesh as meshlib
-    from ..groundtruth import agreement, coords_from_depth, project_maps, projection_sample_size, surface_area
+    from ..groundtruth import coords_from_depth
     from ..mitsuba import MitsubaScene
     from ..render import render_model
 
@@ -221,61 +221,18 @@ def photo_row(ref, config, seed: int, strict_materials: bool = False, margin: fl
     _check_in_front(E, mesh, ref.get("image"))
     rgb, mask, crop = prepare_photo(rgb_photo, mask_photo, res, margin, background)
     K = crop.intrinsics(K_photo)
-    gt = config.gt
     ss = np.random.SeedSequence(seed)
     s_model, s_dense, s_small = (int(s.generate_state(1)[0]) for s in ss.spawn(3))
 
     t0 = time.perf_counter()
+    Ev = E[None]
     with MitsubaScene(mesh, resolution=res) as scene:
         row, stats = render_model(mesh, replace(config, views=0), s_model, scene=scene)
-        # the photo's view: the dense sample sized for this camera's pixel footprint at the object
-        depth_c = float(E[2, 3])
-        area = surface_area(mesh)
-        if gt.method == "paper":
-            xyz, col = row["points"][:, :3].astype(np.float64), row["points"][:, 3:]
-            nrm = None
-        else:
-            n = projection_sample_size(area, res, gt)
-            n = int(np.clip(n * ((camera.CAMERA_DISTANCE / camera.intrinsics(res)[0, 0]) / (depth_c / K[0, 0])) ** 2,
-                            gt.min_points, gt.max_points))
-            xyz, col, nrm = meshlib.sample_surface(mesh, n, s_dense)
-            nrm = nrm if gt.plane_correction else None
-
-        Ev = E[None]
-
-        def cast(v, y, x):
-            z, hit, _, _ = scene.cast_pixels(Ev, v, y, x, K=K)
-            return z, hit
-
-        use_cast = gt.method == "dense" and gt.edge_rays
-        edge_stats: dict = {}
-        depth, _, _ = project_maps(xyz, col, K, Ev, res, res, gt, normals=nrm, texture_views=0,
-                                   cast=cast if use_cast else None, hint_mask=mask[None] if use_cast else None,
-                                   hint_views=np.ones(1, bool) if use_cast else None, stats=edge_stats)
-        st = 1 if gt.method == "raycast" else int(config.check_stride)
-        vv, yy, xx = np.mgrid[0:1, 0:res:st, 0:res:st]
-        rc_z, rc_hit, rc_pos, _ = scene.cast_pixels(Ev, vv.ravel(), yy.ravel(), xx.ravel(), K=K)
-        shape = vv.shape
-        rc_z, rc_hit, rc_pos = rc_z.reshape(shape), rc_hit.reshape(shape), rc_pos.reshape(shape + (3,))
-        if gt.method == "raycast":
-            depth = np.where(rc_hit, rc_z, 0).astype(np.float32)
+        xyz, col, nrm = _photo_sample(mesh, row, config.gt, res, float(E[2, 3]), K, s_dense)
+        depth, raycast, edge_stats = _photo_depth(scene, xyz, col, nrm, K, Ev, mask, config)
     coord, coord_mask = coords_from_depth(depth, K, Ev)
-    sub = (slice(None), slice(None, None, st), slice(None, None, st))
-    cm = coord_mask[sub]
-    both = cm & rc_hit
-    err = np.linalg.norm(coord[sub] - rc_pos, axis=-1)[both]
-    inter, union = (cm & rc_hit).sum(), (cm | rc_hit).sum()
-    photo_iou = float((coord_mask[0] & mask).sum() / max((coord_mask[0] | mask).sum(), 1))
-    stats["photo"] = {
-        "check_stride": st,
-        "coord_depth_vs_raycast": agreement(depth[sub], rc_z, rc_hit),
-        "silhouette_iou": float(inter / max(union, 1)),
-        "coord_vs_raycast": {"mean_error": float(err.mean()) if err.size else float("nan"),
-                             "fraction_over_0.02": float((err > 0.02).mean()) if err.size else float("nan")},
-        "photo_mask_iou": photo_iou,
-        "edge_rays": edge_stats,
-        "seconds": round(time.perf_counter() - t0, 4),
-    }
+    stats["photo"] = _photo_figures(depth, coord, coord_mask, raycast, mask, edge_stats, t0)
+    photo_iou = stats["photo"]["photo_mask_iou"]
     # the build's per-model figures of the input view are the photo view's
     stats["coord_depth_vs_raycast"] = stats["photo"]["coord_depth_vs_raycast"]
     stats["silhouette_iou"] = stats["photo"]["silhouette_iou"]
@@ -291,6 +248,72 @@ def photo_row(ref, config, seed: int, strict_materials: bool = False, margin: fl
         "photo_size": np.array([W, H], np.int32),
     })
     return row, stats, mesh
+
+
+def _photo_sample(mesh, row: dict, gt, res: int, depth_c: float, K: np.ndarray, seed: int):
+    """(xyz, colours, normals or None) projected into the photo's view: the row's points for the
+    paper's method, else a dense sample sized for this camera's pixel footprint at the object
+    (at depth ``depth_c``)."""
+    from .. import mesh as meshlib
+    from ..groundtruth import projection_sample_size, surface_area
+
+    if gt.method == "paper":
+        return row["points"][:, :3].astype(np.float64), row["points"][:, 3:], None
+    area = surface_area(mesh)
+    n = projection_sample_size(area, res, gt)
+    n = int(np.clip(n * ((camera.CAMERA_DISTANCE / camera.intrinsics(res)[0, 0]) / (depth_c / K[0, 0])) ** 2,
+                    gt.min_points, gt.max_points))
+    xyz, col, nrm = meshlib.sample_surface(mesh, n, seed)
+    return xyz, col, nrm if gt.plane_correction else None
+
+
+def _photo_depth(scene, xyz, col, nrm, K: np.ndarray, Ev: np.ndarray, mask: np.ndarray, config):
+    """(depth (1, res, res) of the photo's view, the ray cast (stride, z, hit, position) it is
+    checked against, the edge rays' figures)."""
+    from ..groundtruth import project_maps
+
+    gt, res = config.gt, int(config.resolution)
+
+    def cast(v, y, x):
+        z, hit, _, _ = scene.cast_pixels(Ev, v, y, x, K=K)
+        return z, hit
+
+    use_cast = gt.method == "dense" and gt.edge_rays
+    edge_stats: dict = {}
+    depth, _, _ = project_maps(xyz, col, K, Ev, res, res, gt, normals=nrm, texture_views=0,
+                               cast=cast if use_cast else None, hint_mask=mask[None] if use_cast else None,
+                               hint_views=np.ones(1, bool) if use_cast else None, stats=edge_stats)
+    st = 1 if gt.method == "raycast" else int(config.check_stride)
+    vv, yy, xx = np.mgrid[0:1, 0:res:st, 0:res:st]
+    rc_z, rc_hit, rc_pos, _ = scene.cast_pixels(Ev, vv.ravel(), yy.ravel(), xx.ravel(), K=K)
+    shape = vv.shape
+    rc_z, rc_hit, rc_pos = rc_z.reshape(shape), rc_hit.reshape(shape), rc_pos.reshape(shape + (3,))
+    if gt.method == "raycast":
+        depth = np.where(rc_hit, rc_z, 0).astype(np.float32)
+    return depth, (st, rc_z, rc_hit, rc_pos), edge_stats
+
+
+def _photo_figures(depth, coord, coord_mask, raycast: tuple, mask: np.ndarray, edge_stats: dict, t0: float) -> dict:
+    """The photo view's agreement with the ray cast, and its coordinates' mask IoU with the photo's."""
+    from ..groundtruth import agreement
+
+    st, rc_z, rc_hit, rc_pos = raycast
+    sub = (slice(None), slice(None, None, st), slice(None, None, st))
+    cm = coord_mask[sub]
+    both = cm & rc_hit
+    err = np.linalg.norm(coord[sub] - rc_pos, axis=-1)[both]
+    inter, union = (cm & rc_hit).sum(), (cm | rc_hit).sum()
+    photo_iou = float((coord_mask[0] & mask).sum() / max((coord_mask[0] | mask).sum(), 1))
+    return {
+        "check_stride": st,
+        "coord_depth_vs_raycast": agreement(depth[sub], rc_z, rc_hit),
+        "silhouette_iou": float(inter / max(union, 1)),
+        "coord_vs_raycast": {"mean_error": float(err.mean()) if err.size else float("nan"),
+                             "fraction_over_0.02": float((err > 0.02).mean()) if err.size else float("nan")},
+        "photo_mask_iou": photo_iou,
+        "edge_rays": edge_stats,
+        "seconds": round(time.perf_counter() - t0, 4),
+    }
 
 
 def source_settings(source: dict) -> dict | None:
