@@ -66,7 +66,8 @@ def main():
             if threads:
                 os.environ[THREADS_ENV] = str(threads)
             t = time.perf_counter()
-            m = build("bench", tmp / f"run{len(rates)}", BuildOptions(entry={**entry, "render": render}, jobs=jobs, quiet=True))
+            m = build("bench", tmp / f"run{len(rates)}",
+                      BuildOptions(entry={**entry, "render": render}, jobs=jobs, quiet=True))
             dt = time.perf_counter() - t
             os.environ.pop(THREADS_ENV, None)
             n = sum(s["rows"] for s in m["shards"])

@@ -100,7 +100,8 @@ def dask_memory(n_models: int, jobs: int, recycle: int, res: int, views: int, sp
     th.start()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        m = build("soak", Path(tmp) / "out", BuildOptions(entry=entry, jobs=jobs, backend="dask", recycle=recycle, quiet=True))
+        m = build("soak", Path(tmp) / "out",
+                  BuildOptions(entry=entry, jobs=jobs, backend="dask", recycle=recycle, quiet=True))
     stop.set()
     th.join()
     rows = sum(s["rows"] for s in m["shards"])

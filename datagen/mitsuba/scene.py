@@ -33,7 +33,7 @@ def freeze_long_lived() -> None:
     last reference goes; only a reference cycle among them, were it to become garbage later,
     would stay: a bounded, one-time amount, so a long build's memory stays flat
     (``bench/soak.py``). It acts on the whole process, so only the processes datagen runs
-    call it (``datagen render`` and the build's workers, :func:`datagen.build.run_shard`),
+    call it (``datagen render`` and the build's workers, :func:`datagen.build.workers.run_shard`),
     never the library functions a caller's own program uses."""
     global _FROZEN
     if not _FROZEN:
