@@ -467,7 +467,7 @@ def write_missing_material_corpus(folder) -> dict[str, dict]:
 
     Returns {path: {"missing": the missing file's name, "color": the colour
     the model's only part must take}}: the MTL's ``Kd`` when only the texture
-    is missing, else the neutral grey of ``datagen.meshdata.DEFAULT_COLOR``.
+    is missing, else the neutral grey of ``datagen.mesh.meshdata.DEFAULT_COLOR``.
     """
     folder = Path(folder)
     out: dict[str, dict] = {}
@@ -531,7 +531,7 @@ def make_grid_mesh(n_faces: int = 100_000, *, textured: bool = True, seed: int =
     """In-memory benchmark mesh: a bumpy square grid of about ``n_faces`` triangles,
     split in two parts: the left half textured (uv = xy, quadrant texture), the
     right half with vertex colours."""
-    from datagen.meshdata import Mesh, MeshPart
+    from datagen.mesh.meshdata import Mesh, MeshPart
 
     side = max(2, int(round(np.sqrt(n_faces / 2))))
     parts = []

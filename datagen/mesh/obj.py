@@ -1,5 +1,5 @@
 """The OBJ reader: the file's lines by kind, its materials (``usemtl``, ``mtllib``) and one
-:class:`~datagen.meshdata.MeshPart` per material; the numbers go through :mod:`.obj_parse`."""
+:class:`~datagen.mesh.meshdata.MeshPart` per material; the numbers go through :mod:`.obj_parse`."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from datagen.meshdata import DEFAULT_COLOR, MeshPart
+from .meshdata import DEFAULT_COLOR, MeshPart
 
 from .errors import MeshError, _one_line, display_path
 from .materials import _read_mtllibs, _read_texture

@@ -1,11 +1,11 @@
-"""Mitsuba meshes of :class:`~datagen.meshdata.MeshPart` (two-sided diffuse, texture, vertex
+"""Mitsuba meshes of :class:`~datagen.mesh.meshdata.MeshPart` (two-sided diffuse, texture, vertex
 colours or a plain colour) and the sRGB conversions of their colours and of the renders."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..meshdata import MeshPart
+from ..mesh.meshdata import MeshPart
 
 def srgb_to_linear(x: np.ndarray) -> np.ndarray:
     """sRGB display values in [0, 1] to linear (float64, same shape)."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from common import camera
-from ..meshdata import Mesh
+from ..mesh.meshdata import Mesh
 from . import variant as selection
 from .meshes import linear_to_srgb_u8, make_mitsuba_mesh
 from .samplers import DEFAULT_SAMPLER, check_sampler
@@ -33,7 +33,7 @@ def freeze_long_lived() -> None:
     last reference goes; only a reference cycle among them, were it to become garbage later,
     would stay: a bounded, one-time amount, so a long build's memory stays flat
     (``bench/soak.py``). It acts on the whole process, so only the processes datagen runs
-    call it (``datagen render`` and the build's workers, :func:`datagen.build.run_shard`),
+    call it (``datagen render`` and the build's workers, :func:`datagen.build.workers.run_shard`),
     never the library functions a caller's own program uses."""
     global _FROZEN
     if not _FROZEN:
@@ -102,7 +102,7 @@ class MitsubaScene:
     def __init__(self, mesh: Mesh, resolution: int = 256, *, variant: str | None = None,
                  sampler: str = DEFAULT_SAMPLER):
         if not isinstance(mesh, Mesh):
-            raise TypeError(f"mesh must be a datagen.meshdata.Mesh, got {type(mesh).__name__}")
+            raise TypeError(f"mesh must be a datagen.mesh.meshdata.Mesh, got {type(mesh).__name__}")
         resolution = int(resolution)
         if resolution <= 0:
             raise ValueError(f"resolution must be positive, got {resolution}")
