@@ -150,18 +150,23 @@ def write_textured_obj(
     return path
 
 
-def write_box_obj(folder, name: str = "box", *, size: float = 1.0, center=(0.0, 0.0, 0.0)) -> Path:
-    """An untextured cube (12 triangles, no MTL) of edge ``size`` at ``center``; returns the path."""
+def _write_lines(folder, filename: str, lines: list[str]) -> Path:
+    """``lines`` as a text file ``folder/filename`` (the folder made if absent); returns the path."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    path = folder / filename
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def write_box_obj(folder, name: str = "box", *, size: float = 1.0, center=(0.0, 0.0, 0.0)) -> Path:
+    """An untextured cube (12 triangles, no MTL) of edge ``size`` at ``center``; returns the path."""
     v = _CUBE_CORNERS * size + np.asarray(center, dtype=np.float64)
     lines = [f"v {_fmt(a)} {_fmt(b)} {_fmt(c)}" for a, b, c in v]
     for quad in _CUBE_QUADS.values():
         a, b, c, d = (i + 1 for i in quad)
         lines += [f"f {a} {b} {c}", f"f {a} {c} {d}"]
-    path = folder / f"{name}.obj"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return _write_lines(folder, f"{name}.obj", lines)
 
 
 def write_good_corpus(folder) -> dict[str, dict]:
@@ -187,8 +192,6 @@ def write_good_corpus(folder) -> dict[str, dict]:
 
 def write_colored_ply(folder, name: str = "tetra") -> Path:
     """ASCII PLY of the tetrahedron with per-vertex colours :data:`TETRA_COLORS`."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     lines = [
         "ply",
         "format ascii 1.0",
@@ -207,21 +210,15 @@ def write_colored_ply(folder, name: str = "tetra") -> Path:
         lines.append(f"{p[0]} {p[1]} {p[2]} {c[0]} {c[1]} {c[2]}")
     for f in TETRA_FACES:
         lines.append(f"3 {f[0]} {f[1]} {f[2]}")
-    path = folder / f"{name}.ply"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return _write_lines(folder, f"{name}.ply", lines)
 
 
 def write_off(folder, name: str = "tetra") -> Path:
     """OFF file of the tetrahedron (no colours)."""
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     lines = ["OFF", f"{len(TETRA_VERTICES)} {len(TETRA_FACES)} 0"]
     lines += [f"{p[0]} {p[1]} {p[2]}" for p in TETRA_VERTICES]
     lines += [f"3 {f[0]} {f[1]} {f[2]}" for f in TETRA_FACES]
-    path = folder / f"{name}.off"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return _write_lines(folder, f"{name}.off", lines)
 
 
 def write_stl(folder, name: str = "tetra") -> Path:

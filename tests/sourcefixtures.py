@@ -114,6 +114,28 @@ def _write_taxonomy(root: Path, synsets) -> None:
     (root / "taxonomy.json").write_text(json.dumps(recs), encoding="utf-8")
 
 
+def _shapenet_tree(root, synsets, models_per_synset: int, seed: int, with_taxonomy: bool, write_model,
+                   write_empty, stray_name: str) -> dict:
+    """A ShapeNetCore-like tree: ``write_model(folder, model_id, i)`` per model, one model folder
+    without a mesh (``write_empty(folder)``), two stray files, the taxonomy if asked for."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    keys = []
+    for s in synsets:
+        for i in range(models_per_synset):
+            mid = model_id(s, i, seed)
+            write_model(root / s / mid, mid, i)
+            keys.append(f"{s}/{mid}")
+    empty = f"{synsets[0]}/{model_id(synsets[0], 999, seed)}"
+    write_empty(root / empty)
+    stray = [root / "README.txt", root / synsets[0] / stray_name]
+    for p in stray:
+        p.write_text("not a model\n", encoding="utf-8")
+    if with_taxonomy:
+        _write_taxonomy(root, synsets)
+    return {"keys": sorted(keys), "empty": empty, "stray": [str(p) for p in stray], "root": str(root)}
+
+
 def make_shapenet_v2(root, with_taxonomy: bool = True, synsets=DEFAULT_SYNSETS,
                      models_per_synset: int = 3, seed: int = 0) -> dict:
     """Write a ShapeNetCore v2 tree under ``root``.
@@ -121,34 +143,22 @@ def make_shapenet_v2(root, with_taxonomy: bool = True, synsets=DEFAULT_SYNSETS,
     Returns ``{"keys": sorted model keys with a mesh, "empty": key of a model
     folder with no mesh, "stray": [stray file paths], "root": root}``.
     """
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    keys = []
-    for s in synsets:
-        for i in range(models_per_synset):
-            mid = model_id(s, i, seed)
-            mdir = root / s / mid
-            (mdir / "models").mkdir(parents=True)
-            size = _box_size(i)
-            (mdir / "models" / "model_normalized.obj").write_text(
-                box_obj(size, "model_normalized.mtl"), encoding="utf-8")
-            (mdir / "models" / "model_normalized.mtl").write_text(
-                box_mtl("../images/texture0.jpg"), encoding="utf-8")
-            half = [x / 2 for x in size]
-            (mdir / "models" / "model_normalized.json").write_text(json.dumps({
-                "max": half, "min": [-x for x in half], "centroid": [0.0, 0.0, 0.0],
-                "id": mid, "numVertices": 8}), encoding="utf-8")
-            write_texture(mdir / "images" / "texture0.jpg", seed=i, fmt="JPEG")
-            keys.append(f"{s}/{mid}")
-    # an empty model folder (no mesh) and stray files
-    empty = f"{synsets[0]}/{model_id(synsets[0], 999, seed)}"
-    (root / empty / "models").mkdir(parents=True)
-    stray = [root / "README.txt", root / synsets[0] / "notes.txt"]
-    for p in stray:
-        p.write_text("not a model\n", encoding="utf-8")
-    if with_taxonomy:
-        _write_taxonomy(root, synsets)
-    return {"keys": sorted(keys), "empty": empty, "stray": [str(p) for p in stray], "root": str(root)}
+
+    def model(mdir, mid, i):
+        (mdir / "models").mkdir(parents=True)
+        size = _box_size(i)
+        (mdir / "models" / "model_normalized.obj").write_text(
+            box_obj(size, "model_normalized.mtl"), encoding="utf-8")
+        (mdir / "models" / "model_normalized.mtl").write_text(
+            box_mtl("../images/texture0.jpg"), encoding="utf-8")
+        half = [x / 2 for x in size]
+        (mdir / "models" / "model_normalized.json").write_text(json.dumps({
+            "max": half, "min": [-x for x in half], "centroid": [0.0, 0.0, 0.0],
+            "id": mid, "numVertices": 8}), encoding="utf-8")
+        write_texture(mdir / "images" / "texture0.jpg", seed=i, fmt="JPEG")
+
+    return _shapenet_tree(root, synsets, models_per_synset, seed, with_taxonomy, model,
+                          lambda folder: (folder / "models").mkdir(parents=True), "notes.txt")
 
 
 def make_shapenet_v1(root, with_taxonomy: bool = False, synsets=DEFAULT_SYNSETS,
@@ -157,27 +167,18 @@ def make_shapenet_v1(root, with_taxonomy: bool = False, synsets=DEFAULT_SYNSETS,
 
     Returns the same kind of dict as :func:`make_shapenet_v2`.
     """
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    keys = []
-    for s in synsets:
-        for i in range(models_per_synset):
-            mid = model_id(s, i, seed)
-            mdir = root / s / mid
-            mdir.mkdir(parents=True)
-            (mdir / "model.obj").write_text(box_obj(_box_size(i), "model.mtl"), encoding="utf-8")
-            (mdir / "model.mtl").write_text(box_mtl("texture0.jpg"), encoding="utf-8")
-            write_texture(mdir / "texture0.jpg", seed=i, fmt="JPEG")
-            keys.append(f"{s}/{mid}")
-    empty = f"{synsets[0]}/{model_id(synsets[0], 999, seed)}"
-    (root / empty).mkdir(parents=True)
-    (root / empty / "model.mtl").write_text(box_mtl("texture0.jpg"), encoding="utf-8")
-    stray = [root / "README.txt", root / synsets[0] / ".DS_Store"]
-    for p in stray:
-        p.write_text("not a model\n", encoding="utf-8")
-    if with_taxonomy:
-        _write_taxonomy(root, synsets)
-    return {"keys": sorted(keys), "empty": empty, "stray": [str(p) for p in stray], "root": str(root)}
+
+    def model(mdir, mid, i):
+        mdir.mkdir(parents=True)
+        (mdir / "model.obj").write_text(box_obj(_box_size(i), "model.mtl"), encoding="utf-8")
+        (mdir / "model.mtl").write_text(box_mtl("texture0.jpg"), encoding="utf-8")
+        write_texture(mdir / "texture0.jpg", seed=i, fmt="JPEG")
+
+    def empty(folder):
+        folder.mkdir(parents=True)
+        (folder / "model.mtl").write_text(box_mtl("texture0.jpg"), encoding="utf-8")
+
+    return _shapenet_tree(root, synsets, models_per_synset, seed, with_taxonomy, model, empty, ".DS_Store")
 
 
 #: The Pix3D fixture's records: (category, model name, truncated, occluded, slightly_occluded).

@@ -61,13 +61,17 @@ if _numba is not None:
         return (sum2 << 16) | sum1
 
     @_numba.njit(cache=True, nogil=True)
-    def _shuffle_nb(src, size, dst):  # pragma: no cover - compiled
+    def _shuffle_nb(src, size, dst, inverse):  # pragma: no cover - compiled
         """HDF5's byte shuffle of uint8 ``src`` into ``dst``: byte 0 of every element, then
-        byte 1, ...; bytes past the last whole element are copied as they are."""
+        byte 1, ...; with ``inverse`` its undoing (``src`` holds the shuffled bytes). Bytes past
+        the last whole element are copied as they are."""
         n = src.shape[0] // size
-        for i in range(n):
-            for k in range(size):
-                dst[k * n + i] = src[i * size + k]
+        for k in range(size):
+            for i in range(n):
+                if inverse:
+                    dst[i * size + k] = src[k * n + i]
+                else:
+                    dst[k * n + i] = src[i * size + k]
         for j in range(n * size, src.shape[0]):
             dst[j] = src[j]
 else:  # pragma: no cover
@@ -86,8 +90,14 @@ def shuffle_bytes(raw: np.ndarray, size: int) -> np.ndarray:
     if size <= 1 or len(raw) < 2 * size:
         return raw
     out = np.empty_like(raw)
-    _shuffle_nb(raw, size, out)
+    _shuffle_nb(raw, size, out, False)
     return out
+
+
+def unshuffle_into(src: np.ndarray, size: int, dst: np.ndarray) -> None:
+    """Undo :func:`shuffle_bytes`: the uint8 bytes ``src`` of a shuffled chunk of elements of
+    ``size`` bytes into the uint8 array ``dst`` of the same length (the reader's general path)."""
+    _shuffle_nb(src, size, dst, True)
 
 
 def encode_chunk(values: np.ndarray, shuffle: bool, level: int, fletcher: bool) -> bytes:

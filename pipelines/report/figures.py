@@ -133,18 +133,14 @@ def example_picture(z: dict) -> tuple[object, list[str], dict]:
     E = render_views()  # the two viewpoints the clouds are shown from
     pics = []
     info = {}
-    if cloud is not None:
-        cloud = np.asarray(cloud, np.float32)
-        info["cloud"] = len(cloud)
-        pics += [cloud_picture(cloud, E[i]) for i in range(len(E))]
-    else:
-        notes.append("no fused cloud in the file")
-    if gt is not None:
-        gt = np.asarray(gt, np.float32)
-        info["gt"] = len(gt)
-        pics += [cloud_picture(gt, E[i]) for i in range(len(E))]
-    else:
-        notes.append("no ground-truth points in the file")
+    for name, points, missing in (("cloud", cloud, "no fused cloud in the file"),
+                                  ("gt", gt, "no ground-truth points in the file")):
+        if points is None:
+            notes.append(missing)
+            continue
+        points = np.asarray(points, np.float32)
+        info[name] = len(points)
+        pics += [cloud_picture(points, E[i]) for i in range(len(E))]
     if pics:
         rows.append(("S_d+t | GT", pics))
     if not rows:

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.shards.chunks import fletcher32  # the writer's: one copy of HDF5's checksum
+from datagen.shards.chunks import fletcher32, unshuffle_into  # the writer's: one copy of HDF5's filters
 
 try:  # optional compiled kernels (a dependency of the package; guarded as datagen does)
     import numba as _numba
@@ -58,26 +58,15 @@ if _numba is not None:
     # module-level kernels, so that numba's on-disk cache serves every process
 
     @_numba.njit(cache=True, nogil=True)
-    def _unshuffle(src, size, dst):  # pragma: no cover - compiled
-        """HDF5's byte unshuffle of uint8 ``src`` into uint8 ``dst``: ``src`` holds byte 0 of
-        every element, then byte 1, ...; bytes past the last whole element are copied as they are."""
-        n = src.shape[0] // size
-        for k in range(size):
-            for i in range(n):
-                dst[i * size + k] = src[k * n + i]
-        for j in range(n * size, src.shape[0]):
-            dst[j] = src[j]
-
-    @_numba.njit(cache=True, nogil=True)
     def _unshuffle2(src, dst):  # pragma: no cover - compiled
-        """:func:`_unshuffle` of 2-byte elements into (n,) uint16 ``dst`` (a little-endian host)."""
+        """:func:`unshuffle_into` of 2-byte elements into (n,) uint16 ``dst`` (a little-endian host)."""
         n = dst.shape[0]
         for i in range(n):
             dst[i] = np.uint16(src[i]) | (np.uint16(src[n + i]) << np.uint16(8))
 
     @_numba.njit(cache=True, nogil=True)
     def _unshuffle4(src, dst):  # pragma: no cover - compiled
-        """:func:`_unshuffle` of 4-byte elements into (n,) uint32 ``dst`` (a little-endian host)."""
+        """:func:`unshuffle_into` of 4-byte elements into (n,) uint32 ``dst`` (a little-endian host)."""
         n = dst.shape[0]
         for i in range(n):
             dst[i] = (np.uint32(src[i]) | (np.uint32(src[n + i]) << np.uint32(8))
@@ -200,7 +189,7 @@ def _decode(raw, p: ChunkPlan, dst: np.ndarray) -> bool:
     elif size == 4 and _LITTLE:
         _unshuffle4(src, dst.view(np.uint32))
     else:
-        _unshuffle(src, size, dst)
+        unshuffle_into(src, size, dst)
     return True
 
 

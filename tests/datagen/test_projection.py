@@ -131,28 +131,20 @@ def test_dense_sphere_depth_matches_analytic_and_see_through_is_bounded():
     assert fractions[16.0] < 0.02
 
 
-def test_numba_and_numpy_backends_agree():
+@pytest.mark.parametrize("centred", [False, True], ids=["project_points", "project_points_centred"])
+def test_numba_and_numpy_backends_agree(centred):
     pytest.importorskip("numba")
-    rng = np.random.default_rng(5)
-    pts = rng.uniform(-0.5, 0.5, size=(20000, 3))
+    rng = np.random.default_rng(1 if centred else 5)
+    pts = rng.uniform(-0.4, 0.4, size=(30000, 3)) if centred else rng.uniform(-0.5, 0.5, size=(20000, 3))
     K = camera.intrinsics(64)
-    E = np.concatenate([camera.fixed_views(), camera.random_views(3, seed=2)])
+    E = np.concatenate([camera.fixed_views(), camera.random_views(3, seed=0 if centred else 2)])
     for U in (1, 5, 50):
-        a = projection.project_points(pts, K, E, 64, 64, U, backend="numba")
-        b = projection.project_points(pts, K, E, 64, 64, U, backend="numpy")
-        np.testing.assert_array_equal(a[0], b[0])
-        np.testing.assert_array_equal(a[1], b[1])
-
-
-def test_centred_projection_backends_agree():
-    pytest.importorskip("numba")
-    rng = np.random.default_rng(1)
-    pts = rng.uniform(-0.4, 0.4, size=(30000, 3))
-    K = camera.intrinsics(64)
-    E = np.concatenate([camera.fixed_views(), camera.random_views(3, seed=0)])
-    for U in (1, 5, 50):
-        a = projection.project_points_centred(pts, K, E, 64, 64, U, 0.01)
-        b = projection.project_points_centred(pts, K, E, 64, 64, U, 0.01, backend="numpy")
+        if centred:
+            a = projection.project_points_centred(pts, K, E, 64, 64, U, 0.01)
+            b = projection.project_points_centred(pts, K, E, 64, 64, U, 0.01, backend="numpy")
+        else:
+            a = projection.project_points(pts, K, E, 64, 64, U, backend="numba")
+            b = projection.project_points(pts, K, E, 64, 64, U, backend="numpy")
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
 
