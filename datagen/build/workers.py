@@ -16,7 +16,6 @@ from common.errors import InputError
 from .. import shards
 from ..render import add_check_columns, model_seed, render_model
 from ..settings import RenderConfig
-from ..sources.pix3d_photos import photo_shapes
 from .errors import BuildError
 
 #: Environment variable: threads of each build worker's Dr.Jit and numba pools (default: the
@@ -68,16 +67,12 @@ def add_mesh_columns(row: dict, mesh) -> dict:
     return row
 
 
-def empty_shapes(cfg: RenderConfig) -> dict:
-    r, v = cfg.resolution, cfg.views
-    return {
-        "rgb": ((v, r, r, 3), np.uint8), "mask": ((v, r, r), bool), "in_extrinsic": ((v, 4, 4), np.float32),
-        "coord": ((v, r, r, 3), np.float16), "coord_mask": ((v, r, r), bool),
-        "view_depth": ((8, r, r), np.float32), "view_texture": ((8, r, r, 3), np.uint8),
-        "points": ((cfg.points, 6), np.float32),
-        "gt_off_fraction": ((), np.float32), "coord_off_fraction": ((), np.float32),
-        "silhouette_iou": ((), np.float32), "degraded": ((), str),
-    }
+def empty_shapes(cfg: RenderConfig, photo: bool = False) -> dict:
+    """(shape, dtype) of every dataset of a build row of ``cfg``, for shards of no rows: the shard
+    schema's model and check columns, and with ``photo`` those of a Pix3D photo row."""
+    sizes = {"Vi": cfg.views, "H": cfg.resolution, "W": cfg.resolution, "P": cfg.points}
+    return shards.schema.empty_shapes(shards.schema.MODEL_COLUMNS, sizes,
+                                      ("model", "extra", "photo") if photo else ("model", "extra"))
 
 
 def shard_attrs(cfg: RenderConfig, variant: str) -> dict:
@@ -219,7 +214,7 @@ def run_shard(task: ShardTask) -> dict:
     # kept with the shard, so that a resumed build's manifest still sums every shard's figures
     attrs["raycast_agreement"] = json.dumps(agreement, sort_keys=True)
     with shards.ShardWriter(task.out, len(task.refs), attrs, first_index=task.index, replace=False,
-                            empty_shapes={**empty_shapes(cfg), **(photo_shapes() if task.photo is not None else {})}) as w:
+                            empty_shapes=empty_shapes(cfg, photo=task.photo is not None)) as w:
         for r, row in zip(kept, rows):
             w.add(printable(r.key), printable(r.category), r.split, **row)
     info = w.entries[0]

@@ -127,11 +127,11 @@ STAGE2_COLUMNS = {c.name: (c.dtype, f"{c.shape_text} {c.meaning}")
                   for c in STAGE2_SCHEMA.values() if c.name not in ("key", "category", "split")}
 
 
-def empty_shapes(columns: dict[str, Column], sizes: dict, names=None) -> dict:
-    """name -> (trailing shape, dtype) of the ``columns`` (those in ``names``, default all),
-    what a writer needs to write a shard of no rows."""
+def empty_shapes(columns: dict[str, Column], sizes: dict, groups=None) -> dict:
+    """name -> (trailing shape, dtype) of the array ``columns`` (those of ``groups``, default all),
+    what a writer needs to write a shard of no rows; named dimensions from ``sizes``."""
     return {c.name: (c.shape(sizes), c.numpy_dtype()) for c in columns.values()
-            if (names is None or c.name in names) and c.name not in ("key", "category", "split")}
+            if (groups is None or c.group in groups) and c.name not in ("key", "category", "split")}
 
 
 STRING_DTYPE = h5py.string_dtype("utf-8")

@@ -32,6 +32,7 @@ import numpy as np
 
 from common import camera
 from common.errors import InputError
+from ..shards.schema import MODEL_COLUMNS
 from .pix3d import photo_extrinsic, photo_intrinsics, to_object_frame
 
 #: Margin around the mask's bounding box, as a fraction of its longer side, on every side.
@@ -43,7 +44,7 @@ MIN_DEPTH = 1e-3
 BACKGROUNDS = ("black", "keep")
 #: GT point counts of the two Pix3D protocols: the paper's 1,024 and the supplementary's 40,000
 #: (``points`` holds the catalogue's ``render.points``; ``points_1024`` the other).
-SMALL_GT_POINTS = 1024
+SMALL_GT_POINTS = MODEL_COLUMNS["points_1024"].dims[1]
 
 
 @dataclass(frozen=True)
@@ -172,12 +173,6 @@ def load_model(path, root=None, strict_materials: bool = False):
     centre = (lo + hi) * 0.5
     diagonal = float(np.linalg.norm(hi - lo))
     return meshlib.normalise(raw), centre, diagonal
-
-
-def photo_shapes() -> dict:
-    """Shapes of the datasets a photo row has beyond an ordinary row (for empty shards)."""
-    return {"in_intrinsic": ((1, 3, 3), np.float32), "points_1024": ((SMALL_GT_POINTS, 6), np.float32),
-            "photo_mask_iou": ((), np.float32), "photo_box": ((3,), np.int32), "photo_size": ((2,), np.int32)}
 
 
 def photo_camera(ref, centre, diagonal, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
