@@ -43,7 +43,7 @@ class TrainCommand:
         return size
 
 
-def _parser() -> ArgumentParser:
+def build_parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m recon train", description=__doc__.split("\n\n")[0])
     add_options(p, TrainCommand)
     add_options(p.add_argument_group("training settings (recon.train.config.TrainConfig)"), TrainConfig)
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
 
 
 def _main(argv) -> int:
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     command = from_args(TrainCommand, args)
     cfg = from_args(TrainConfig, args)
     cfg.net_size = command.net_size(cfg.preset)

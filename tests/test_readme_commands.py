@@ -1,0 +1,61 @@
+"""Every command README.md shows is one today's parsers accept: each ``python -m datagen|recon|
+pipelines ...`` line of its command blocks (``torchrun ... -m recon ...`` too) parsed by the
+command's own parser, so that an option renamed, removed or narrowed fails here first. (The
+shard-reading code examples run in ``test_readme_examples.py``; the demo command runs in
+``tests/pipelines/test_demo.py`` at its tiny size.)"""
+
+from __future__ import annotations
+
+import importlib
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+_COMMAND = re.compile(r"(?:python|torchrun)\S*\s.*?-m (datagen|recon|pipelines)\s+(.*)")
+
+
+def readme_commands() -> list[tuple[str, str, list[str]]]:
+    """(line, package, argv after ``-m PACKAGE``) of each command line of README's indented
+    blocks, continuation lines joined and trailing comments dropped."""
+    out, pending = [], ""
+    for raw in README.read_text(encoding="utf-8").splitlines():
+        if not raw.startswith("    "):
+            pending = ""
+            continue
+        line = (pending + " " + raw.strip()).strip()
+        if line.endswith("\\"):
+            pending = line[:-1].strip()
+            continue
+        pending = ""
+        line = re.split(r"\s{2,}#", line)[0].strip()
+        for part in line.split("&&"):
+            m = _COMMAND.search(part)
+            if m:
+                out.append((part.strip(), m.group(1), shlex.split(m.group(2))))
+    return out
+
+
+def _parser(package: str, argv: list[str]):
+    if package == "datagen":
+        from datagen.commands.parser import build_parser
+
+        return build_parser(), argv
+    module = importlib.import_module(f"{package}.commands.{argv[0]}")
+    return module.build_parser(), argv[1:]
+
+
+def test_readme_shows_every_package_s_commands():
+    seen = {(pkg, argv[0]) for _, pkg, argv in readme_commands()}
+    for pkg, cmd in [("datagen", c) for c in ("render", "build", "verify", "inspect", "export")] + \
+            [("recon", c) for c in ("train", "stage2", "evaluate", "predict")] + \
+            [("pipelines", c) for c in ("demo", "paper")]:
+        assert (pkg, cmd) in seen, f"README shows no 'python -m {pkg} {cmd}' command"
+
+
+@pytest.mark.parametrize("line,package,argv", readme_commands(), ids=lambda x: x if isinstance(x, str) else None)
+def test_readme_command_parses(line, package, argv):
+    parser, rest = _parser(package, argv)
+    parser.parse_args(rest)  # a refused option raises (one line, as the commands print it)
