@@ -218,7 +218,7 @@ FLAGS = {
     "predict": ["--runs", "--out", "--mask", "--background", "--tolerance", "--resize", "--margin", "--method",
                 "--device"],
 }
-PARSERS = {"train": train_command._parser, "stage2": stage2_command.build_parser,
+PARSERS = {"train": train_command.build_parser, "stage2": stage2_command.build_parser,
            "evaluate": evaluate_command.build_parser, "predict": predict_command.build_parser}
 MAINS = {"train": train_command.main, "stage2": stage2_command.main, "evaluate": evaluate_command.main,
          "predict": predict_command.main}
