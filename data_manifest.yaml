@@ -85,15 +85,26 @@ datasets:
       The demo's procedural set: the paper's 13 seen categories x 96 models (90/10
       split by hash rank: 86 train, 10 test each) and its 6 unseen categories x 6
       test models; 64 x 64 images so that the nets train on 2 CPU cores, 4 input
-      views, 16 spp, 10,000 stored points. Builds in under 3 minutes on 2 cores.
-      Its fixed views keep the centre rule (gt.fixed_edges: centre; docs/benchmarks.md,
-      "The demo with the coverage rule").
+      views, 16 spp, 10,000 stored points. Fixed views by the coverage rule (the
+      default), chosen on demo-val. Builds in about 4 minutes on 2 cores.
     source: {type: procedural, seed: 0, per_category: 96, per_category_unseen: 6}
     splits: {test_fraction: 0.1}
     categories:
       seen: [airplane, bench, cabinet, car, chair, display, lamp, loudspeaker, rifle, sofa, table, telephone, vessel]
       unseen: [bed, bookshelf, guitar, laptop, motorcycle, train]
-    render: {views: 4, resolution: 64, spp: 16, points: 10000, shard_size: 32, gt: {fixed_edges: centre}}
+    render: {views: 4, resolution: 64, spp: 16, points: 10000, shard_size: 32}
+
+  demo-val:
+    description: >-
+      The shapes the demo's settings are chosen on: its 13 seen categories x 10 models
+      from another seed of the generator (seed 1: other shapes than the demo's, never
+      trained on, not its test split), rendered as the demo's. Evaluate a demo's runs on it
+      with recon evaluate --data data/demo-val (README, "The demo's result").
+    source: {type: procedural, seed: 1, per_category: 10, per_category_unseen: 0}
+    splits: {test_fraction: 1.0}
+    categories:
+      seen: [airplane, bench, cabinet, car, chair, display, lamp, loudspeaker, rifle, sofa, table, telephone, vessel]
+    render: {views: 4, resolution: 64, spp: 16, points: 10000, shard_size: 32}
 
   procedural:
     description: >-

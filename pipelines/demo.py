@@ -54,8 +54,8 @@ class DemoSize:
 
 
 SIZES = {
-    # MTDCN gives S_d+t its colours only (its geometry is MDCN's), so MDCN gets the larger share
-    "demo": DemoSize(dataset="demo", coord_epochs=18, completion_epochs=7, mtdcn_epochs=3, mask_head=True),
+    # MTDCN gives S_d+t its colours only (its geometry is MDCN's): one epoch, MDCN the larger share
+    "demo": DemoSize(dataset="demo", coord_epochs=18, completion_epochs=7, mtdcn_epochs=1, mask_head=True),
     "tiny": DemoSize(dataset="smoke", coord_epochs=20, completion_epochs=60, max_steps=None, predict_examples=2,
                      eval_limit=4, coord_batch=4, completion_batch=2, mask_head=True,
                      net_size={"n_down": 5, "base": 8, "max_channels": 32, "dropout_inner": 1}),

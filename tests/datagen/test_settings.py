@@ -316,8 +316,7 @@ def test_catalogue_render_block_refusals(tmp_path, capture, capsys, changes, key
 # the settings with gt.fixed_edges: centre, the rule of that code, still give them), and with the default rule
 PACKAGE_PLANS = {
     "smoke": (8, ["7bc6f8849de13628", "91205c0e7657c31c"], ["1f57ad8a96a1d13a", "8e163f5d2a5592a8"]),
-    # (the demo's entry keeps the centre rule, gt.fixed_edges: centre: the previous code's hashes either way)
-    "demo": (1284, ["f877e07c1e98042f", "027ad2143aaee62d"], ["f877e07c1e98042f", "027ad2143aaee62d"]),
+    "demo": (1284, ["f877e07c1e98042f", "027ad2143aaee62d"], ["1992b5dacb67c044", "158ad0e30f11c522"]),
     "procedural": (5680, ["381270d6ed80dede", "78ebca4f17867fee"], ["d9f0b20e5c7966b3", "a772c145913ba59d"]),
 }
 
