@@ -14,6 +14,11 @@ is ``ratio=<paper-size / cpu-small images per second of the coord net on CPU>``.
 rules, alternating ``--repeat`` times; the last line is ``ratio=<AFTER / BEFORE>`` of the
 median step times.
 
+``python bench/train.py --layouts``: seconds per cpu-small training step of each net with NCHW or
+channels-last weights and with Adam's per-parameter loop or its fused update (what
+``recon.train`` uses: channels-last and fused), alternating ``--repeat`` times; the last line is
+``ratio=<channels-last + fused / NCHW + loop>`` of MDCN.
+
 ``python bench/train.py --compare-coord-loss``: trains the cpu-small coord net
 with the ``masked`` and the ``plain`` loss on the same synthetic scenes
 (ray-cast ellipsoids, the project's camera) and prints the masked L1 of each
@@ -206,6 +211,42 @@ def stage2_steps(folders: list[str], steps: int, repeat: int, kind: str = "mdcn"
     return med[-1] / med[0]
 
 
+def layouts(kinds: list[str], steps: int, repeat: int) -> float:
+    """Median seconds per cpu-small training step (batches of the demo: 16 coord images, 4 sets of
+    8 views) of each kind in four set-ups, alternating ``repeat`` times: NCHW or channels-last
+    weights, Adam's per-parameter loop or its fused update. The last line is
+    ``ratio=<channels-last + fused / NCHW + loop>`` of the last kind (recon.train's set-up against
+    the one before it)."""
+    setups = {"nchw+loop": (False, None), "nchw+fused": (False, True), "channels_last+loop": (True, None),
+              "channels_last+fused": (True, True)}
+    ratio = float("nan")
+    for kind in kinds:
+        runs = {}
+        for name, (cl, fused) in setups.items():
+            torch.manual_seed(0)
+            net = build_net(kind, **NET_SIZES["cpu-small"], **({} if kind == "coord" else {"mask_head": True}))
+            net = net.to(memory_format=torch.channels_last) if cl else net
+            opt = torch.optim.Adam(net.parameters(), lr=1e-4, betas=(0.5, 0.999), fused=fused)
+            x, y = _batch(kind, 16 if kind == "coord" else 4, SIZES["cpu-small"], "cpu")
+            runs[name] = (net, opt, x, y if kind == "coord" else torch.cat([y, y[:, :, :1]], 2))
+        per: dict[str, list[float]] = {n: [] for n in setups}
+        for _ in range(repeat):
+            for name, (net, opt, x, y) in runs.items():
+                t = time.perf_counter()
+                for _ in range(steps):
+                    loss = (net(x) - y).abs().mean()
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                per[name].append((time.perf_counter() - t) / steps)
+        med = {n: float(np.median(v)) for n, v in per.items()}
+        for n, m in med.items():
+            print(f"{kind} {n}: median {m * 1000:.1f} ms per step ({m / med['nchw+loop']:.3f} of nchw+loop)")
+        ratio = med["channels_last+fused"] / med["nchw+loop"]
+    print(f"ratio={ratio:.4f}")
+    return ratio
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
@@ -218,6 +259,8 @@ def main(argv=None) -> int:
                    help="seconds per MDCN training step on two stage-2 folders instead")
     p.add_argument("--repeat", type=int, default=3, help="--stage2: alternations")
     p.add_argument("--stage2-steps", type=int, default=40, help="--stage2: timed steps per run")
+    p.add_argument("--layouts", action="store_true",
+                   help="seconds per cpu-small step: NCHW / channels-last weights x loop / fused Adam")
     p.add_argument("--n-train", type=int, default=256)
     p.add_argument("--n-test", type=int, default=64)
     p.add_argument("--epochs", type=int, default=6)
@@ -229,6 +272,9 @@ def main(argv=None) -> int:
         torch.set_num_threads(args.threads)
     if args.stage2:
         stage2_steps(args.stage2, args.stage2_steps, args.repeat)
+        return 0
+    if args.layouts:
+        layouts(["coord", "mtdcn", "mdcn"], args.steps_small, args.repeat)
         return 0
     if args.compare_coord_loss:
         compare_coord_loss(args.n_train, args.n_test, 64, args.epochs, args.seeds)

@@ -202,6 +202,16 @@ class _Position:
     rows: list[dict] = field(default_factory=list)  # of loss.csv
 
 
+def _match_layouts(opt: torch.optim.Optimizer) -> None:
+    """Give each optimizer state tensor its parameter's memory layout (a checkpoint stores them
+    contiguous; the fused update reads a state and its parameter element by element in memory)."""
+    for group in opt.param_groups:
+        for p in group["params"]:
+            for k, v in opt.state.get(p, {}).items():
+                if isinstance(v, torch.Tensor) and v.shape == p.shape and v.stride() != p.stride():
+                    opt.state[p][k] = torch.empty_like(p).copy_(v)
+
+
 class _Trainer:
     """The net, its optimizer and the loop of a run (:func:`train`)."""
 
@@ -210,7 +220,10 @@ class _Trainer:
         self.s, self.cfg, self.dist, self.device = s, cfg, s.dist, s.dist.device
         seed_everything(cfg.seed)
         self.model = build_net(s.kind, **s.spec).to(self.device)
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, betas=cfg.betas)
+        if cfg.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
+        # fused: one kernel for every parameter's update (bench/train.py --layouts)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, betas=cfg.betas, fused=True)
         self.sched = torch.optim.lr_scheduler.LambdaLR(
             self.opt, lambda e: lr_factor(e, cfg.epochs, cfg.decay_epochs))
         self.scaler = torch.amp.GradScaler("cuda") if s.use_amp and cfg.amp_dtype == "float16" else None
@@ -231,6 +244,7 @@ class _Trainer:
         try:
             self.model.load_state_dict(ck.tensors_to_state_dict(state_t, "model."))
             self.opt.load_state_dict(ck.tensors_to_optimizer(state_t, state_m["optimizer"], "optim."))
+            _match_layouts(self.opt)
             self.sched.load_state_dict(state_m["scheduler"])
             if self.scaler is not None and state_m.get("scaler"):
                 self.scaler.load_state_dict(state_m["scaler"])
