@@ -15,6 +15,7 @@ import numpy as np
 from common.files import atomic_json, atomic_path, atomic_write
 from common.plain import to_plain
 from common.tables import markdown_table
+from recon.evaluation.means import mean_kind, mean_label, other_kind, table_mean
 
 
 GROUPS = ("seen", "unseen", "other")
@@ -34,6 +35,11 @@ def _nanmean(values) -> float | None:
     a = np.asarray([v for v in values if v is not None], dtype=np.float64)
     a = a[np.isfinite(a)]
     return float(a.mean()) if a.size else None
+
+
+def _finite_count(values) -> int:
+    a = np.asarray([v for v in values if v is not None], dtype=np.float64)
+    return int(np.isfinite(a).sum())
 
 
 def _summarise(records: list[dict], names: list[str]) -> dict:
@@ -65,25 +71,53 @@ def _by_group(records: list[dict]):
             yield g, rg, sorted({r["category"] for r in rg})
 
 
-def aggregate(records: list[dict], methods: list[str], names: list[str]) -> dict:
-    """Per group, category and method figures of per-model ``records`` (see the module docstring).
+def _group_means(per_cat: dict, finite: dict, methods, names, kind: str, counts: dict | None) -> dict:
+    """The mean row of each method, of ``kind`` (:func:`recon.evaluation.means.table_mean`): over
+    categories, or weighted by ``counts`` (category -> models), or else by the models with a
+    figure in each category (``finite``: (category, method, name) -> count; the mean over the
+    evaluated models)."""
+    mean = {}
+    for m in methods:
+        fig = {}
+        for n in names:
+            w = None if kind == "categories" else counts or {c: finite[c, m, n] for c in per_cat}
+            fig[n] = table_mean({c: per_cat[c][m][n] for c in per_cat}, kind, w)
+        fig["n"] = sum(per_cat[c][m]["n"] for c in per_cat)
+        fig["n_empty"] = sum(per_cat[c][m]["n_empty"] for c in per_cat)
+        fig["n_categories"] = len(per_cat)
+        fig["mean_kind"] = kind
+        mean[m] = fig
+    return mean
 
-    Returns ``{group: {"categories": {cat: {method: figures}}, "mean": {method: figures},
-    "mean_models": {method: figures}}}`` for the groups that have models.
+
+def aggregate(records: list[dict], methods: list[str], names: list[str], kinds: dict | None = None,
+              weights: dict | None = None) -> dict:
+    """Per group, category and method figures of per-model ``records``, and the group's mean rows.
+
+    ``kinds``: group -> the kind of its mean row (:data:`recon.evaluation.means.MEAN_KINDS`;
+    default :func:`recon.evaluation.means.mean_kind` of a ShapeNet build: over models for seen
+    categories, over categories for unseen ones); ``weights``: group -> category -> count for a
+    mean over models or images (default: the models evaluated; e.g. the 3D-R2N2 test counts).
+
+    Returns ``{group: {"categories": {cat: {method: figures}}, "mean_kind": kind, "mean": {method:
+    figures} (of that kind), "means": {kind: {method: figures}} (that kind and the other,
+    :func:`recon.evaluation.means.other_kind`), "weights": counts or None}}`` for the groups that
+    have models.
     """
     out = {}
     for g, rg, cats in _by_group(records):
-        per_cat = {c: {m: _summarise([r for r in rg if r["category"] == c and r["method"] == m], names)
-                       for m in methods} for c in cats}
-        mean = {}
-        for m in methods:
-            fig = {n: _nanmean(per_cat[c][m][n] for c in cats) for n in names}
-            fig["n"] = sum(per_cat[c][m]["n"] for c in cats)
-            fig["n_empty"] = sum(per_cat[c][m]["n_empty"] for c in cats)
-            fig["n_categories"] = len(cats)
-            mean[m] = fig
-        out[g] = {"categories": per_cat, "mean": mean,
-                  "mean_models": {m: _summarise([r for r in rg if r["method"] == m], names) for m in methods}}
+        kind = (kinds or {}).get(g) or mean_kind(g, None)
+        counts = (weights or {}).get(g)
+        per_cat, finite = {}, {}
+        for c in cats:
+            per_cat[c] = {}
+            for m in methods:
+                rs = [r for r in rg if r["category"] == c and r["method"] == m]
+                per_cat[c][m] = _summarise(rs, names)
+                finite.update({(c, m, n): _finite_count(r[n] for r in rs) for n in names})
+        means = {k: _group_means(per_cat, finite, methods, names, k, counts) for k in (kind, other_kind(kind))}
+        out[g] = {"categories": per_cat, "mean_kind": kind, "mean": means[kind], "means": means,
+                  "weights": dict(counts) if counts else None}
     return out
 
 
@@ -100,9 +134,20 @@ def _cell(fig: dict, key: str, icp: bool, scale=1.0, digits=2) -> str:
 
 
 def _table(group: dict, methods: list[str], key: str, icp: bool, scale=1.0, digits=2) -> list[str]:
-    rows = [(c, group["categories"][c]) for c in group["categories"]] + [("**mean**", group["mean"])]
+    rows = [(c, group["categories"][c]) for c in group["categories"]] + _mean_rows(group)
     return markdown_table(["category", *methods],
                           [[name] + [_cell(figs[m], key, icp, scale, digits) for m in methods] for name, figs in rows])
+
+
+def _mean_rows(group: dict, head: str = "mean") -> list[tuple[str, dict]]:
+    """``(name, figures)`` of a group's mean rows: the paper's kind in bold, then the other kind
+    (an older report: its one mean)."""
+    kind = group.get("mean_kind")
+    rows = [(f"**{mean_label(kind, head)}**", group["mean"])]
+    for k, figs in (group.get("means") or {}).items():
+        if k != kind:
+            rows.append((mean_label(k, head), figs))
+    return rows
 
 
 def _gt_label(name: str, report: dict) -> str:
@@ -124,16 +169,20 @@ def table3_markdown(report: dict) -> list[str]:
         cats = sorted(set().union(*[set(v.get(group, {}).get("categories", {})) for v in by_gt.values()]))
         if not cats:
             continue
-        for c in cats + [f"**mean-{group}**"]:
+        first = next(iter(by_gt.values())).get(group, {})
+        names = cats + [name for name, _ in _mean_rows(first, f"mean-{group}")]
+        for c in names:
             cells = [c]
             for g, m, k in cols:
                 grp = by_gt[g].get(group, {})
-                fig = grp.get("mean", {}) if c.startswith("**") else grp.get("categories", {}).get(c, {})
+                means = dict(_mean_rows(grp, f"mean-{group}")) if grp else {}
+                fig = means.get(c, {}) if c not in cats else grp.get("categories", {}).get(c, {})
                 cells.append(format_figure((fig.get(m) or {}).get(k)))
             rows.append(cells)
     return ["## Table 3 layout: Chamfer distance x 100 on the photographs", "",
-            "CD before and after ICP, against 1,024 and 40,000 ground-truth points of each model "
-            "(mean = mean over categories).", ""] + markdown_table(head, rows)
+            "CD before and after ICP, against 1,024 and 40,000 ground-truth points of each model. "
+            "The bold mean rows are the paper's: the mean over images (each photograph weighs the same); "
+            "the mean over categories beside them.", ""] + markdown_table(head, rows)
 
 
 def coord_error_markdown(report: dict) -> list[str]:
@@ -170,7 +219,8 @@ def markdown(report: dict) -> str:
            "- fusion (effective, at the views' resolution): "
            + ", ".join(f"{k}={v}" for k, v in report["fusion_effective"].items()),
            "- Chamfer distance: mean Euclidean nearest-neighbour distance both ways, summed, x 100 "
-           "(object frame, bounding-box diagonal 1). F-score x 100. mean = mean over categories."]
+           "(object frame, bounding-box diagonal 1). F-score x 100.",
+           "- mean rows: " + _means_text(report)]
     if t:
         out.append(f"- time: {t['seconds_per_model']:.3f} s per model ({t['seconds']:.1f} s for {t['models']}; "
                    f"nets {t['reconstruct_seconds_per_model']:.3f} s, metrics {t['metrics_seconds_per_model']:.3f} s "
@@ -194,6 +244,16 @@ def markdown(report: dict) -> str:
     if report.get("filter_ablation"):
         out += _ablation_markdown(report["filter_ablation"], icp, s["thresholds"])
     return "\n".join(out) + "\n"
+
+
+def _means_text(report: dict) -> str:
+    """What the bold mean row of each group's tables is (the paper's kind) and its weights."""
+    parts = []
+    for g, grp in report["groups"].items():
+        kind = grp.get("mean_kind")
+        w = " (categories weighted by the 3D-R2N2 test split's model counts)" if grp.get("weights") else ""
+        parts.append(f"{GROUP_TITLES[g]}: {mean_label(kind)}{w}")
+    return ("; ".join(parts) + "; the other mean in the row below, not bold.") if parts else "none"
 
 
 def _ablation_markdown(abl: dict, icp: bool, thresholds) -> list[str]:

@@ -36,9 +36,11 @@ over the pixels where both the photo's mask and the aligned ``coord_mask`` hold)
 is tabulated per category (``coord_error`` in the CSV). Every report times the
 evaluation per model (``timing``).
 
-"mean" rows are the mean over categories of the per-category means (each
-category weighs the same, as in the paper); ``mean_models`` in the JSON is the
-mean over models. An empty predicted cloud has no Chamfer distance: it is left
+The mean rows are the paper's (:mod:`recon.evaluation.means`): over models for seen categories
+(weighted by the 3D-R2N2 test split's counts on ShapeNet's test split of the paper's
+categories, else by the models evaluated), over categories for unseen ShapeNet categories, over
+images on Pix3D; each table also gives the other mean (``means`` in the JSON, ``mean_kind``
+naming the paper's). An empty predicted cloud has no Chamfer distance: it is left
 out of the CD means, counted in ``n_empty``, and scores 0 in the F-score means.
 """
 
@@ -56,7 +58,8 @@ from common.files import check_folder, check_writable
 from common.options import option
 from common.progress import Progress, check_every, progress_option
 from recon.device import device_option
-from recon.evaluation.report import aggregate, coord_summary, group_of, metric_names, write_report
+from recon.evaluation.means import mean_kind, r2n2_weights
+from recon.evaluation.report import GROUPS, aggregate, coord_summary, group_of, metric_names, write_report
 from recon.inference.reconstructor import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle
 from recon.ops import metrics
 from recon.ops.fusion import FusionConfig
@@ -80,6 +83,10 @@ ABLATION = (
 )
 
 
+#: what ICP aligns a prediction onto where a model has two ground-truth sets
+ICP_REFERENCES = ("dense", "scored")
+
+
 @dataclass(kw_only=True)
 class EvaluateOptions:
     """The settings of :func:`evaluate`, each also an option of ``python -m recon evaluate`` (but
@@ -95,6 +102,10 @@ class EvaluateOptions:
     icp_iterations: int = option(1000, range=(1, 100_000), unit="iterations",
                                  help="ICP iteration cap (1000: the authors' evaluation)")
     icp_sample: int = option(6000, range=(1, 10**7), unit="points", help="points per cloud used by ICP")
+    icp_reference: str = option("dense", choices=ICP_REFERENCES,
+                                help="what ICP aligns onto where a model has two ground-truth sets (Pix3D): "
+                                     "'dense', once onto the dense set (40,000 points), that cloud scored "
+                                     "against both (the authors' evaluation); 'scored', onto each set scored")
     view: int = option(0, range=(0, 1023), help="input view of each model")
     device: str = device_option("cpu")
     batch_size: int = option(8, range=(1, 4096), unit="models", help="models per network call")
@@ -151,12 +162,14 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
     methods = list(rec.methods) + (["oracle", "P_d_gt"] if o.oracle else [])
     gt_points = _gt_points(rows.index)
     ablation = [(name, dataclasses.replace(fusion, **chg)) for name, chg in ABLATION] if o.filter_ablation else []
-    tally = _Tally([m for m in TABLE_ORDER if m in methods], gt_points, o.view,
-                   rows.index.manifest.get("categories") or {},
+    manifest = rows.index.manifest
+    tally = _Tally([m for m in TABLE_ORDER if m in methods], gt_points, o.view, manifest.get("categories") or {},
                    dict(icp=o.icp, thresholds=thresholds, icp_sample=o.icp_sample, icp_iterations=o.icp_iterations),
                    coord_error=bool(runs) and rows.index.column_shape("coord") is not None
                    and "points_1024" in gt_points,
-                   ablation=ablation, ablation_views=(rows.K, rows.view_extrinsic, o.scale_fusion))
+                   ablation=ablation, ablation_views=(rows.K, rows.view_extrinsic, o.scale_fusion),
+                   means=_mean_settings(manifest, o.split),
+                   icp_reference="points" if o.icp_reference == "dense" and len(gt_points) > 1 else None)
     width, timing = _score_models(rows, n, tally.columns(o.oracle), o.batch_size, rec, tally, o.oracle,
                                   (o.progress, progress_every))
     report = {
@@ -164,6 +177,7 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
         "runs": {k: str(Path(v).resolve()) for k, v in rec.runs.items()},
         "settings": {"split": o.split, "view": o.view, "limit": o.limit, "icp": o.icp, "oracle": o.oracle,
                      "icp_iterations": o.icp_iterations, "icp_sample": o.icp_sample,
+                     "icp_reference": o.icp_reference if len(gt_points) > 1 else "scored",
                      "U": o.U, "device": str(rec.device), "scale_fusion": o.scale_fusion,
                      "thresholds": list(thresholds), "batch_size": o.batch_size,
                      "bn_mode": "eval (running statistics)"},
@@ -209,6 +223,17 @@ def _model_rows(data, split: str, limit, view: int):
     if not 0 <= view < rows.n_views:
         raise InputError("--view", f"{view} is out of range: the models of {data} have {rows.n_views} input views")
     return rows, len(rows) if limit is None else max(0, min(int(limit), len(rows)))
+
+
+def _mean_settings(manifest: dict, split: str) -> tuple[dict, dict]:
+    """``(group -> kind of its mean row, group -> category weights or None)`` of a build: the
+    paper's means (:func:`recon.evaluation.means.mean_kind`), ShapeNet's seen categories weighted
+    by the 3D-R2N2 test counts on ShapeNet's test split of the paper's categories."""
+    stype = (manifest.get("source") or {}).get("type")
+    cats = manifest.get("categories") or {}
+    seen = list(cats) if isinstance(cats, (list, tuple)) else list(cats.get("seen") or [])
+    kinds = {g: mean_kind(g, stype) for g in ("seen", "unseen", "other")}
+    return kinds, {"seen": r2n2_weights(seen, stype, split)}
 
 
 def _gt_points(index) -> dict:
@@ -258,12 +283,15 @@ class _Tally:
     """The per-model figures of an evaluation as they accumulate, and their summaries."""
 
     def __init__(self, methods: list[str], gt_points: dict, view: int, cats, metric_options: dict,
-                 coord_error: bool, ablation: list, ablation_views: tuple):
+                 coord_error: bool, ablation: list, ablation_views: tuple, means: tuple = ({}, {}),
+                 icp_reference: str | None = None):
         self.methods, self.gt_points, self.view, self.cats = methods, gt_points, view, cats
         self.metric_options = metric_options       # keyword arguments of metrics.evaluate_cloud
         self.coord_error = coord_error             # also score the predicted coordinates
         self.ablation = ablation                   # [(name, FusionConfig)] fused from the ground-truth views
         self.ablation_views = ablation_views       # (K, extrinsics, scale_fusion) of that fusion
+        self.means = means                         # (kinds, weights) of aggregate
+        self.icp_reference = icp_reference         # the ground-truth set ICP aligns onto (None: each scored)
         self.keys: list[str] = []
         self.records: list[dict] = []              # against ``points``, and the ablation's clouds
         self.by_gt: dict[str, list[dict]] = {g: [] for g in gt_points}
@@ -296,14 +324,27 @@ class _Tally:
         # The figures depend on the geometry only, so a cloud whose xyz was already
         # evaluated for this model reuses them: S_d is S_d+t without colour, and the
         # ablation's default filters give the oracle's cloud again.
-        done = []
+        done, aligned = [], []
+
+        def align(xyz):
+            """``xyz`` aligned once onto the reference set (the authors' evaluation), or None."""
+            if self.icp_reference is None or not self.metric_options["icp"] or not len(xyz):
+                return None
+            for x, a in aligned:
+                if x.shape == xyz.shape and np.array_equal(x, xyz):
+                    return a
+            o = self.metric_options
+            a = metrics.icp(xyz, it[self.icp_reference], max_iterations=o["icp_iterations"],
+                            sample=o["icp_sample"])[2]
+            aligned.append((xyz, a))
+            return a
 
         def figures(cloud, gt_name="points"):
             xyz = np.asarray(cloud)[:, :3]
             for x, g, f in done:
                 if g == gt_name and x.shape == xyz.shape and np.array_equal(x, xyz):
                     return f
-            f = metrics.evaluate_cloud(cloud, it[gt_name], **self.metric_options)
+            f = metrics.evaluate_cloud(cloud, it[gt_name], aligned=align(xyz), **self.metric_options)
             done.append((xyz, gt_name, f))
             return f
 
@@ -323,15 +364,19 @@ class _Tally:
     def figures(self, names: list[str]) -> dict:
         """The report's summaries: ``groups``, ``gt_points``, and ``groups_by_gt``,
         ``coord_error``, ``filter_ablation`` where they apply."""
-        out = {"groups": aggregate([r for r in self.records if r["method"] in self.methods], self.methods, names),
+        kinds, weights = self.means
+        out = {"groups": aggregate([r for r in self.records if r["method"] in self.methods], self.methods, names,
+                                   kinds, weights),
                "gt_points": dict(self.gt_points)}
         if len(self.gt_points) > 1:
-            out["groups_by_gt"] = {g: aggregate(self.by_gt[g], self.methods, names) for g in self.gt_points}
+            out["groups_by_gt"] = {g: aggregate(self.by_gt[g], self.methods, names, kinds, weights)
+                                   for g in self.gt_points}
         if self.coord_records:
             out["coord_error"] = coord_summary(self.coord_records)
         if self.ablation:
             out["filter_ablation"] = {
-                name: {g: v["mean"][name] for g, v in aggregate(self.ablation_records[name], [name], names).items()}
+                name: {g: v["means"]["categories"][name]
+                       for g, v in aggregate(self.ablation_records[name], [name], names, {g: "categories" for g in GROUPS}).items()}
                 for name, _ in self.ablation}
         return out
 

@@ -15,6 +15,9 @@ Conventions (docs/DESIGN.md, "Metrics"):
 * :func:`icp`: point-to-point ICP as in the authors' evaluation (taken by them
   from 3D-LMNet: at most 1000 iterations, tolerance 1e-10 on the change of the
   mean error, 6000 random points), aligning the prediction onto the ground truth.
+  :func:`evaluate_cloud` aligns onto the set it scores against, or takes a cloud already
+  aligned (``aligned``): on Pix3D the authors align each prediction once, onto 6,000 points of
+  the dense (40,000-point) ground truth, and score that one cloud against both sets.
 
 All distances are in object units (the normalised frame: bounding-box diagonal 1).
 Nearest neighbours use ``scipy.spatial.cKDTree`` with ``workers=-1``.
@@ -216,7 +219,7 @@ _icp_align = icp  # evaluate_cloud's ``icp`` flag shadows the name
 
 
 def evaluate_cloud(pred, gt, icp=True, thresholds=FSCORE_THRESHOLDS, icp_sample=6000, icp_seed=0,
-                   icp_iterations=1000) -> dict:
+                   icp_iterations=1000, aligned=None) -> dict:
     """All metrics of one predicted cloud against its ground truth.
 
     Args:
@@ -224,6 +227,10 @@ def evaluate_cloud(pred, gt, icp=True, thresholds=FSCORE_THRESHOLDS, icp_sample=
         gt: (M, 3 or 6) float ground-truth cloud, non-empty.
         icp: also align ``pred`` onto ``gt`` with :func:`icp` and report the aligned figures.
         thresholds: F-score thresholds.
+        aligned: the prediction already aligned by :func:`icp` (e.g. onto another, denser
+            ground-truth set of the same model, as the authors' evaluation does on Pix3D): its
+            figures are the ICP ones, and ``pred`` is not aligned onto ``gt``. None: align
+            ``pred`` onto ``gt``.
 
     Returns:
         dict with ``cd`` (:func:`chamfer`, x100 Euclidean), ``cd_sq``
@@ -257,7 +264,9 @@ def evaluate_cloud(pred, gt, icp=True, thresholds=FSCORE_THRESHOLDS, icp_sample=
             out[f"f{suffix}@{t:g}"] = f
 
     block(pred_xyz, "")
-    if icp and pred_xyz.shape[0]:
+    if icp and pred_xyz.shape[0] and aligned is not None:
+        block(_points(aligned, "aligned"), "_icp")
+    elif icp and pred_xyz.shape[0]:
         _, _, aligned = _icp_align(pred_xyz, gt_xyz, max_iterations=icp_iterations, sample=icp_sample,
                                    seed=icp_seed)
         block(aligned, "_icp")

@@ -185,7 +185,13 @@ def test_evaluate_oracle_report(smoke, tmp_path):
         for c in cats:
             vals = [float(r["cd"]) for r in recs if r["category"] == c and r["method"] == "oracle"]
             assert cats[c]["oracle"]["cd"] == pytest.approx(np.mean(vals))
-        assert grp["mean"]["oracle"]["cd"] == pytest.approx(np.mean([cats[c]["oracle"]["cd"] for c in cats]))
+        # the paper's mean: over models (seen), over categories (unseen); the other beside it
+        assert grp["mean_kind"] == ("categories" if g == "unseen" else "models")
+        assert grp["mean"] == grp["means"][grp["mean_kind"]] and set(grp["means"]) == {"models", "categories"}
+        assert grp["means"]["categories"]["oracle"]["cd"] == pytest.approx(
+            np.mean([cats[c]["oracle"]["cd"] for c in cats]))
+        assert grp["means"]["models"]["oracle"]["cd"] == pytest.approx(
+            np.mean([float(r["cd"]) for r in recs if r["group"] == g and r["method"] == "oracle"]))
     # one CSV row against a direct computation
     rows = ModelRows(smoke, "test")
     it = rows[0]
@@ -195,7 +201,10 @@ def test_evaluate_oracle_report(smoke, tmp_path):
     assert float(row["cd"]) == pytest.approx(direct)
     # the filter ablation's full setting is the oracle column itself
     full = body["filter_ablation"]["vote+box+radius"]
-    assert full["seen"]["cd"] == pytest.approx(body["groups"]["seen"]["mean"]["oracle"]["cd"])
+    assert full["seen"]["cd"] == pytest.approx(body["groups"]["seen"]["means"]["categories"]["oracle"]["cd"])
+    md = (out / "metrics.md").read_text()
+    assert "| **mean over models** |" in md and "| mean over categories |" in md
+    assert "seen categories: mean over models" in md
 
 
 def test_oracle_chamfer_bound_at_128(tmp_path):
@@ -279,5 +288,12 @@ def test_aggregate_counts_empty_predictions():
     g = aggregate(recs, ["S_dt"], names)["seen"]
     a = g["categories"]["a"]["S_dt"]
     assert a["cd"] == 2.0 and a["n_empty"] == 1 and a["n"] == 2 and a["f@0.01"] == 0.25
-    assert g["mean"]["S_dt"]["cd"] == 3.0  # mean over categories
-    assert g["mean_models"]["S_dt"]["cd"] == 3.0 and g["mean_models"]["S_dt"]["f@0.01"] == 0.5
+    # seen: the mean over models (the empty prediction left out of the CD, 0 in the F-score)
+    assert g["mean_kind"] == "models" and g["mean"]["S_dt"]["cd"] == 3.0 and g["mean"]["S_dt"]["f@0.01"] == 0.5
+    over_cats = g["means"]["categories"]["S_dt"]
+    assert over_cats["cd"] == 3.0 and over_cats["f@0.01"] == 0.625
+    # the same records weighted by given counts (as the 3D-R2N2 test split's), or over categories
+    w = aggregate(recs, ["S_dt"], names, {"seen": "models"}, {"seen": {"a": 3, "b": 1}})["seen"]
+    assert w["mean"]["S_dt"]["cd"] == 2.5 and w["weights"] == {"a": 3, "b": 1}
+    c = aggregate(recs, ["S_dt"], names, {"seen": "categories"})["seen"]
+    assert c["mean"]["S_dt"]["f@0.01"] == 0.625 and c["means"]["models"]["S_dt"]["f@0.01"] == 0.5

@@ -154,3 +154,19 @@ def test_bad_inputs_raise():
     bad[3, 1] = np.nan
     with pytest.raises(ValueError, match="gt contains non-finite"):
         metrics.chamfer(gt, bad)
+
+
+def test_evaluate_cloud_scores_a_cloud_aligned_elsewhere():
+    """The authors' Pix3D evaluation: one ICP alignment onto 6,000 points of the dense ground
+    truth, that aligned cloud scored against the sparse set as well."""
+    dense = lumpy_cloud(20000, 11)
+    sparse = dense[np.random.default_rng(1).choice(len(dense), 1024, replace=False)]
+    pred = lumpy_cloud(3000, 12) + np.array([0.01, -0.02, 0.0])
+    aligned = metrics.icp(pred, dense, max_iterations=30, sample=6000)[2]
+    out = metrics.evaluate_cloud(pred, sparse, icp_iterations=30, aligned=aligned)
+    assert out["cd_icp"] == pytest.approx(metrics.chamfer(aligned, sparse))
+    assert out["cd"] == pytest.approx(metrics.chamfer(pred, sparse))
+    own = metrics.evaluate_cloud(pred, sparse, icp_iterations=30)  # aligned onto the scored set
+    assert own["cd_icp"] != out["cd_icp"]
+    assert metrics.evaluate_cloud(pred, dense, icp_iterations=30, aligned=aligned)["cd_icp"] == \
+        pytest.approx(metrics.evaluate_cloud(pred, dense, icp_iterations=30)["cd_icp"])

@@ -72,7 +72,10 @@ def test_evaluate_gives_table3_on_the_photos(pix3d_build, runs, tmp_path):
     assert "## Table 3 layout" in md and "## 2D-3D net: coordinate error" in md
     table = md.split("## Table 3 layout")[1].split("\n## ")[0]
     rows = [line.split("|")[1].strip() for line in table.splitlines() if line.startswith("| ") and "---" not in line]
-    assert rows == ["category", "chair", "sofa", "**mean-seen**", "bed", "**mean-unseen**"]
+    # the paper's means over images in bold, the means over categories beside them
+    assert rows == ["category", "chair", "sofa", "**mean-seen over images**", "mean-seen over categories",
+                    "bed", "**mean-unseen over images**", "mean-unseen over categories"]
+    assert rep["groups"]["seen"]["mean_kind"] == rep["groups"]["unseen"]["mean_kind"] == "images"
     assert "S_d+t CD (1,024)" in table and "S_d+t ICP (40,000)" in table
     with open(out / "metrics.csv", newline="") as f:
         recs = list(csv.DictReader(f))
@@ -80,6 +83,15 @@ def test_evaluate_gives_table3_on_the_photos(pix3d_build, runs, tmp_path):
     assert all(r["coord_error"] != "" for r in recs)
     js = json.loads((out / "metrics.json").read_text())
     assert "groups_by_gt" in js and "coord_error" in js
+    assert js["settings"]["icp_reference"] == "dense"
+    # ICP as the authors run it: one alignment onto the dense set, scored against both; 'scored'
+    # aligns onto each set: the same figures against the 40,000 points, others against the 1,024
+    alt = ev.evaluate(pix3d_build["data"], [runs[k] for k in ("coord", "mdcn", "mtdcn")], None,
+                      ev.EvaluateOptions(icp=True, icp_iterations=20, progress=False, icp_reference="scored"))
+    for g, same in (("points", True), ("points_1024", False)):
+        x = rep["groups_by_gt"][g]["seen"]["mean"]["S_d+t"]
+        y = alt["groups_by_gt"][g]["seen"]["mean"]["S_d+t"]
+        assert x["cd"] == y["cd"] and (x["cd_icp"] == y["cd_icp"]) == same, g
 
 
 def test_predict_with_mask_prepares_a_photo_as_the_build(pix3d_build, runs, tmp_path):
