@@ -17,7 +17,8 @@
 #                  with --source-root), optional denylist (text file, one key per line)
 #                  and split_file (ShapeNet's official split CSV, or key,split).
 #                folder: root, extensions, category (null: parent folder name).
-#                pix3d: root (folder holding pix3d.json), drop_slightly_occluded,
+#                pix3d: root (folder holding pix3d.json), drop_slightly_occluded (default true:
+#                  dropped, as the paper; false keeps them),
 #                  margin (around the mask's box, fraction of its longer side, default 0.1),
 #                  background (black: composited with the mask, as the renders | keep).
 #                Relative paths are relative to this file's folder.
@@ -143,12 +144,13 @@ datasets:
   pix3d:
     description: >-
       Pix3D real images for evaluation, one row per image with its model;
-      truncated and occluded images dropped (as the paper, following 3D-LMNet),
-      slightly occluded kept. Seen: chair, sofa, table; unseen: bed, bookcase,
+      truncated, occluded and slightly occluded images dropped (as the paper, following
+      3D-LMNet and Pix3D's evaluation: 4476 seen, 1048 unseen images; drop_slightly_occluded:
+      false keeps the slightly occluded ones). Seen: chair, sofa, table; unseen: bed, bookcase,
       desk, misc, tool, wardrobe. views: 1 (the real photo is the input, ground
       truth aligned to it from Pix3D's pose); points: 40,000 (the supplementary's
       protocol; points_1024 holds the paper's). Root (holding pix3d.json) via --source-root.
-    source: {type: pix3d, root: null, drop_slightly_occluded: false, margin: 0.1, background: black}
+    source: {type: pix3d, root: null, drop_slightly_occluded: true, margin: 0.1, background: black}
     categories:
       seen: [chair, sofa, table]
       unseen: [bed, bookcase, desk, misc, tool, wardrobe]

@@ -9,6 +9,7 @@ from importlib import resources
 from pathlib import Path
 
 from common.tables import markdown_table
+from recon.evaluation.means import R2N2_TEST_COUNTS, mean_label, other_kind, table_mean
 
 from .report import cd_cell, load_evaluations, number, ratio, read_json
 
@@ -35,6 +36,7 @@ def paper_numbers() -> dict:
 
 def _paper_cell(c) -> str:
     cd, icp = c
+    cd, icp = (None if x is None else round(x, 2) for x in (cd, icp))
     if cd is None and icp is None:
         return "–"
     if cd is None:
@@ -47,25 +49,46 @@ def _our_cell(fig) -> str:
 
 
 def _our_figs(groups: dict, group: str, cat: str, method: str):
+    """Our figures of ``method`` in ``cat`` of ``group``: ``mean`` is the group's mean row (the
+    paper's kind), ``mean:<kind>`` its mean of that kind."""
     g = groups.get(group) or {}
-    figs = g.get("mean") if cat == "mean" else (g.get("categories") or {}).get(cat)
+    if cat == "mean":
+        figs = g.get("mean")
+    elif cat.startswith("mean:"):
+        figs = (g.get("means") or {}).get(cat[5:])
+    else:
+        figs = (g.get("categories") or {}).get(cat)
     return (figs or {}).get(method)
 
 
+def _paper_other_mean(paper_rows: dict, i: int, kind: str, counts: dict | None):
+    """The paper's mean of ``kind`` of column ``i``, from its per-category rows (None: not computable)."""
+    if kind != "categories" and counts is None:
+        return None, None
+    cells = {c: v[i] for c, v in paper_rows.items() if c != "mean"}
+    return tuple(table_mean({c: cell[k] for c, cell in cells.items()}, kind, counts) for k in (0, 1))
+
+
 def _compare(paper_rows: dict, methods: tuple, keep: tuple, groups: dict, group: str,
-             extra_cats: bool = True) -> list[str]:
-    """Rows: the paper's categories (+ ours not in the paper), mean last; paper's columns in ``keep``, then ours."""
+             kind: str, counts: dict | None = None, extra_cats: bool = True) -> list[str]:
+    """Rows: the paper's categories (+ ours not in the paper), then its mean row (of ``kind``, our
+    mean of that kind beside it) and the other mean (the paper's computed from its rows by
+    :func:`recon.evaluation.means.table_mean`, weights ``counts``); paper's columns in ``keep``, then ours."""
     idx = [methods.index(m) for m in keep]
     cats = [c for c in paper_rows if c != "mean"]
     if extra_cats:
         cats += sorted(set((groups.get(group) or {}).get("categories") or {}) - set(cats))
+    other = other_kind(kind)
     rows = []
-    for c in cats + ["mean"]:
+    for c in cats:
         paper = paper_rows.get(c)
-        row = ["**mean**" if c == "mean" else c]
-        row += [_paper_cell(paper[i]) if paper else "–" for i in idx]
-        row += [_our_cell(_our_figs(groups, group, c, m)) for m in ("S_dt", "S_d+t")]
-        rows.append(row)
+        rows.append([c] + [_paper_cell(paper[i]) if paper else "–" for i in idx]
+                    + [_our_cell(_our_figs(groups, group, c, m)) for m in ("S_dt", "S_d+t")])
+    rows.append([f"**{mean_label(kind)}**"] + [_paper_cell(paper_rows["mean"][i]) for i in idx]
+                + [_our_cell(_our_figs(groups, group, f"mean:{kind}", m)) for m in ("S_dt", "S_d+t")])
+    rows.append([f"{mean_label(other)} (paper's computed from its rows)"]
+                + [_paper_cell(_paper_other_mean(paper_rows, i, other, counts)) for i in idx]
+                + [_our_cell(_our_figs(groups, group, f"mean:{other}", m)) for m in ("S_dt", "S_d+t")])
     head = ["category"] + [f"paper {methods[i]}" for i in idx] + ["ours S_dt", "ours S_d+t"]
     return markdown_table(head, rows)
 
@@ -78,10 +101,14 @@ def _task_a(out: Path, published: dict) -> list[str]:
     seen = load_evaluations(out / "A", ("eval",))[0]
     unseen = load_evaluations(out / "A", ("eval-unseen",))[0]
     table, untable = published["tab:shapenet-seen"], published["tab:shapenet-unseen"]
-    return (["### Task A, seen categories (paper: Table tab:shapenet-seen)", ""]
-            + _compare(table["rows"], table["methods"], SHOWN, seen, "seen")
-            + ["### Task A, unseen categories (paper: Table tab:shapenet-unseen)", ""]
-            + _compare(untable["rows"], untable["methods"], SHOWN, unseen, "unseen"))
+    return (["### Task A, seen categories (paper: Table tab:shapenet-seen)", "",
+             "The paper's mean is over test models (each category weighted by the 3D-R2N2 test split's "
+             "model count); ours too (by the same counts on ShapeNet's test split, else by the models "
+             "evaluated).", ""]
+            + _compare(table["rows"], table["methods"], SHOWN, seen, "seen", table["mean"], R2N2_TEST_COUNTS)
+            + ["### Task A, unseen categories (paper: Table tab:shapenet-unseen)", "",
+               "The paper's mean is over categories; ours too.", ""]
+            + _compare(untable["rows"], untable["methods"], SHOWN, unseen, "unseen", untable["mean"]))
 
 
 def _contribution_row(name: str, paper_cell, groups: dict, cat: str) -> list[str]:
@@ -97,7 +124,8 @@ def _contribution(out: Path, tasks, published: dict) -> list[str]:
     rows = []
     if "A" in tasks:
         seen = load_evaluations(out / "A", ("eval",))[0]
-        rows += [_contribution_row("**mean**" if c == "mean" else c, cell, seen, c)
+        rows += [_contribution_row(f"**{mean_label(table['mean'])}**" if c == "mean" else c, cell, seen,
+                                   f"mean:{table['mean']}" if c == "mean" else c)
                  for c, cell in table["multi"].items()]
     if "B" in tasks:
         single = load_evaluations(out / "B", ("eval",))[0]
@@ -121,9 +149,12 @@ def _task_c(out: Path, published: dict) -> list[str]:
     by_gt = (js or {}).get("groups_by_gt") or {} if isinstance(js, dict) else {}
     pix = by_gt.get("points_1024") or pix  # the paper's Table 3 counts 1,024 ground-truth points
     table = published["tab:pix3d-seen-unseen"]
-    lines = ["### Task C, Pix3D (paper: Table tab:pix3d-seen-unseen, 1,024 GT points)", "", PIX3D_NOTE, ""]
+    lines = ["### Task C, Pix3D (paper: Table tab:pix3d-seen-unseen, 1,024 GT points)", "", PIX3D_NOTE,
+             "The paper's mean-seen and mean-unseen rows are means over images (each photograph weighs the "
+             "same); ours too.", ""]
     for g in ("seen", "unseen"):
-        lines += [f"{g.capitalize()} categories:", ""] + _compare(table[g], table["methods"], SHOWN, pix, g)
+        lines += [f"{g.capitalize()} categories:", ""] + _compare(table[g], table["methods"], SHOWN, pix, g,
+                                                                  table["mean"])
     return lines
 
 
@@ -151,8 +182,10 @@ def comparison_markdown(out, tasks=("A", "B", "C")) -> list[str]:
     published = paper_numbers()
     out = Path(out)
     lines = ["## Our figures beside the paper's", "",
-             "Chamfer distance x 100 (after ICP in brackets). Our mean is over the categories we evaluated; "
-             "'–': no figure (not in the paper, or not evaluated yet).", ""]
+             "Chamfer distance x 100 (after ICP in brackets). Each bold mean row is the mean the paper "
+             "prints (over models, over categories or over images, as its name says), ours the same mean of "
+             "the models we evaluated; the row below it, the other mean. '–': no figure (not in the paper, "
+             "not computable from its rows, or not evaluated yet).", ""]
     if "A" in tasks:
         lines += _task_a(out, published)
     if "B" in tasks or "A" in tasks:

@@ -13,8 +13,16 @@ tab:one-category:
   "Ours-S_dt": 3.68
   "Ours-S_d+t": 3.04
 
+# Each table's `mean` says which mean its mean rows are (recon.evaluation.means: models,
+# categories or images; tests/pipelines/test_paper_means.py recomputes every mean row from the
+# table's other rows by it); `mean_by_method`: a column whose mean is of another kind.
+
 # "Average CD of multiple-seen-category experiments on ShapeNet": a cell per method of each row.
+# The mean is over test models (the 3D-R2N2 test split's counts per category) but for 3D-R2N2's
+# and PSGN's columns (3D-LMNet's paper's figures), which are means over categories.
 tab:shapenet-seen:
+  mean: models
+  mean_by_method: {"3D-R2N2": categories, "PSGN": categories}
   methods: ["3D-R2N2", "PSGN", "3D-LMNet", "Ours-S_dt", "Ours-S_d+t"]
   rows:
     airplane: [[null, 4.79], [null, 2.79], [6.16, 2.26], [3.70, 3.37], [4.19, 3.66]]
@@ -34,6 +42,7 @@ tab:shapenet-seen:
 
 # "Average CD of multiple-unseen-category experiments on ShapeNet".
 tab:shapenet-unseen:
+  mean: categories
   methods: ["3D-LMNet", "Ours-S_dt", "Ours-S_d+t"]
   rows:
     bed: [[13.56, 7.13], [12.82, 8.43], [11.46, 6.51]]
@@ -45,8 +54,10 @@ tab:shapenet-unseen:
     mean: [[10.37, 5.57], [9.19, 7.06], [7.79, 5.52]]
 
 # "Average CD on both seen and unseen category on Pix3D dataset", 1,024 ground-truth points per
-# model; the unseen categories are starred in the paper, the means are its mean-seen and mean-unseen.
+# model; the unseen categories are starred in the paper, the means are its mean-seen and mean-unseen,
+# means over test images (4476 seen, 1048 unseen; the paper gives no count per category).
 tab:pix3d-seen-unseen:
+  mean: images
   methods: ["PSGN", "3D-LMNet", "OptMVS", "Ours-S_dt", "Ours-S_d+t"]
   seen:
     chair: [[null, 8.98], [9.50, 5.46], [8.86, 7.23], [8.35, 7.40], [7.28, 6.05]]
@@ -66,6 +77,7 @@ tab:pix3d-seen-unseen:
 # category of the multi-category task and its mean, then the single-category (chair) task, the
 # last line of the paper's table.
 tab:contribution:
+  mean: models
   multi:
     airplane: [10.53, 4.19]
     bench: [7.85, 3.40]
@@ -88,3 +100,22 @@ tab:contribution:
 tab:icp_imp:
   "3D-LMNet": [0.42, 0.46, 0.38, 0.30]
   "Ours-S_d+t": [0.09, 0.29, 0.16, 0.16]
+
+# The supplementary's "Average Chamfer Distance (CD) on both seen and unseen category on Pix3D
+# dataset with 40K points as ground truth point cloud": the layout of tab:pix3d-seen-unseen.
+tab:pix3d_dense:
+  mean: images
+  methods: ["PSGN", "3D-LMNet", "OptMVS", "Ours-S_dt", "Ours-S_d+t"]
+  seen:
+    chair: [[null, 8.36], [8.90, 4.72], [8.20, 6.54], [7.76, 6.78], [6.66, 5.37]]
+    sofa: [[null, 6.33], [6.84, 5.53], [7.24, 7.05], [7.61, 6.19], [7.47, 5.84]]
+    table: [[null, 8.07], [12.88, 6.79], [8.24, 8.06], [8.87, 8.37], [7.82, 7.20]]
+    mean: [[null, 7.84], [9.02, 5.23], [7.98, 6.89], [7.86, 6.83], [7.03, 5.76]]
+  unseen:
+    bed: [[null, 8.47], [12.39, 8.24], [11.91, 8.19], [10.21, 7.67], [10.31, 7.41]]
+    bookcase: [[null, 7.49], [7.49, 5.77], [7.17, 7.44], [9.54, 8.86], [8.18, 7.61]]
+    desk: [[null, 7.70], [11.06, 6.98], [8.15, 7.73], [7.97, 7.45], [6.91, 6.42]]
+    misc: [[null, 9.36], [12.98, 10.92], [13.28, 11.96], [12.10, 10.53], [10.97, 8.80]]
+    tool: [[null, 10.92], [13.39, 8.80], [14.69, 10.98], [12.97, 11.39], [11.89, 8.71]]
+    wardrobe: [[null, 6.96], [8.52, 5.95], [5.89, 6.27], [8.25, 7.89], [7.52, 7.43]]
+    mean: [[null, 8.08], [10.95, 7.45], [9.65, 8.03], [9.48, 8.12], [8.85, 7.31]]

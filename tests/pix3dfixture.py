@@ -205,8 +205,9 @@ def make_pix3d_photos(root, bad: bool = True) -> dict:
         photos[f"pix3d/{cat}/{name}/{stem}"] = {"K": K, "E": E, "size": size, "scale": scale,
                                                 "offset": np.asarray(offset, np.float64), "record": rec,
                                                 "mask": mask}
-    # a truncated and an occluded photo: dropped, as the paper does
-    for flag in ("truncated", "occluded"):
+    # a truncated, an occluded and a slightly occluded photo: dropped, as the paper does (the last
+    # kept with the source's drop_slightly_occluded: false)
+    for flag in ("truncated", "occluded", "slightly_occluded"):
         rec = dict(records[0])
         stem = stem_for("chair")
         rec.update(img=f"img/chair/{stem}.jpg", mask=f"mask/chair/{stem}.png", **{flag: True})

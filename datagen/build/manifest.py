@@ -6,6 +6,7 @@ from __future__ import annotations
 from common import camera
 from common.version import package_version
 from .. import shards
+from ..sources.pix3d import kept_counts
 from .workers import printable
 
 PACKAGE_VERSION = package_version()
@@ -70,4 +71,6 @@ def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
         "raycast_agreement": agg,
         # source records the listing refused (Pix3D: bad fields, files or poses), one line each
         "skipped": [{"record": printable(str(w)), "reason": printable(str(r))} for w, r in plan.skipped],
+        # Pix3D: the images kept per category, seen and unseen, beside the paper's totals
+        **({"pix3d_images": kept_counts(plan.refs)} if plan.photo is not None else {}),
     }

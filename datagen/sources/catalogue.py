@@ -333,7 +333,7 @@ def resolve_source(
                            categories=seen + unseen, denylist=denylist, test_fraction=tf, val_fraction=vf,
                            split_overrides=split_file, test_only=test_only)
     else:
-        refs = list_pix3d(root, seen + unseen, drop_slightly_occluded=bool(src.get("drop_slightly_occluded")),
+        refs = list_pix3d(root, seen + unseen, drop_slightly_occluded=bool(src.get("drop_slightly_occluded", True)),
                           denylist=denylist, skipped=skipped)
     refs = apply_limit(refs, entry.get("limit"))
     if not refs:

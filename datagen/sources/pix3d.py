@@ -47,6 +47,9 @@ logger = logging.getLogger(__package__)
 PIX3D_SEEN: tuple[str, ...] = ("chair", "sofa", "table")
 #: Pix3D categories never trained on.
 PIX3D_UNSEEN: tuple[str, ...] = ("bed", "bookcase", "desk", "misc", "tool", "wardrobe")
+#: the test images the paper keeps, seen and unseen categories (truncated, occluded and slightly
+#: occluded ones dropped)
+PAPER_IMAGES = {"seen": 4476, "unseen": 1048}
 
 #: Width of the sensor Pix3D's focal lengths refer to, in mm.
 SENSOR_WIDTH_MM = 32.0
@@ -187,15 +190,16 @@ def list_pix3d(
     root: str | os.PathLike,
     categories: Iterable[str] | str | None = None,
     *,
-    drop_slightly_occluded: bool = False,
+    drop_slightly_occluded: bool = True,
     denylist: Iterable[str] | str | os.PathLike | None = None,
     skipped: list | None = None,
 ) -> list[ModelRef]:
     """Pix3D test images with their models, from ``<root>/pix3d.json``, sorted by key.
 
-    Images marked ``truncated`` or ``occluded`` are dropped, following the paper
-    (which follows 3D-LMNet and Pix3D's own evaluation); ``slightly_occluded``
-    images are kept unless ``drop_slightly_occluded``. A record that cannot be
+    Images marked ``truncated``, ``occluded`` or (with ``drop_slightly_occluded``, the default)
+    ``slightly_occluded`` are dropped, following the paper (which follows 3D-LMNet's loader and
+    Pix3D's own evaluation, both of which drop slightly occluded images too; the paper counts
+    :data:`PAPER_IMAGES` kept). The log gives the images kept per category. A record that cannot be
     used is skipped (logged, and ``(record, reason)`` appended to ``skipped``,
     one line): it lacks a required field or has one of the wrong type, a path
     that is not valid UTF-8 or leaves ``root``, a missing image, mask or model
@@ -252,8 +256,13 @@ def list_pix3d(
             _skip(skipped, where, f"unusable field values ({' '.join(str(exc).split())})")
             continue
         refs.append(ref)
-    logger.info("Pix3D: %d images kept, %d truncated/occluded dropped, %d skipped", len(refs), n_dropped,
-                len(skipped) if skipped is not None else -1)
+    logger.info("Pix3D: %d images kept, %d truncated/occluded%s dropped, %d skipped", len(refs), n_dropped,
+                "/slightly occluded" if drop_slightly_occluded else "", len(skipped) if skipped is not None else -1)
+    kept = kept_counts(refs)
+    for group in ("seen", "unseen"):
+        if kept[group]:
+            logger.info("Pix3D %s images kept: %d (%s; the paper: %d)", group, sum(kept[group].values()),
+                        ", ".join(f"{c} {n}" for c, n in kept[group].items()), PAPER_IMAGES[group])
     refs.sort(key=lambda r: r.key)
     return refs
 
@@ -313,3 +322,14 @@ def _pix3d_ref(rec, paths: tuple, model_key: str, key: str) -> ModelRef:
         **info,
     )
     return ModelRef(key=key, category=cat, split="test", path=str(model), root=str(model.parent), extra=extra)
+
+
+def kept_counts(refs) -> dict:
+    """The images of Pix3D refs per category, seen and unseen: ``{"seen": {category: n},
+    "unseen": {category: n}, "paper": PAPER_IMAGES}`` (a build's manifest ``pix3d_images``)."""
+    out: dict = {"seen": {}, "unseen": {}}
+    for r in refs:
+        d = out["seen" if r.category in PIX3D_SEEN else "unseen"]
+        d[r.category] = d.get(r.category, 0) + 1
+    return {"seen": dict(sorted(out["seen"].items())), "unseen": dict(sorted(out["unseen"].items())),
+            "paper": dict(PAPER_IMAGES)}

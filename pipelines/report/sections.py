@@ -13,6 +13,7 @@ import numpy as np
 
 from common.format import duration
 from common.tables import markdown_table
+from recon.evaluation.means import mean_label
 
 from ..examples import read_example
 from .artefacts import (DATA_DIRS, EVAL_DIRS, ORACLE_DIRS, RUN_NAMES, dataset_summary, load_evaluations, read_json,
@@ -130,6 +131,13 @@ def section_training(out: Path) -> list[str]:
 
 
 
+def _mean_rows(grp: dict) -> list[tuple[str, dict]]:
+    """A group's mean rows: the paper's kind in bold (``**mean over models**``, ...), the other below."""
+    kind = grp.get("mean_kind")
+    rows = [(f"**{mean_label(kind)}**", grp.get("mean") or {})]
+    return rows + [(mean_label(k), figs or {}) for k, figs in (grp.get("means") or {}).items() if k != kind]
+
+
 def _cd_tables(groups: dict, methods: list[str]) -> list[str]:
     cols = [m for m in TABLE_METHODS if m in methods]
     lines = []
@@ -148,9 +156,9 @@ def _cd_tables(groups: dict, methods: list[str]) -> list[str]:
         for c, figs in (grp.get("categories") or {}).items():
             n = next((figs[m].get("n") for m in cols if m in figs), None)
             rows.append([c, str(n if n is not None else "–")] + [cd_cell(figs.get(m)) for m in cols])
-        mean = grp.get("mean") or {}
-        n = next((mean[m].get("n") for m in cols if m in mean), None)
-        rows.append(["**mean**", str(n if n is not None else "–")] + [cd_cell(mean.get(m)) for m in cols])
+        for name, mean in _mean_rows(grp):
+            n = next((mean[m].get("n") for m in cols if m in mean), None)
+            rows.append([name, str(n if n is not None else "–")] + [cd_cell(mean.get(m)) for m in cols])
         lines += markdown_table(["category", "models"] + [f"Ours-{m}" for m in cols], rows)
     return lines
 
@@ -162,8 +170,10 @@ def section_tables(out: Path, groups: dict, methods: list[str], files: list[Path
         return lines + [not_available("evaluation tables", f"no metrics.json in {where}"), ""]
     lines += ["Chamfer distance x 100: mean Euclidean nearest-neighbour distance from the prediction to "
               "the ground-truth points plus the same the other way (object frame, bounding-box diagonal 1); "
-              "in brackets the same after ICP alignment. Rows: categories and their mean (each category "
-              "weighs the same, as in the paper). S_dt: MTDCN depth and texture; S_d+t: MDCN depth with "
+              "in brackets the same after ICP alignment. Rows: categories, then the mean the paper prints in "
+              "bold (over models for seen categories, over categories for unseen ones, over images on "
+              "Pix3D) and the other mean below it (where every category has as many models, both are the "
+              "same). S_dt: MTDCN depth and texture; S_d+t: MDCN depth with "
               "MTDCN texture; S_d: MDCN depth. Read from " + ", ".join(f"`{p.relative_to(out)}`" for p in files)
               + ".", ""]
     return lines + _cd_tables(groups, methods)
@@ -179,14 +189,14 @@ def section_ablation(groups: dict, methods: list[str]) -> list[str]:
         missing = [m for m in ("P_d", "S_d+t") if m not in methods]
         return lines + [not_available("the ablation", f"the evaluation has no {', '.join(missing)}"), ""]
     gs = [g for g in ("seen", "unseen") if g in groups]
-    lines += ["Mean CD x 100 (over categories, without ICP) of the partial shape P_d (the 2D-3D net's "
+    lines += ["Mean CD x 100 (the tables' bold mean, without ICP) of the partial shape P_d (the 2D-3D net's "
               "object coordinates of the input view) and of the completed shape S_d+t; the ratio says "
               "how much the view completion improves on the partial shape.", ""]
     rows = [["P_d"] + [number(_mean_cd(groups, g, "P_d")) for g in gs],
             ["Ours-S_d+t"] + [number(_mean_cd(groups, g, "S_d+t")) for g in gs],
             ["ratio P_d / S_d+t"] + [number(ratio(_mean_cd(groups, g, "P_d"), _mean_cd(groups, g, "S_d+t")))
                                      for g in gs]]
-    lines += markdown_table([""] + [f"{g} (mean)" for g in gs], rows)
+    lines += markdown_table([""] + [f"{g} ({mean_label(groups[g].get('mean_kind'))})" for g in gs], rows)
     rows, counts = [], []
     for g in gs:
         ratios = {}
@@ -221,9 +231,10 @@ def section_oracle(out: Path, groups: dict) -> list[str]:
         if not grp:
             continue
         ours = groups.get(g) or {}
-        items = list((grp.get("categories") or {}).items()) + [("**mean**", grp.get("mean") or {})]
+        label = f"**{mean_label(grp.get('mean_kind'))}**"
+        items = list((grp.get("categories") or {}).items()) + [(label, grp.get("mean") or {})]
         for c, figs in items:
-            mine = (ours.get("mean") if c == "**mean**" else (ours.get("categories") or {}).get(c)) or {}
+            mine = (ours.get("mean") if c == label else (ours.get("categories") or {}).get(c)) or {}
             row = [c, g] + [cd_cell(figs.get(m)) for m in cols]
             if mine.get("S_d+t"):
                 ceiling = (figs.get("oracle") or {}).get("cd")

@@ -1,5 +1,6 @@
 """The report of an evaluation (:mod:`recon.evaluation.scoring`): the per-category figures of the
-per-model records (:func:`aggregate`: the mean over categories of the per-category means), the
+per-model records (:func:`aggregate`: per category, and the group's mean rows of the kind the paper
+prints and of the other kind, :mod:`recon.evaluation.means`), the
 ``metrics.md`` text (:func:`markdown`: the paper's tables, Table 3's layout on a Pix3D build, the
 coordinate error, the filter ablation) and the files written (:func:`write_report`:
 ``metrics.md``, ``metrics.csv``, ``metrics.json``)."""

@@ -33,7 +33,9 @@ layout (seen categories, their mean, unseen categories, their mean; CD before an
 after ICP, both point counts), and the 2D-3D net's coordinate error on the photos
 (mean distance of the predicted to the aligned ground-truth object coordinates
 over the pixels where both the photo's mask and the aligned ``coord_mask`` hold)
-is tabulated per category (``coord_error`` in the CSV). Every report times the
+is tabulated per category (``coord_error`` in the CSV). ICP there is the authors': each
+cloud aligned once onto 6,000 points of the dense ``points`` and that aligned cloud scored
+against both sets (``icp_reference="dense"``; ``"scored"``: aligned onto each set scored). Every report times the
 evaluation per model (``timing``).
 
 The mean rows are the paper's (:mod:`recon.evaluation.means`): over models for seen categories

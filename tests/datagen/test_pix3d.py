@@ -145,6 +145,31 @@ def test_build_keeps_the_good_photos_and_names_the_bad_ones(built):
     assert man["config"]["photo"] == {"margin": pix3d_photos.DEFAULT_MARGIN, "background": "black"}
 
 
+def test_slightly_occluded_photos_are_dropped_as_the_paper_and_counted(built):
+    """The paper drops slightly occluded photos too (4476 seen, 1048 unseen kept); the manifest gives
+    the images kept per category beside those totals; the source's drop_slightly_occluded: false
+    keeps them."""
+    from datagen.sources import catalogue_entry, resolve_source
+
+    man, info = built["manifest"], built["info"]
+    slight = [r for r in info["records"] if r.get("slightly_occluded")]
+    assert len(slight) == 1
+    assert man["source"]["drop_slightly_occluded"] is True
+    kept = {}
+    for k in info["photos"]:
+        kept[k.split("/")[1]] = kept.get(k.split("/")[1], 0) + 1
+    for k in info["bad_photos"].values():  # listed and planned, then failed in the build
+        kept[k.split("/")[1]] += 1
+    images = man["pix3d_images"]
+    assert images["paper"] == {"seen": 4476, "unseen": 1048}
+    assert {**images["seen"], **images["unseen"]} == kept and set(images["unseen"]) == {"bed"}
+    entry = catalogue_entry("pix3d")
+    strict = resolve_source(entry, info["root"])
+    loose = resolve_source({**entry, "source": {**entry["source"], "drop_slightly_occluded": False}}, info["root"])
+    extra = [r for r in loose if r.key not in {s.key for s in strict}]
+    assert len(loose) == len(strict) + 1 and len(extra) == 1 and extra[0].get("slightly_occluded")
+
+
 def test_build_recovers_each_photos_camera(built):
     """Points projected by the known camera into the photo, then cropped, land where the shard's
     (in_intrinsic, in_extrinsic) put their normalised twins."""

@@ -318,11 +318,12 @@ def test_catalogue_split_models(tmp_path):
 def test_list_pix3d_drops_truncated_and_occluded(tmp_path):
     info = fx.make_pix3d(tmp_path)
     refs = list_pix3d(tmp_path)
-    assert [r.key for r in refs] == info["kept"]
+    assert [r.key for r in refs] == info["kept_strict"]  # slightly occluded dropped too, as the paper
     assert len(refs) < len(info["records"])
     assert all(not r.get("truncated") and not r.get("occluded") for r in refs)
-    assert any(r.get("slightly_occluded") for r in refs)
-    assert [r.key for r in list_pix3d(tmp_path, drop_slightly_occluded=True)] == info["kept_strict"]
+    assert not any(r.get("slightly_occluded") for r in refs)
+    loose = list_pix3d(tmp_path, drop_slightly_occluded=False)
+    assert [r.key for r in loose] == info["kept"] and any(r.get("slightly_occluded") for r in loose)
     r = next(r for r in refs if r.category == "chair")
     assert r.split == "test" and r.get("seen") is True
     assert r.key == "pix3d/chair/IKEA_JULES_1/0001"
@@ -443,7 +444,7 @@ def test_resolve_shapenet_and_pix3d_entries(tmp_path):
     assert len(unseen) == 4 and {(r.category, r.split) for r in unseen} == {("bed", "test")}
     fx.make_pix3d(tmp_path / "p3d")
     p3d = resolve_source(catalogue_entry("pix3d"), tmp_path / "p3d")
-    assert [r.key for r in p3d] == fx.make_pix3d(tmp_path / "p3d2")["kept"]
+    assert [r.key for r in p3d] == fx.make_pix3d(tmp_path / "p3d2")["kept_strict"]
     assert {r.split for r in p3d} == {"test"}
 
 

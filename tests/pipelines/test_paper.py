@@ -56,7 +56,7 @@ def expected_counts(keys) -> dict:
 def test_paper_figures_checked_by_hand():
     published = paper_numbers()
     assert list(published) == ["tab:one-category", "tab:shapenet-seen", "tab:shapenet-unseen",
-                               "tab:pix3d-seen-unseen", "tab:contribution", "tab:icp_imp"]
+                               "tab:pix3d-seen-unseen", "tab:contribution", "tab:icp_imp", "tab:pix3d_dense"]
     seen = published["tab:shapenet-seen"]
     i = seen["methods"].index
     assert seen["rows"]["mean"][i("Ours-S_d+t")] == (3.91, 3.56)
@@ -141,13 +141,15 @@ def test_paper_figures_match_the_tex_everywhere():
         assert len(rows) == len(published[label]["rows"])
         for r in rows:
             assert tuple(_cell(c) for c in r[1:]) == published[label]["rows"][r[0]], (label, r)
-    rows = _tex_rows("tab:pix3d-seen-unseen")
-    pix = published["tab:pix3d-seen-unseen"]
-    flat = {**{k: v for k, v in pix["seen"].items() if k != "mean"}, "mean-seen": pix["seen"]["mean"],
-            **{k + "*": v for k, v in pix["unseen"].items() if k != "mean"}, "mean-unseen": pix["unseen"]["mean"]}
-    assert len(rows) == len(flat)
-    for r in rows:
-        assert tuple(_cell(c) for c in r[1:]) == flat[r[0]], r
+    for label in ("tab:pix3d-seen-unseen", "tab:pix3d_dense"):
+        rows = _tex_rows(label)
+        pix = published[label]
+        flat = {**{k: v for k, v in pix["seen"].items() if k != "mean"}, "mean-seen": pix["seen"]["mean"],
+                **{k + "*": v for k, v in pix["unseen"].items() if k != "mean"},
+                "mean-unseen": pix["unseen"]["mean"]}
+        assert len(rows) == len(flat)
+        for r in rows:
+            assert tuple(_cell(c) for c in r[1:]) == flat[r[0]], (label, r)
     rows = _tex_rows("tab:contribution")
     contrib = published["tab:contribution"]
     assert [(r[0], float(r[1]), float(r[2])) for r in rows] == \
@@ -184,7 +186,7 @@ def test_dry_run_plan(sources, tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["plan.json"]  # nothing else written
     want = expected_counts(sources["v2"]["keys"])
     pix = {}
-    for k in sources["pix3d"]["kept"]:
+    for k in sources["pix3d"]["kept_strict"]:  # slightly occluded photos dropped, as the paper
         cat = k.split("/")[1]
         pix.setdefault(cat, {"test": 0})["test"] += 1
     want["C/data"] = pix
@@ -252,7 +254,11 @@ def test_tiny_chain_runs_resumes_and_reports(sources, tmp_path, capsys):
     ev = json.loads((out / "A/eval/metrics.json").read_text())
     ours = ev["groups"]["seen"]["mean"]["S_d+t"]
     assert f"{ours['cd']:.2f} ({ours['cd_icp']:.2f})" in md
-    assert "| **mean** | 6.14 (3.59) | 4.68 (4.26) | 3.91 (3.56) |" in md
+    assert "| **mean over models** | 6.14 (3.59) | 4.68 (4.26) | 3.91 (3.56) |" in md
+    # the other mean beside it: the paper's over categories from its rows, ours over categories
+    assert "| mean over categories (paper's computed from its rows) | 6.44 (3.74) | 5.29 (4.73) | 4.31 (3.85) |" in md
+    assert "| **mean over categories** | 10.37 (5.57) | 9.19 (7.06) | 7.79 (5.52) |" in md
+    assert ev["groups"]["seen"]["mean_kind"] == "models"
     capsys.readouterr()
     # rerunning the same command resumes: every finished step is skipped, reports are rewritten
     assert paper_main(args) == 0

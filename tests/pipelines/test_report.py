@@ -94,6 +94,12 @@ def test_numbers_come_from_the_artefacts(out, written):
     assert f"- seen: {halved} of {len(cats)} categories at 2x or more" in text
     low = min(ratios, key=ratios.get)
     assert f"the smallest ratio {ratios[low]:.2f} ({low})" in text
+    # each table says which mean it prints: the paper's in bold, the other below; where every
+    # category has as many models (the demo's test split) the two are the same figures
+    assert "| **mean over models** |" in text and "| **mean over categories** |" in text
+    for g, grp in ev["groups"].items():
+        if len({f["S_d+t"]["n"] for f in grp["categories"].values()}) == 1 and not grp["mean"]["S_d+t"]["n_empty"]:
+            assert grp["means"]["models"]["S_d+t"]["cd"] == pytest.approx(grp["means"]["categories"]["S_d+t"]["cd"])
     orc = json.loads((out / "oracle" / "metrics.json").read_text())
     assert f"{orc['groups']['unseen']['mean']['oracle']['cd']:.2f}" in text
     abl = orc["filter_ablation"]["vote+box+radius"]["seen"]
