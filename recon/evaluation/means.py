@@ -29,11 +29,6 @@ R2N2_TEST_COUNTS = {"airplane": 809, "bench": 364, "cabinet": 315, "car": 1500, 
                     "lamp": 464, "loudspeaker": 324, "rifle": 475, "sofa": 635, "table": 1702, "telephone": 211,
                     "vessel": 388}
 
-#: the weights of a mean of each kind, as the report names them
-WEIGHTS_R2N2 = "3D-R2N2 test split counts"
-WEIGHTS_EVALUATED = "models (images) evaluated per category"
-
-
 def _finite(x) -> bool:
     return x is not None and not isinstance(x, bool) and math.isfinite(x)
 
