@@ -48,7 +48,7 @@ COLUMNS = [("rgb_mask_iou", "rgbIoU", "{:.4f}"), ("coord_mask_iou", "crdIoU", "{
 
 def render_and_check(path: Path, out: Path, args, gt: str) -> tuple[dict | None, str]:
     """(figures, "") of one mesh, or (None, the one-line refusal)."""
-    from datagen.commands import parser as cli
+    from datagen import __main__ as cli
 
     err = io.StringIO()
     t = time.perf_counter()

@@ -55,7 +55,7 @@ def fixed_edges(rule: str | None):
 
 def measure(model: str, args, variant: str) -> float:
     """Median times of the whole render command and of the bare RGB render of one model; prints them."""
-    from datagen.commands import parser as cli
+    from datagen import __main__ as cli
 
     tmp = Path(tempfile.mkdtemp())
     t_ours, t_bare, t_steps, c_ours, c_bare = [], [], [], [], []

@@ -85,12 +85,22 @@ def run_command(fn: Callable[[list[str]], int | None], argv: Sequence[str] | Non
 
 class ArgumentParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` whose usage errors are :class:`InputError` (one line, exit 2
-    through :func:`run_command`) naming the option: ``--res: must be in 1..4096, got 0``."""
+    through :func:`run_command`) naming the option: ``--res: must be in 1..4096, got 0``.
+
+    ``unknown_culprit`` names the culprit of unrecognized arguments (default: ``prog``); the
+    datagen commands name their package there (``python -m datagen: unrecognized arguments: ...``).
+    """
+
+    def __init__(self, *args, unknown_culprit: str | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.unknown_culprit = unknown_culprit
 
     def error(self, message: str):
         m = re.match(r"argument (\S+?)(?:/\S+)?: (.*)", message)
         if m:
             raise InputError(m.group(1), m.group(2))
+        if self.unknown_culprit and message.startswith("unrecognized arguments:"):
+            raise InputError(self.unknown_culprit, message)
         raise InputError(self.prog, message)
 
 
@@ -129,24 +139,38 @@ def float_in(lo: float | None = None, hi: float | None = None, *, above: bool = 
     return parse
 
 
-def dispatch(package: str, commands: dict[str, tuple[str, str]], argv: Sequence[str] | None = None) -> int:
-    """``python -m <package> <command> ...``: run ``commands[command][0]``'s ``main(rest)``.
+#: A package option that may precede the command name: (its flags, the keyword of the command's
+#: ``main`` it sets to True, its help), e.g. ``(("-v", "--verbose"), "verbose", "log debug messages")``.
+PackageFlag = tuple[tuple[str, ...], str, str]
 
-    ``commands`` maps a command name to (module, one-line help). Each command's ``main``
-    goes through :func:`run_command` itself; an unknown or missing command is one line and
-    exit status 2, ``-h`` prints the list.
+
+def dispatch(package: str, commands: dict[str, tuple[str, str]], argv: Sequence[str] | None = None,
+             flags: Sequence[PackageFlag] = ()) -> int:
+    """``python -m <package> [flags] <command> ...``: run ``commands[command][0]``'s ``main(rest)``.
+
+    ``commands`` maps a command name to (module, one-line help); every such module holds the
+    command's ``build_parser()`` (its whole command line) and ``main(argv=None) -> int``, which goes
+    through :func:`run_command` itself. A package flag (``flags``) given before the command name
+    becomes ``main(rest, keyword=True)``. An unknown or missing command is one line and exit
+    status 2, ``-h`` prints the list.
     """
     import importlib
 
     argv = list(sys.argv[1:] if argv is None else argv)
     words = [a for a in argv if a != "--debug"]
+    given = {}
+    while words and any(words[0] in names for names, _, _ in flags):
+        given.update((kw, True) for names, kw, _ in flags if words[0] in names)
+        argv.remove(words.pop(0))
     name = words[0] if words else None
-    usage = "\n".join([f"usage: python -m {package} {{" + ",".join(commands) + "} ... [--debug]", ""]
-                      + [f"  {n:10s} {h}" for n, (_, h) in commands.items()])
+    usage = "\n".join([f"usage: python -m {package} " + "".join(f"[{names[0]}] " for names, _, _ in flags)
+                       + "{" + ",".join(commands) + "} ... [--debug]", ""]
+                      + [f"  {n:10s} {h}" for n, (_, h) in commands.items()]
+                      + [""] * bool(flags) + [f"  {', '.join(names)}  {h}" for names, _, h in flags])
     if name in commands:
         rest = list(argv)
         rest.remove(name)
-        return int(importlib.import_module(commands[name][0]).main(rest) or 0)
+        return int(importlib.import_module(commands[name][0]).main(rest, **given) or 0)
     if name in ("-h", "--help"):
         print(usage)
         return 0

@@ -39,19 +39,19 @@ def readme_commands() -> list[tuple[str, str, list[str]]]:
 
 
 def _parser(package: str, argv: list[str]):
-    if package == "datagen":
-        from datagen.commands.parser import build_parser
-
-        return build_parser(), argv
-    module = importlib.import_module(f"{package}.commands.{argv[0]}")
-    return module.build_parser(), argv[1:]
+    """The parser of the command ``argv[0]`` of ``package`` (its module in the package's command
+    table) and the words it parses; a package flag before the command (``datagen -v``) is dropped."""
+    table = importlib.import_module(f"{package}.__main__")
+    flags = {f for names, _, _ in getattr(table, "FLAGS", ()) for f in names}
+    while argv and argv[0] in flags:
+        argv = argv[1:]
+    return importlib.import_module(table.COMMANDS[argv[0]][0]).build_parser(), argv[1:]
 
 
 def test_readme_shows_every_package_s_commands():
     seen = {(pkg, argv[0]) for _, pkg, argv in readme_commands()}
-    for pkg, cmd in [("datagen", c) for c in ("render", "build", "verify", "inspect", "export")] + \
-            [("recon", c) for c in ("train", "stage2", "evaluate", "predict")] + \
-            [("pipelines", c) for c in ("demo", "paper")]:
+    for pkg, cmd in [(p, c) for p in ("datagen", "recon", "pipelines")
+                     for c in importlib.import_module(f"{p}.__main__").COMMANDS]:
         assert (pkg, cmd) in seen, f"README shows no 'python -m {pkg} {cmd}' command"
 
 

@@ -1,3 +1,4 @@
-"""The ``python -m datagen`` commands: ``parser`` (the command line, ``main``, the options the
-commands share) and one module per command (``render``, ``build``, ``verify``, ``inspect``,
-``export``), each with its ``HELP``, ``add_arguments(parser)`` and ``run(args)``."""
+"""The ``python -m datagen`` commands (see :mod:`datagen.__main__`): each module holds one command's
+``build_parser()`` and ``main(argv=None, *, verbose=False) -> int`` (``render``, ``build``, ``verify``,
+``inspect``, ``export``); :mod:`~datagen.commands.shared` holds what they share (the parser, the
+resource caps options, the entry point)."""

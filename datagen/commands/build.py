@@ -5,20 +5,27 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common.errors import InputError
+from common.errors import ArgumentParser, InputError
 from common.files import check_writable
 from common.options import add_options, from_args
+from datagen.commands.shared import add_caps, command_parser, run_cli
 from datagen.settings import BuildCommand, BuildOptions
 
-HELP = "build a dataset of the catalogue (data_manifest.yaml); rerun to resume"
 
-
-def add_arguments(p) -> None:
+def build_parser() -> ArgumentParser:
+    p = command_parser("build")
     add_options(p, BuildCommand)
     add_options(p, BuildOptions)
+    add_caps(p)
+    return p
 
 
-def run(args) -> int:
+def main(argv=None, *, verbose: bool = False) -> int:
+    """Entry point of ``python -m datagen build``: expected failures are one line, exit status 2."""
+    return run_cli(build_parser, _run, argv, verbose)
+
+
+def _run(args) -> int:
     from datagen.build import build, check_build_args
 
     c, o = from_args(BuildCommand, args), from_args(BuildOptions, args)

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.errors import InputError
+from common.errors import ArgumentParser, InputError
 from common.files import check_folder, check_writable
 from common.options import add_options, option
-
-HELP = "one sample as EXR / PNG / PLY / JSON"
+from datagen.commands.shared import command_parser, run_cli
 
 
 @dataclass(kw_only=True)
@@ -19,11 +18,18 @@ class ExportCommand:
     out: str = option(help="an empty or new folder for its files")
 
 
-def add_arguments(p) -> None:
+def build_parser() -> ArgumentParser:
+    p = command_parser("export")
     add_options(p, ExportCommand)
+    return p
 
 
-def run(args) -> int:
+def main(argv=None, *, verbose: bool = False) -> int:
+    """Entry point of ``python -m datagen export``: expected failures are one line, exit status 2."""
+    return run_cli(build_parser, _run, argv, verbose)
+
+
+def _run(args) -> int:
     from datagen.inspection.export import export
 
     check_folder(args.dir, what="dataset folder")

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from common.errors import ArgumentParser
 from common.files import check_folder, check_writable
 from common.options import add_options, option
-
-HELP = "summary table and a picture of one sample"
+from datagen.commands.shared import command_parser, run_cli
 
 
 @dataclass(kw_only=True)
@@ -18,11 +18,18 @@ class InspectCommand:
     png: str | None = option(None, default_text="no picture", help="write the picture of the sample to this file")
 
 
-def add_arguments(p) -> None:
+def build_parser() -> ArgumentParser:
+    p = command_parser("inspect")
     add_options(p, InspectCommand)
+    return p
 
 
-def run(args) -> int:
+def main(argv=None, *, verbose: bool = False) -> int:
+    """Entry point of ``python -m datagen inspect``: expected failures are one line, exit status 2."""
+    return run_cli(build_parser, _run, argv, verbose)
+
+
+def _run(args) -> int:
     from datagen.inspection import inspect
 
     check_folder(args.dir, what="dataset folder")

@@ -9,21 +9,28 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from common.errors import InputError
+from common.errors import ArgumentParser, InputError
 from common.files import check_owned_folder, check_writable, publish_folder, remove_owned_folder
 from common.options import add_options, from_args
+from datagen.commands.shared import add_caps, command_parser, run_cli
 from datagen.settings import GTConfig, RenderCommand, RenderConfig
 
 log = logging.getLogger("datagen")
 
-HELP = "render one model into a one-model dataset folder"
 
-
-def add_arguments(p) -> None:
+def build_parser() -> ArgumentParser:
+    p = command_parser("render")
     add_options(p, RenderCommand)
     settings = p.add_argument_group("render settings (datagen.settings.RenderConfig, GTConfig)")
     add_options(settings, RenderConfig)
     add_options(settings, GTConfig)
+    add_caps(p)
+    return p
+
+
+def main(argv=None, *, verbose: bool = False) -> int:
+    """Entry point of ``python -m datagen render``: expected failures are one line, exit status 2."""
+    return run_cli(build_parser, _run, argv, verbose)
 
 
 def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, stats: dict, degraded) -> None:
@@ -55,7 +62,7 @@ def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, 
 RENDER_FILES = ("shard-*.h5", "preview.png")
 
 
-def run(args) -> int:
+def _run(args) -> int:
     from datagen.build import add_mesh_columns, mesh_for_ref, parse_model_spec
     from datagen.mitsuba import select_variant, variant_info
     from datagen.inspection import sample_preview

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from common.errors import ArgumentParser
 from common.files import check_folder
 from common.options import add_options, option
-
-HELP = "check checksums, schema, counts, values; non-zero exit on any problem"
+from datagen.commands.shared import command_parser, run_cli
 
 
 @dataclass(kw_only=True)
@@ -18,11 +18,18 @@ class VerifyCommand:
         "skip the whole-file sha256 (the per-dataset and per-attribute checksums are still checked)"))
 
 
-def add_arguments(p) -> None:
+def build_parser() -> ArgumentParser:
+    p = command_parser("verify")
     add_options(p, VerifyCommand)
+    return p
 
 
-def run(args) -> int:
+def main(argv=None, *, verbose: bool = False) -> int:
+    """Entry point of ``python -m datagen verify``: expected failures are one line, exit status 2."""
+    return run_cli(build_parser, _run, argv, verbose)
+
+
+def _run(args) -> int:
     from datagen.shards.verify import verify
 
     check_folder(args.dir, what="dataset folder")

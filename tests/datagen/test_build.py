@@ -132,7 +132,7 @@ def test_a_build_logs_its_progress_in_lines_when_stderr_is_no_terminal(tmp_path,
     """Redirected stderr: progress lines (done/total, rate, time left) through the log, no carriage returns."""
     out = tmp_path / "logged"
     code = ("import sys; import datagen.build.executors as e; e.PROGRESS_EVERY = 0\n"
-            "from datagen.commands.parser import main\n"
+            "from datagen.__main__ import main\n"
             f"sys.exit(main(['build', 'tiny', '--out', {str(out)!r}, '--catalogue', {str(catalogue)!r}]))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]

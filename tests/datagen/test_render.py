@@ -131,7 +131,7 @@ def test_bad_mesh_leaves_no_output(tmp_path):
 
 
 def test_bad_check_stride_is_refused_before_rendering(tmp_path):
-    from datagen.commands import parser as cli
+    from datagen import __main__ as cli
 
     out = tmp_path / "never"
     assert cli.main(["render", "procedural/table/1", "--out", str(out), "--check-stride", "0"]) == 2
@@ -144,7 +144,7 @@ def test_datagen_renders_without_torch(tmp_path):
     """datagen imports and renders with torch made unimportable."""
     code = (
         "import sys; sys.modules['torch'] = None\n"
-        "from datagen.commands import parser as cli\n"
+        "from datagen import __main__ as cli\n"
         f"rc = cli.main(['render', 'procedural/lamp/0', '--out', {str(tmp_path / 'x')!r}, '--views', '1',"
         " '--res', '32', '--spp', '4', '--points', '1000'])\n"
         "assert 'torch' not in [m for m in sys.modules if sys.modules[m] is not None]\n"
@@ -158,12 +158,12 @@ def test_datagen_renders_without_torch(tmp_path):
 def test_render_defaults_are_said_once():
     """The render command's defaults are RenderConfig's, and the catalogue's default render block
     writes the same settings (data_manifest.yaml lists them for its readers)."""
-    from datagen.commands.parser import build_parser
+    from datagen.commands.render import build_parser
     from common.options import from_args
     from datagen.settings import GTConfig, read_render_block
     from datagen.sources import catalogue_entry, load_catalogue
 
-    args = build_parser().parse_args(["render", "procedural/chair/0", "--out", "x"])
+    args = build_parser().parse_args(["procedural/chair/0", "--out", "x"])
     assert from_args(RenderConfig, args, gt=from_args(GTConfig, args)) == RenderConfig()
     cfg, keys = read_render_block(load_catalogue()["defaults"]["render"])
     assert cfg == RenderConfig() and set(keys) == {"shard_size", "seed"}

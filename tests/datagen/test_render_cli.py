@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from datagen import shards
-from datagen.commands.parser import main
+from datagen.__main__ import main
 from tests import meshfixtures as mf
 from tests import sourcefixtures as fx
 

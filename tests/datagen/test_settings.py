@@ -23,7 +23,7 @@ import yaml
 from datagen import build as B
 from datagen.build import builder
 from datagen.build.planning import _plan_hash
-from datagen.commands import parser as cli
+from datagen import __main__ as cli
 from common.errors import InputError
 from common.options import check_values, declared, help_text, problem
 from datagen.settings import (BLOCK_KEYS, RENDER_KEYS, BuildCommand, BuildOptions, BuildSettings, CapsOptions,
@@ -349,9 +349,9 @@ def test_a_strict_build_keeps_its_plan_hash():
 
 
 def _all_parsers():
-    p = cli.build_parser()
-    sub = next(a for a in p._actions if a.__class__.__name__ == "_SubParsersAction")
-    return [("python -m datagen", p)] + sorted(sub.choices.items())
+    import importlib
+
+    return sorted((name, importlib.import_module(module).build_parser()) for name, (module, _) in cli.COMMANDS.items())
 
 
 def test_every_help_line_says_its_default_and_unit():
@@ -360,6 +360,7 @@ def test_every_help_line_says_its_default_and_unit():
             if a.dest in ("help", "command") or not a.option_strings:
                 continue
             assert "(default:" in a.help or "(required)" in a.help, (name, a.option_strings, a.help)
+    assert all("(default:" in text for _, _, text in cli.FLAGS)  # python -m datagen -v
     for cls in (RenderCommand, RenderConfig, GTConfig, BuildCommand, BuildOptions, CapsOptions):
         for f, o in declared(cls):
             text = help_text(f, o)
@@ -371,7 +372,8 @@ def test_every_help_line_says_its_default_and_unit():
 
 
 def test_building_the_command_line_imports_neither_numba_nor_mitsuba():
-    code = ("import sys; from datagen.commands import parser; parser.build_parser()\n"
+    code = ("import importlib, sys; from datagen.__main__ import COMMANDS\n"
+            "[importlib.import_module(module).build_parser() for module, _ in COMMANDS.values()]\n"
             "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'mitsuba', 'drjit', 'torch', "
             "'h5py') or m.startswith(('datagen.groundtruth', 'datagen.render', 'datagen.build')))\n"
             "assert not heavy, heavy")
