@@ -8,11 +8,18 @@ fixtures wrap them where a test only needs the result:
   with those arguments, built once per test session and shared by every test that
   asks for the same arguments. Treat it as read-only; a test that changes a dataset
   builds its own with ``make_fake_build(tmp_path / ...)``.
+* ``tiny_demo``: ``python -m pipelines demo --out OUT --size tiny`` run once per session (README's
+  main job at its smoke size), shared by ``tests/pipelines/test_demo.py`` and
+  ``tests/test_readme_run.py``: its ``out``, ``argv`` (after ``-m pipelines``), ``returncode``,
+  ``stdout`` and ``stderr``. Treat its folder as read-only.
 """
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from types import SimpleNamespace
 
 import pytest
 
@@ -36,3 +43,12 @@ def fake_build(tmp_path_factory):
         return made[key]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def tiny_demo(tmp_path_factory):
+    """The tiny demo, run once per session (see the module doc)."""
+    out = tmp_path_factory.mktemp("demo") / "tiny"
+    argv = ["demo", "--out", str(out), "--size", "tiny"]
+    r = subprocess.run([sys.executable, "-m", "pipelines", *argv], capture_output=True, text=True, timeout=600)
+    return SimpleNamespace(out=out, argv=argv, returncode=r.returncode, stdout=r.stdout, stderr=r.stderr)

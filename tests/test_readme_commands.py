@@ -1,8 +1,8 @@
 """Every command README.md shows is one today's parsers accept: each ``python -m datagen|recon|
 pipelines ...`` line of its command blocks (``torchrun ... -m recon ...`` too) parsed by the
-command's own parser, so that an option renamed, removed or narrowed fails here first. (The
-shard-reading code examples run in ``test_readme_examples.py``; the demo command runs in
-``tests/pipelines/test_demo.py`` at its tiny size.)"""
+command's own parser, so that an option renamed, removed or narrowed fails here first. (Every such
+line also runs, on tiny inputs, in ``test_readme_run.py``; the shard-reading code examples run in
+``test_readme_examples.py``.)"""
 
 from __future__ import annotations
 

@@ -8,12 +8,10 @@ import pytest
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "tiny"
-    r = subprocess.run([sys.executable, "-m", "pipelines", "demo", "--size", "tiny", "--out", str(out)],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    return out, r.stdout
+def demo(tiny_demo):
+    """The session's tiny demo (tests/conftest.py, also README's demo line in tests/test_readme_run.py)."""
+    assert tiny_demo.returncode == 0, tiny_demo.stdout[-3000:] + tiny_demo.stderr[-3000:]
+    return tiny_demo.out, tiny_demo.stdout
 
 
 def _numbers(x):
