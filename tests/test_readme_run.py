@@ -28,6 +28,7 @@ import io
 import os
 import re
 import shutil
+import traceback
 from contextlib import redirect_stdout
 from pathlib import Path
 
@@ -178,13 +179,19 @@ def _workspace(folder: Path) -> dict:
 
 
 def _run(folder: Path, package: str, argv: list[str]) -> tuple[int, str]:
-    """``python -m <package> <argv>`` through its command table, in ``folder``: (status, stdout)."""
+    """``python -m <package> <argv>`` through its command table, in ``folder``: (status, stdout); a
+    crash is status 1 and its traceback, so that the lines after it still run."""
     table = importlib.import_module(f"{package}.__main__")
     here, out = Path.cwd(), io.StringIO()
     os.chdir(folder)
     try:
         with redirect_stdout(out):
             rc = table.main(argv)
+    except SystemExit as e:  # (argparse's --help)
+        rc = e.code if isinstance(e.code, int) else 1
+    except Exception:
+        rc = 1
+        out.write(traceback.format_exc())
     finally:
         os.chdir(here)
     return rc, out.getvalue()
