@@ -34,7 +34,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-import yaml
+from datagen import shards
 
 from datagen.build import mesh_for_ref, parse_model_spec
 from datagen.groundtruth import fidelity
@@ -63,7 +63,7 @@ def render_and_check(path: Path, out: Path, args, gt: str) -> tuple[dict | None,
         row = {k: f[k][0] for k in ("mask", "in_extrinsic", "coord", "coord_mask", "view_depth", "points")}
         K = np.asarray(f.attrs["K"])
         view_E = np.asarray(f.attrs["view_extrinsic"])
-    manifest = yaml.safe_load((out / "manifest.yaml").read_text())
+    manifest = shards.read_manifest(out).plain()
     gt_cfg = manifest.get("config", {}).get("render", {}).get("gt", {})
     figures = fidelity.check_row(mesh_for_ref(parse_model_spec(str(path))), row, K, view_E,
                                  fixed_edges=fidelity.fixed_rule(gt_cfg),

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
+from datagen import shards
 
 from common import camera
 from datagen.build import mesh_for_ref, parse_model_spec
@@ -68,7 +68,7 @@ def measure(model: str, args, variant: str) -> float:
                            "--seed", "0"])
         dt, dc = time.perf_counter() - t, time.process_time() - c
         assert rc == 0
-        steps = yaml.safe_load((out / "manifest.yaml").read_text())["raycast_agreement"]["timings"]
+        steps = shards.read_manifest(out).raycast_agreement["timings"]
         # the same 8 views, bare
         mesh = mesh_for_ref(parse_model_spec(model))
         ss = np.random.SeedSequence(0)

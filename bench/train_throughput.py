@@ -46,7 +46,6 @@ batches alone at 2 workers, later epochs (target >= 0.8).
 """
 
 import argparse
-import copy
 import os
 import shutil
 import tempfile
@@ -112,7 +111,7 @@ def _stage2_from(data: Path, out: Path, rows_per_shard: int = 4) -> None:
 
 def _uncompressed_copy(src: Path, out: Path) -> None:
     """``src`` (a model build) rewritten without compression: the same rows, chunks and values."""
-    manifest = copy.deepcopy(shards.read_manifest(src))
+    manifest = shards.read_manifest(src).plain()
     out.mkdir()
     entries = []
     for entry in manifest["shards"]:

@@ -158,3 +158,36 @@ def make_fake_build(folder, n_models: int = 6, views: int = 2, res: int = 32,
     }
     shards.write_manifest(folder, manifest)
     return folder
+
+
+def as_schema_1(folder: Path, lzf: bool = False) -> Path:
+    """Rewrite a folder of this schema into the form of schema 1 in place: the manifest's
+    ``schema_version`` (and a stage-2 folder's ``stage2_schema_version``) and every shard's
+    attribute 1, no ``checksums`` attribute (shards written before the per-dataset checksums),
+    with ``lzf=True`` every array dataset recompressed with LZF; the manifest's sha256 and
+    sizes follow the files, so that only the schema differs."""
+    import h5py
+    import yaml
+
+    folder = Path(folder)
+    m = yaml.safe_load((folder / shards.MANIFEST).read_text())
+    for s in m["shards"]:
+        path = folder / s["file"]
+        with h5py.File(path, "a") as f:
+            del f.attrs[shards.CHECKSUMS_ATTR]
+            f.attrs["schema_version"] = 1
+            if "stage2_schema_version" in f.attrs:
+                f.attrs["stage2_schema_version"] = 1
+            for name in list(f.keys()) if lzf else ():
+                ds = f[name]
+                if ds.ndim >= 2 and ds.compression is not None:
+                    data, chunks = ds[()], ds.chunks
+                    del f[name]
+                    f.create_dataset(name, data=data, chunks=chunks, compression="lzf", fletcher32=True)
+        s["sha256"], s["bytes"] = shards.sha256_file(path), path.stat().st_size
+    m["schema_version"] = 1
+    if "stage2_schema_version" in m:
+        m["stage2_schema_version"] = 1
+    m.pop("compression", None)
+    (folder / shards.MANIFEST).write_text(yaml.safe_dump(m, sort_keys=False, allow_unicode=True))
+    return folder

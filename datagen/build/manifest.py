@@ -11,7 +11,7 @@ from .workers import printable
 PACKAGE_VERSION = package_version()
 
 
-def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
+def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> shards.ModelManifest:
     """The manifest of ``plan`` (:class:`datagen.build.planning.BuildPlan`) with the shards ``done``
     (index -> info) and ``variant_info`` (:func:`datagen.mitsuba.variant_info`)."""
     failures = []
@@ -35,7 +35,7 @@ def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
         agg[k] = {"mean": float(sum(x["mean"] * x["n"] for x in lst) / n), "max": max(x["max"] for x in lst),
                   "min": min(x["min"] for x in lst), "n": n}
     K = camera.intrinsics(plan.render["resolution"])
-    return {
+    return shards.ModelManifest.model_validate({
         "schema_version": shards.SCHEMA_VERSION,
         "package_version": PACKAGE_VERSION,
         "name": plan.name,
@@ -60,7 +60,7 @@ def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
         "categories": plan.entry.get("categories", {}),
         "counts": counts,
         "mitsuba": variant_info,
-        # the HDF5 filters of the shards' array datasets (older builds: LZF, not recorded)
+        # the HDF5 filters of the shards' array datasets
         "compression": dict(shards.COMPRESSION),
         "shards_planned": len(plan.chunks()),
         "shards": [{k: done[i][k] for k in ("file", "rows", "sha256", "bytes")} for i in sorted(done)],
@@ -70,4 +70,4 @@ def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
         "raycast_agreement": agg,
         # source records the listing refused (Pix3D: bad fields, files or poses), one line each
         "skipped": [{"record": printable(str(w)), "reason": printable(str(r))} for w, r in plan.skipped],
-    }
+    })

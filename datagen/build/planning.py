@@ -98,13 +98,19 @@ def _resumed(**values) -> dict:
     return values
 
 
+#: The schema number inside every plan hash: 1, the shard schema when the hash was defined. It
+#: stays 1 under later schemas (:data:`datagen.shards.SCHEMA_VERSION`), so that a plan keeps its
+#: hash; a shard of another schema is kept out of a resume by the manifest's version check.
+PLAN_HASH_SCHEMA = 1
+
+
 def _plan_hash(render: dict, build_seed: int, keys: list[str], strict_materials: bool = False,
                photo: dict | None = None) -> str:
     gt = render.get("gt")
     if isinstance(gt, dict) and gt.get("fixed_edges") == "centre":
         # the rule of every build before the setting existed: those shards keep their hash
         render = {**render, "gt": {k: v for k, v in gt.items() if k not in ("fixed_edges", "coverage_rays")}}
-    plan = {"render": render, "seed": build_seed, "keys": keys, "schema": shards.SCHEMA_VERSION}
+    plan = {"render": render, "seed": build_seed, "keys": keys, "schema": PLAN_HASH_SCHEMA}
     for name, value in _resumed(strict_materials=strict_materials).items():
         if value != declared_option(BuildOptions, name)[0].default:
             plan[name] = value  # (only when not the default, so that the shards of earlier builds keep their hash)

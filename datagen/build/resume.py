@@ -31,15 +31,15 @@ def previous_shards(out: Path, plan: BuildPlan) -> dict:
                              f"{', ...' if len(foreign) > 3 else ''}); use an empty or new --out folder")
         return {}
     old = shards.read_manifest(out)
-    if old.get("name") != plan.name or old.get("config", {}).get("render") != plan.render:
+    if old.kind != "model" or old.name != plan.name or old.config.render != plan.render:
         raise BuildError(f"{out} holds another build ({old.get('name')!r} with other settings); "
                          "use another --out or delete it")
     for key, value in _resumed(strict_materials=plan.strict_materials).items():
         default = declared_option(BuildOptions, key)[0].default
-        was = old.get("config", {}).get(key, default)
+        was = old.config.get(key, default)
         if (bool(was) if isinstance(default, bool) else was) != value:
             raise BuildError(f"{out} holds a build with {key}={was}; use another --out or the same setting")
-    return {s.get("file"): s for s in old.get("shards", []) if isinstance(s, dict)}
+    return {s.file: s.plain() for s in old.shards}
 
 
 def remove_unplanned(out: Path, n_shards: int) -> None:
@@ -85,8 +85,8 @@ def _existing_shard(path: Path, plan_hash: str, keys: list[str], recorded: dict 
                 planned = json.loads(f.attrs.get("planned_keys", "null"))
                 stored = shards.decode_strings(f["key"][()]) if "key" in f else None
                 failures = json.loads(f.attrs.get("failures", "[]"))
-                degraded = json.loads(f.attrs.get("degraded", "[]"))  # (absent from older shards)
-                agreement = json.loads(f.attrs.get("raycast_agreement", "{}"))  # (absent from older shards)
+                degraded = json.loads(f.attrs["degraded"])
+                agreement = json.loads(f.attrs["raycast_agreement"])
                 rows = int(f.attrs.get("rows", -1))
                 if f.attrs.get("plan_hash") != plan_hash:
                     why = "it was built with other settings (plan_hash)"

@@ -34,7 +34,7 @@ def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, 
 
     cols = shards.stack_rows([row], [ref.key], [ref.category], [ref.split], empty_shapes(cfg))
     info = shards.write_shard(folder / shards.shard_name(0), cols, shard_attrs(cfg, variant))
-    manifest = {
+    manifest = shards.ModelManifest.model_validate({
         "schema_version": shards.SCHEMA_VERSION,
         "name": "render",
         "complete": True,
@@ -47,7 +47,7 @@ def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, 
         "failures": [],
         "degraded": [{"key": ref.key, "reason": r} for r in degraded],
         "raycast_agreement": stats,
-    }
+    })
     shards.write_manifest(folder, manifest)
 
 

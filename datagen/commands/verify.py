@@ -26,10 +26,7 @@ def run(args) -> int:
     from datagen.shards.verify import verify
 
     check_folder(args.dir, what="dataset folder")
-    notes: list = []
-    problems = verify(args.dir, checksums=not args.no_checksums, notes=notes)
-    for n in notes:
-        print(f"note: {n}")
+    problems = verify(args.dir, checksums=not args.no_checksums)
     for p in problems:
         print(p)
     if problems:

@@ -97,7 +97,7 @@ def checksum_problems(f, path, names=None, soft: list | None = None) -> list[str
     """Mismatches between the stored checksums of an open shard and its contents.
 
     ``names``: the datasets to check (default: all). Attributes are always checked. A shard
-    without the ``checksums`` attribute gives no problems (see :func:`stored_checksums`).
+    without the ``checksums`` attribute is a problem (every shard of this schema has one).
     Each problem names the file and the dataset or attribute. Two kinds are problems too,
     or, when ``soft`` is a list, go there instead: a dataset that cannot be read (a chunk
     fails its fletcher32 check or does not decompress; the readers report it per row) and
@@ -106,7 +106,7 @@ def checksum_problems(f, path, names=None, soft: list | None = None) -> list[str
     name = Path(path).name
     stored = stored_checksums(f)
     if stored is None:
-        return []
+        return [f"{name}: attribute {CHECKSUMS_ATTR!r} is missing (removed after writing)"]
     if stored.get("broken"):
         return [f"{name}: attribute {CHECKSUMS_ATTR!r} is not valid JSON"]
     hard = []
@@ -148,7 +148,7 @@ _CHECKED_LOCK = threading.Lock()
 def check_once(f, path, names=None) -> None:
     """Raise ShardError naming the file and dataset when :func:`checksum_problems` finds an
     altered dataset or attribute; each (file version, dataset) is checked at most once per
-    process. A shard without checksums is logged once and passes. Unreadable chunks are left
+    process. Unreadable chunks are left
     to the row reads, which name the row (the other rows stay readable); datasets added
     after writing are logged (``verify`` reports them)."""
     path = Path(path)
@@ -161,11 +161,8 @@ def check_once(f, path, names=None) -> None:
     with _CHECKED_LOCK:
         done = _CHECKED.setdefault(ident, set())
         todo = wanted - done
-        first = not done
     if not todo:
         return
-    if first and stored_checksums(f) is None:
-        log.info("%s: no per-dataset checksums (written before they existed); contents not checked", path)
     soft: list = []
     problems = checksum_problems(f, path, sorted(todo - {"<attrs>"}), soft=soft)
     for p in soft:

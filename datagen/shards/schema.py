@@ -10,7 +10,12 @@ import numpy as np
 
 from common.errors import expected
 
-SCHEMA_VERSION = 1
+#: The schema of model shards and of every manifest (2: every shard carries its per-dataset
+#: checksums and the gzip filters of :data:`COMPRESSION`; folders of 1 are refused, see
+#: :func:`datagen.shards.manifest.read_manifest`).
+SCHEMA_VERSION = 2
+#: The schema of stage-2 shards (their attribute ``stage2_schema_version`` and the manifest's).
+STAGE2_SCHEMA_VERSION = 2
 MANIFEST = "manifest.yaml"
 #: Shards are written as ``<final name><PARTIAL_SUFFIX>-<random>``; a leftover matches ``*.partial*``.
 PARTIAL_SUFFIX = ".partial"

@@ -5,16 +5,16 @@ docs/DESIGN.md "Shards") and stage-2 folders (``recon stage2``: manifest
 ``kind: stage2``, the datasets of :data:`datagen.shards.STAGE2_REQUIRED`). For
 both it checks:
 
-* the manifest: readable plain YAML, complete, every ``file`` entry a plain file
+* the manifest: readable plain YAML of this schema version, valid
+  (:func:`datagen.shards.read_manifest`), complete, every ``file`` entry a plain file
   name inside the folder (an entry naming another place is reported, never
   opened), the planned shards all listed (``shards_planned``; a stage-2 folder's
   shards numbered 0..n-1) and the row counts (per shard against the file, and
   in total against ``counts`` / stage-2 ``rows`` per split);
 * every shard: whole-file sha256 and size against the manifest (the sha256 is
   what ``--no-checksums`` skips), the per-dataset and per-attribute checksums
-  stored in the shard (:func:`datagen.shards.checksum_problems`; shards written
-  before they existed get a note, not a problem), schema, dtypes, shapes, and
-  every row's values;
+  stored in the shard (:func:`datagen.shards.checksum_problems`; a shard without
+  them is a problem), schema, dtypes, shapes, and every row's values;
 * the folder: no shard file the manifest does not list, no leftovers of killed
   runs.
 """
@@ -93,14 +93,13 @@ _KINDS = {
 }
 
 
-def folder_kind(manifest: dict) -> str:
+def folder_kind(manifest: shards.Manifest) -> str:
     """``"stage2"`` for a stage-2 folder's manifest, else ``"model"``."""
-    return "stage2" if manifest.get("kind") == "stage2" else "model"
+    return manifest.kind
 
 
-def verify_shard(path: Path, expected: dict | None, checksums: bool = True, kind: str = "model",
-                 notes: list | None = None) -> list[str]:
-    """Problems found in one shard (empty list when it is sound); ``notes`` gets remarks that are not problems."""
+def verify_shard(path: Path, expected: dict | None, checksums: bool = True, kind: str = "model") -> list[str]:
+    """Problems found in one shard (empty list when it is sound)."""
     required, required_attrs, row_check = _KINDS[kind]
     problems: list[str] = []
     if not path.exists():
@@ -119,14 +118,9 @@ def verify_shard(path: Path, expected: dict | None, checksums: bool = True, kind
     except shards.ShardError as e:
         return problems + [str(e).replace(str(path), path.name)]
     with f:
-        if shards.stored_checksums(f) is None:
-            if notes is not None:
-                notes.append(f"{path.name}: no per-dataset checksums (written before they existed); "
-                             "its contents are checked by the file sha256 only")
-        else:
-            soft: list = []  # unreadable datasets: the row checks below name the rows
-            problems += shards.checksum_problems(f, path, soft=soft)
-            problems += [p for p in soft if "not covered" in p or not any(f"dataset {d!r}" in p for d in required)]
+        soft: list = []  # unreadable datasets: the row checks below name the rows
+        problems += shards.checksum_problems(f, path, soft=soft)
+        problems += [p for p in soft if "not covered" in p or not any(f"dataset {d!r}" in p for d in required)]
         schema: list[str] = []
         n = int(f.attrs.get("rows", -1))
         if expected is not None and n != int(expected.get("rows", n)):
@@ -176,11 +170,10 @@ def _entry_problem(folder: Path, s) -> str | None:
     return None
 
 
-def verify(folder, checksums: bool = True, notes: list | None = None) -> list[str]:
+def verify(folder, checksums: bool = True) -> list[str]:
     """All problems of a dataset or stage-2 folder (module docstring); empty when sound.
 
-    ``checksums=False`` skips the whole-file sha256 only. ``notes`` (a list) gets remarks
-    that are not problems (shards without per-dataset checksums).
+    ``checksums=False`` skips the whole-file sha256 only.
 
     Raises:
         InputError: ``folder`` is missing or not a folder.
@@ -197,11 +190,9 @@ def verify(folder, checksums: bool = True, notes: list | None = None) -> list[st
     kind = folder_kind(manifest)
     mname = folder / shards.MANIFEST
     problems = []
-    if kind == "model" and not manifest.get("complete", False):
+    if kind == "model" and not manifest.complete:
         problems.append(f"{mname}: the build is not complete (rerun the build to resume)")
-    entries = manifest.get("shards")
-    if not isinstance(entries, list):
-        return problems + [f"{mname}: 'shards' is not a list"]
+    entries = [s.plain() for s in manifest.shards]
     usable = []
     for s in entries:
         why = _entry_problem(folder, s)
@@ -212,14 +203,12 @@ def verify(folder, checksums: bool = True, notes: list | None = None) -> list[st
     listed = {s["file"] for s in usable}
     problems += _plan_problems(manifest, kind, mname, len(entries), [s["file"] for s in usable])
     problems += _count_problems(manifest, kind, mname, usable)
-    found, split_counts = _shard_problems(folder, usable, checksums, kind, notes)
+    found, split_counts = _shard_problems(folder, usable, checksums, kind)
     problems += found
-    if kind == "stage2":
-        want = manifest.get("rows")
-        if isinstance(want, dict):
-            got = {k: v for k, v in split_counts.items() if v}
-            want = {str(k): int(v) for k, v in want.items() if int(v)}
-            if got != want and not problems:
+    if kind == "stage2" and "rows" in manifest:
+        got = {k: v for k, v in split_counts.items() if v}
+        want = {k: v for k, v in manifest.rows.items() if v}
+        if got != want and not problems:
                 problems.append(f"{mname}: rows per split {want} do not match the shards ({got})")
     for extra in sorted(folder.glob("shard-*.h5")):
         if extra.name not in listed:
@@ -229,15 +218,10 @@ def verify(folder, checksums: bool = True, notes: list | None = None) -> list[st
     return problems
 
 
-def _plan_problems(manifest: dict, kind: str, mname: Path, n_entries: int, names: list[str]) -> list[str]:
+def _plan_problems(manifest: shards.Manifest, kind: str, mname: Path, n_entries: int, names: list[str]) -> list[str]:
     """The planned shards (shard-00000 .. shard-(n-1), each once) against the listed ``names``."""
     problems = []
-    planned = manifest.get("shards_planned", n_entries) if kind == "model" else n_entries
-    try:
-        planned = int(planned)
-    except (TypeError, ValueError):
-        problems.append(f"{mname}: shards_planned {planned!r} is not a number")
-        planned = n_entries
+    planned = manifest.shards_planned if kind == "model" and manifest.shards_planned is not None else n_entries
     listed = set(names)
     for i in range(planned):
         if shards.shard_name(i) not in listed:
@@ -250,28 +234,25 @@ def _plan_problems(manifest: dict, kind: str, mname: Path, n_entries: int, names
     return problems
 
 
-def _count_problems(manifest: dict, kind: str, mname: Path, usable: list) -> list[str]:
+def _count_problems(manifest: shards.Manifest, kind: str, mname: Path, usable: list) -> list[str]:
     """The row counts of the shard entries against the manifest's totals."""
-    try:
-        listed_rows = sum(int(s.get("rows", 0)) for s in usable)
-    except (TypeError, ValueError):
-        return [f"{mname}: a shard entry has a row count that is not a number"]
-    counts = manifest.get("counts")
-    if kind == "model" and isinstance(counts, dict) and counts:
-        total = sum(int(v) for c in counts.values() if isinstance(c, dict) for v in c.values())
+    listed_rows = sum(s["rows"] for s in usable)
+    counts = manifest.counts if kind == "model" else None
+    if counts:
+        total = sum(v for c in counts.values() for v in c.values())
         if total != listed_rows:
             return [f"{mname}: counts add up to {total} models, the shards hold {listed_rows}"]
     return []
 
 
-def _shard_problems(folder: Path, usable: list, checksums: bool, kind: str, notes: list | None):
+def _shard_problems(folder: Path, usable: list, checksums: bool, kind: str):
     """(problems of each listed shard and keys found in two places, rows per split)."""
     problems: list[str] = []
     split_counts: dict[str, int] = {}
     keys_seen: dict = {}
     for s in usable:
         path = folder / s["file"]
-        problems += verify_shard(path, s, checksums, kind, notes)
+        problems += verify_shard(path, s, checksums, kind)
         if not path.exists():
             continue
         try:

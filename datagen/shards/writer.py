@@ -56,7 +56,8 @@ def write_shard(path: str | os.PathLike, columns: dict[str, np.ndarray], attrs: 
             columns are lists/arrays of ``str``.
         attrs: file attributes (numbers, strings, arrays).
         compression: "gzip" (the default; HDF5's own deflate filter, level ``compression_level``),
-            "lzf" (a filter only h5py bundles; earlier builds used it and stay readable) or None.
+            "lzf" (a filter only h5py bundles: ``bench/read.py`` compares it; no build writes it)
+            or None.
             :data:`COMPRESSION` and ``bench/read.py`` say why gzip level 1 with shuffle.
             Array datasets are chunked one row (and, for image stacks, one view) per chunk so
             random access reads what it needs.

@@ -24,16 +24,16 @@ def read_json(path: Path):
         return None, f"{path} is unreadable: {e}"
 
 
-def read_yaml(path: Path):
-    from datagen.shards import load_yaml
+def read_folder_manifest(folder: Path):
+    """(the manifest of a dataset or stage-2 folder, None) or (None, why it is unavailable)."""
+    from datagen import shards
 
-    if not path.is_file():
-        return None, f"{path.name} not found in {path.parent}"
+    if not (folder / shards.MANIFEST).is_file():
+        return None, f"{shards.MANIFEST} not found in {folder}"
     try:
-        return load_yaml(path), None
-    except Exception as e:  # a broken manifest is reported, not raised
-        return None, f"{path} is unreadable: {e}"
-
+        return shards.read_manifest(folder), None
+    except shards.ShardError as e:  # a broken manifest is reported, not raised
+        return None, str(e)
 
 
 def dataset_summary(folder) -> dict:

@@ -16,7 +16,7 @@ from common.tables import markdown_table
 
 from ..examples import read_example
 from .artefacts import (DATA_DIRS, EVAL_DIRS, ORACLE_DIRS, RUN_NAMES, dataset_summary, load_evaluations, read_json,
-                        read_loss_csv, read_yaml, records_by_key)
+                        read_folder_manifest, read_loss_csv, records_by_key)
 from .cells import cd_cell, not_available, number, ratio
 from .figures import EXAMPLE_VIEWS, example_picture, plot_losses, save_png
 
@@ -255,9 +255,9 @@ def _ablation_table(abl: dict, where) -> list[str]:
 
 def section_gap(out: Path) -> list[str]:
     lines = ["## 6. Stage-2 gap (the good / bad 2D-3D net scheme)", ""]
-    m, why = read_yaml(out / "stage2" / "manifest.yaml")
-    if not isinstance(m, dict):
-        return lines + [not_available("the stage-2 gap", why or "the stage-2 manifest is empty"), ""]
+    m, why = read_folder_manifest(out / "stage2")
+    if m is None:
+        return lines + [not_available("the stage-2 gap", why), ""]
     gap = m.get("gap") or {}
     figs = gap.get("figures") or {}
     if not figs:

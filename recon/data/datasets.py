@@ -20,8 +20,8 @@ split. The datasets read single rows on demand:
   and dataset per process: its string columns and attributes when the index is
   built, each other dataset before the first read of one of its rows (so a coord
   training worker checks ``rgb``, ``coord`` and ``coord_mask`` only: what it
-  reads). Shards written before these
-  checksums existed are read unchecked (logged once). A
+  reads); a shard without them is refused. A folder of an earlier schema version
+  is refused when its index is built (:func:`datagen.shards.read_manifest`). A
   shard whose string columns cannot be read at indexing time is logged; its rows
   keep their place (split unknown, so they pass every split filter and the error
   surfaces on access) unless ``skip_unreadable=True`` drops them.

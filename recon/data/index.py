@@ -134,14 +134,14 @@ class BuildIndex:
     """Global row index of a dataset folder.
 
     Attributes:
-        folder: the folder. manifest: its manifest (plain data).
+        folder: the folder. manifest: its manifest (:func:`datagen.shards.read_manifest`).
         files: shard file names in manifest order; rows: their row counts;
         offsets: (S + 1,) int64 cumulative rows (``offsets[s]`` is the first global
         index of shard s).
         keys, categories, splits: per global row, ``str`` or None for rows of an
         unreadable shard. degraded: per global row, the reason its model was rendered
-        with a default material, ``""`` when it was not (or the shard predates the
-        ``degraded`` dataset), None for rows of an unreadable shard. errors: shard file name -> message for unreadable shards.
+        with a default material, ``""`` when it was not (or the shard has no ``degraded``
+        dataset: an optional column, e.g. of test fixtures), None for rows of an unreadable shard. errors: shard file name -> message for unreadable shards.
         attrs: file attributes of the first readable shard (``K``, ``view_extrinsic``,
         ``resolution``, ...). shapes: per shard, dataset name -> shape (readable shards).
     """

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from datagen import shards
 from common.errors import InputError
 from common.options import option
-from datagen.shards import STAGE2_COLUMNS, ShardError
+from datagen.shards import STAGE2_COLUMNS, STAGE2_SCHEMA_VERSION, ShardError
 from common.files import check_folder, check_writable, folder_lock, remove_temporaries
 from common.version import package_version
 
@@ -60,7 +60,6 @@ from recon.train.runs import load_run
 
 log = logging.getLogger(__name__)
 
-STAGE2_SCHEMA_VERSION = 1
 _READ = ("rgb", "mask", "coord", "coord_mask", "view_depth", "view_texture")
 assert set(_READ) <= set(MODEL_COLUMNS)
 
@@ -158,7 +157,7 @@ class Stage2Options:
     progress_every: float = progress_option()
 
 
-def make_stage2(data, good_run, bad_run, out, options: Stage2Options | None = None) -> dict:
+def make_stage2(data, good_run, bad_run, out, options: Stage2Options | None = None) -> shards.Stage2Manifest:
     """Write a stage-2 folder from a model build and two 2D-3D runs; return its manifest.
 
     Args:
@@ -176,7 +175,7 @@ def make_stage2(data, good_run, bad_run, out, options: Stage2Options | None = No
             ``progress_every`` seconds).
 
     Returns:
-        The manifest (plain data) also written to ``out/manifest.yaml``; ``gap`` holds
+        The manifest (:class:`datagen.shards.Stage2Manifest`) also written to ``out/manifest.yaml``; ``gap`` holds
         the figures described in the module docstring.
     """
     o = Stage2Options() if options is None else options
@@ -290,7 +289,7 @@ def _view_item(r: dict, v: int) -> dict:
             "category": r["category"], "split": r["split"], "view": v, "row": r["row"]}
 
 
-def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device, progress) -> dict:
+def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, device, progress) -> shards.Stage2Manifest:
     """The work of :func:`make_stage2` once every input is checked and ``out`` is locked
     (``progress``: (on, seconds between two lines))."""
     # work: (position in src, split, input views)
@@ -332,7 +331,7 @@ def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, devi
     finally:
         bar.close()
 
-    manifest = {
+    manifest = shards.Stage2Manifest.model_validate({
         "schema_version": shards.SCHEMA_VERSION,
         "stage2_schema_version": STAGE2_SCHEMA_VERSION,
         "kind": "stage2",
@@ -356,7 +355,7 @@ def _write_stage2(src, nets, metas, data, good_run, bad_run, out, settings, devi
         "shards": writer.entries,
         "compression": dict(shards.COMPRESSION),
         "failures": failures,
-    }
+    })
     shards.write_manifest(out, manifest)
     log.info("stage2: wrote %d rows in %d shards to %s", sum(passes.counts.values()), len(writer.entries), out)
     return manifest

@@ -225,7 +225,11 @@ def test_verify_without_checksums_still_finds_corrupt_rows(tmp_path, reference):
 def test_manifest_is_plain_yaml(reference):
     text = (reference / "manifest.yaml").read_text()
     assert "!!python" not in text
-    yaml.safe_load(text)
+    data = yaml.safe_load(text)
+    # the model's data is the file's, key for key and in order
+    assert yaml.safe_dump(shards.read_manifest(reference).plain(), sort_keys=False, allow_unicode=True) == text
+    assert list(data)[:5] == ["schema_version", "package_version", "name", "description", "complete"]
+    assert data["schema_version"] == shards.SCHEMA_VERSION == 2
 
 
 def test_foreign_manifest_is_refused(tmp_path):
@@ -364,7 +368,7 @@ def test_the_sampler_is_part_of_the_plan():
     from datagen.build.planning import _plan_hash
 
     old = {"views": 2, "spp": 4}
-    blob = json.dumps({"render": old, "seed": 0, "keys": ["k"], "schema": shards.SCHEMA_VERSION}, sort_keys=True)
+    blob = json.dumps({"render": old, "seed": 0, "keys": ["k"], "schema": 1}, sort_keys=True)
     earlier = hashlib.sha256(blob.encode()).hexdigest()[:16]  # the hash earlier versions gave this plan
     assert _plan_hash(old, 0, ["k"]) != earlier
     hashes = {_plan_hash({**old, "sampler": s}, 0, ["k"]) for s in ("independent", "multijitter", "stratified")}

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from tests.cliharness import refusal_tests, run
-from tests.shardfixtures import make_fake_build
+from tests.shardfixtures import as_schema_1, make_fake_build
 
 PIX3D_CATALOGUE = """datasets:
   p3:
@@ -45,6 +45,10 @@ def _cases(tmp: Path) -> dict:
     broken = make_fake_build(tmp / "broken", n_models=4, views=2, res=16)
     shard = broken / "shard-00000.h5"
     shard.write_bytes(shard.read_bytes()[: shard.stat().st_size // 3])
+    old = as_schema_1(make_fake_build(tmp / "old", n_models=4, views=2, res=16))
+    malformed = make_fake_build(tmp / "malformed", n_models=4, views=2, res=16)
+    text = (malformed / "manifest.yaml").read_text()
+    (malformed / "manifest.yaml").write_text(text.replace("  rows: 2\n", "  rows: two\n", 1))
     afile = tmp / "afile.txt"
     afile.write_text("not a folder")
     foreign = tmp / "foreign"
@@ -77,6 +81,11 @@ def _cases(tmp: Path) -> dict:
         "inspect_unknown_key": (["inspect", build, "--key", "no/such"], "--key", ()),
         "inspect_unreadable_shard": (["inspect", broken], "shard-00000.h5", ()),
         "inspect_png_folder": (["inspect", build, "--png", tmp], "--png", ()),
+        "inspect_schema_1": (["inspect", old], "rebuild the folder: python -m datagen build fake --out NEW_FOLDER",
+                             ()),
+        "inspect_malformed_manifest": (["inspect", malformed], "manifest.yaml: field shards[0].rows", ()),
+        "export_schema_1": (["export", old, "--key", "x", "--out", out], "schema_version 1", (out,)),
+        "build_into_schema_1": (["build", "demo", "--out", old], "python -m datagen build fake", ()),
         "export_unreadable_shard": (["export", broken, "--key", "x", "--out", out], "shard-00000.h5", (out,)),
         "export_unknown_key": (["export", build, "--key", "no/such", "--out", out], "--key", (out,)),
         "export_out_file": (["export", build, "--key", "x", "--out", afile], str(afile), ()),
@@ -122,7 +131,8 @@ def results(tmp_path_factory):
 
 CASE_NAMES = [
     "verify_file", "verify_missing", "inspect_file", "inspect_unknown_key", "inspect_unreadable_shard",
-    "inspect_png_folder", "export_unreadable_shard", "export_unknown_key", "export_out_file",
+    "inspect_png_folder", "inspect_schema_1", "inspect_malformed_manifest", "export_schema_1",
+    "build_into_schema_1", "export_unreadable_shard", "export_unknown_key", "export_out_file",
     "build_unknown_dataset", "build_missing_source_root", "build_limit_0", "build_limit_negative", "build_jobs_0",
     "build_jobs_text", "build_out_file", "build_missing_catalogue", "build_pix3d_non_string",
     "build_pix3d_leaves_root", "build_max_faces_0", "render_res_0", "render_res_huge", "render_views_negative",

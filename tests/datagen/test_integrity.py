@@ -165,22 +165,21 @@ def test_verify_checks_planned_shards_counts_and_file_names(fake):
     assert any("'../outside.h5'" in p and "not opened" in p for p in problems), problems
 
 
-def test_old_shards_without_checksums_are_noted_and_read(fake):
-    for p in sorted(fake.glob("shard-*.h5")):
-        with h5py.File(p, "a") as f:
-            del f.attrs[shards.CHECKSUMS_ATTR]
+def test_a_shard_without_checksums_is_a_problem(fake):
+    """Every shard of this schema carries its checksums: one without them was altered."""
+    path = fake / "shard-00000.h5"
+    with h5py.File(path, "a") as f:
+        del f.attrs[shards.CHECKSUMS_ATTR]
     import yaml
 
     m = yaml.safe_load((fake / "manifest.yaml").read_text())
-    for s in m["shards"]:
-        s["sha256"], s["bytes"] = shards.sha256_file(fake / s["file"]), (fake / s["file"]).stat().st_size
+    m["shards"][0]["sha256"], m["shards"][0]["bytes"] = shards.sha256_file(path), path.stat().st_size
     shards.write_manifest(fake, m)
-    notes: list = []
-    assert verify(fake, notes=notes) == []
-    assert any("no per-dataset checksums" in n for n in notes), notes
+    assert verify(fake) == ["shard-00000.h5: attribute 'checksums' is missing (removed after writing)"]
     from recon.data.datasets import ModelRows
 
-    assert ModelRows(fake)[0]["rgb"].dtype == np.uint8
+    rows = ModelRows(fake, skip_unreadable=True)
+    assert len(rows) == 2  # the other shard's rows; this one is refused when indexed
 
 
 def test_readers_refuse_an_altered_shard_once_checked(fake):
@@ -219,8 +218,7 @@ def test_verify_knows_stage2_folders(tmp_path, monkeypatch):
     monkeypatch.setattr(stage2, "load_net", lambda run, device: (nets[str(run)], {"run": str(run)}))
     out = tmp_path / "s2"
     stage2.make_stage2(src, "good", "bad", out, stage2.Stage2Options(U=5, batch_size=3, rows_per_shard=4))
-    notes: list = []
-    assert verify(out, notes=notes) == [] and notes == []
+    assert verify(out) == []
     m = yaml.safe_load((out / "manifest.yaml").read_text())
     gone = m["shards"].pop()
     (out / gone["file"]).unlink()

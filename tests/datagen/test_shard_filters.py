@@ -1,7 +1,6 @@
 """Shard compression: the default filter is one HDF5 ships (HDF5's own tools read the shards
-without h5py's bundled filters), and shards of earlier builds (LZF) stay readable."""
+without h5py's bundled filters); folders of schema 1 (LZF) are refused in one line."""
 
-import functools
 import shutil
 import subprocess
 
@@ -12,7 +11,7 @@ import pytest
 from datagen import shards
 from datagen.shards.verify import verify
 from recon.data.datasets import CoordDataset, ModelRows
-from tests.shardfixtures import make_fake_build
+from tests.shardfixtures import as_schema_1, make_fake_build
 
 
 def _filters(path):
@@ -35,28 +34,18 @@ def test_unknown_filter_refused(tmp_path):
     assert not list(tmp_path.iterdir())  # nothing left behind
 
 
-def test_lzf_shards_of_earlier_builds_stay_readable(tmp_path, monkeypatch):
-    new = make_fake_build(tmp_path / "gzip", n_models=5, views=2, seed=3)
-    monkeypatch.setattr(shards, "write_shard", functools.partial(shards.write_shard, compression="lzf"))
-    old = make_fake_build(tmp_path / "lzf", n_models=5, views=2, seed=3)
-    monkeypatch.undo()
+def test_lzf_folders_of_schema_1_are_refused_in_one_line(tmp_path):
+    """Builds of schema 1 wrote LZF (and no per-dataset checksums): every reader refuses such a
+    folder in one line naming the command that rebuilds it."""
+    old = as_schema_1(make_fake_build(tmp_path / "lzf", n_models=5, views=2, seed=3), lzf=True)
     assert {v[0] for v in _filters(old / "shard-00000.h5").values()} == {"lzf"}
-    assert verify(old) == []
-    a, b = CoordDataset(new, split=None), CoordDataset(old, split=None)
-    assert len(a) == len(b) == 10
-    for i in range(len(a)):
-        x, y = a[i], b[i]
-        for k in ("rgb", "coord", "mask"):
-            assert torch_equal(x[k], y[k]), (i, k)
-    ra, rb = ModelRows(new), ModelRows(old)
-    for i in range(len(ra)):
-        x, y = ra[i], rb[i]
-        for k in ("view_depth", "view_texture", "points", "in_extrinsic"):
-            np.testing.assert_array_equal(x[k], y[k])
-
-
-def torch_equal(a, b) -> bool:
-    return a.shape == b.shape and bool((a == b).all())
+    [problem] = verify(old)
+    assert "schema_version 1" in problem and "python -m datagen build fake --out NEW_FOLDER" in problem
+    assert "\n" not in problem
+    for read in (lambda: CoordDataset(old, split=None), lambda: ModelRows(old)):
+        with pytest.raises(shards.ShardError) as e:
+            read()
+        assert str(e.value) == problem
 
 
 H5DUMP = shutil.which("h5dump")

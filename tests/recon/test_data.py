@@ -214,7 +214,7 @@ def _write_stage2(folder, n=3, H=8, W=8):
             "part_depth": pd, "part_texture": pt, "view_depth": vd, "view_texture": vt}
     folder.mkdir(parents=True)
     e = shards.write_shard(folder / shards.shard_name(0), cols, {"K": np.eye(3), "view_extrinsic": np.zeros((8, 4, 4))})
-    shards.write_manifest(folder, {"schema_version": 1, "kind": "stage2", "shards": [e]})
+    shards.write_manifest(folder, {"schema_version": shards.SCHEMA_VERSION, "kind": "stage2", "shards": [e]})
     return cols
 
 
