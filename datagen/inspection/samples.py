@@ -12,10 +12,10 @@ from .. import shards
 from common.errors import InputError
 
 
-def find_key(folder: Path, manifest: dict, key: str | None):
+def find_key(folder: Path, manifest: shards.Manifest, key: str | None):
     """(shard path, row, key) of ``key`` (or of the first row when None)."""
-    for s in manifest["shards"]:
-        path = folder / s["file"]
+    for s in manifest.shards:
+        path = folder / s.file
         with shards.open_shard(path) as f:
             keys = shards.decode_strings(f["key"][:])
         if key is None and keys:

@@ -10,13 +10,13 @@ the file, the field and the problem.
 
 The models are pydantic (v2) models rather than msgspec structs: pydantic keeps the keys a
 model does not declare (``extra="allow"``: manifests of other writers and keys added later
-still read) and knows which fields were given (``exclude_unset``); with the order of the keys
+still read) and knows which fields were given (``model_fields_set``); with the order of the keys
 kept (:class:`_Part`), the YAML written is exactly the data the writer gave, in its order, and
 a manifest read and written again is the same file. msgspec drops unknown fields and has no
 notion of a field left unset. Its errors name
 the field's location, which :func:`_one_line` turns into one line.
 
-Readers that handle a manifest as plain data use :meth:`_Manifest.plain` or the mapping
+Readers that handle a manifest as plain data use :meth:`_Part.plain` or the mapping
 methods (``m["shards"]``, ``m.get("name")``), which read that same data."""
 
 from __future__ import annotations
@@ -27,8 +27,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_serializer,
-                      model_validator)
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from common.files import TMP_PREFIX, atomic_write, remove_temporaries
 from .schema import MANIFEST, PARTIAL_SUFFIX, SCHEMA_VERSION, STAGE2_SCHEMA_VERSION, ShardError
@@ -39,7 +38,7 @@ log = logging.getLogger(__package__)
 
 class _Part(BaseModel):
     """A part of a manifest: fields checked strictly (no text for numbers), other keys kept, and
-    the keys dumped in the order of the data it was made from."""
+    the keys given back in the order of the data it was made from."""
 
     model_config = ConfigDict(extra="allow", strict=True)
     _order: tuple = PrivateAttr(default=())
@@ -52,17 +51,16 @@ class _Part(BaseModel):
             made._order = tuple(data)
         return made
 
-    @model_serializer(mode="wrap")
-    def _in_order(self, handler):
-        out = handler(self)
-        if self._order and isinstance(out, dict):
-            rank = {k: i for i, k in enumerate(self._order)}
-            out = dict(sorted(out.items(), key=lambda kv: rank.get(kv[0], len(rank))))
-        return out
-
     def plain(self) -> dict:
-        """The manifest's data as plain YAML data: the keys given, in their order."""
-        return self.model_dump(mode="python", exclude_unset=True)
+        """The data as plain YAML data: the keys given (declared or not), in their order, the
+        values the model holds (not copies: a list two keys share stays one list, which
+        ``yaml.safe_dump`` writes once with an alias, as it does for the writer's data)."""
+        declared = type(self).model_fields
+        names = [n for n in declared if n in self.model_fields_set]
+        names += [k for k in (self.__pydantic_extra__ or {}) if k not in declared]
+        rank = {k: i for i, k in enumerate(self._order)}
+        names.sort(key=lambda k: rank.get(k, len(rank)))
+        return {k: _plain(getattr(self, k)) for k in names}
 
     def __getitem__(self, key: str):
         return self.plain()[key]
@@ -72,6 +70,17 @@ class _Part(BaseModel):
 
     def __contains__(self, key: str) -> bool:
         return key in self.plain()
+
+
+def _plain(value):
+    """A field's value as plain data: parts as their :meth:`_Part.plain`, anything else as it is."""
+    if isinstance(value, _Part):
+        return value.plain()
+    if isinstance(value, list) and any(isinstance(v, _Part) for v in value):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict) and any(isinstance(v, _Part) for v in value.values()):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
 
 
 class ShardEntry(_Part):

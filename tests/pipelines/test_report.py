@@ -41,7 +41,7 @@ def out(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("pipeline")
     data = make_fake_build(out / "data", n_models=9, views=2, res=32, categories=CATS, splits=SPLITS)
-    m = shards.read_manifest(data)
+    m = shards.read_manifest(data).plain()
     m["categories"] = {"seen": ["chair", "table"], "unseen": ["bed"]}  # the catalogue's form
     shards.write_manifest(data, m)
     runs = out / "runs"
