@@ -125,3 +125,16 @@ def test_a_resumed_build_refuses_a_schema_1_folder(fake, tmp_path):
     as_schema_1(fake)
     with pytest.raises(shards.ShardError, match="rebuild the folder: python -m datagen build fake"):
         previous_shards(fake, plan=None)
+
+
+def test_a_writers_data_is_written_as_yaml_writes_it(tmp_path):
+    """The same text as ``yaml.safe_dump`` of the writer's dict: its order, and a list two keys
+    share written once with an alias (a build's ``elevation_range``)."""
+    shared = [-30.0, 60.0]
+    data = {"schema_version": shards.SCHEMA_VERSION, "name": "x", "extra": {"b": 1, "a": 2},
+            "config": {"render": {"elevation_range": shared}, "seed": 0},
+            "conventions": {"input_views": {"elevation_range": shared}},
+            "shards": [{"file": "shard-00000.h5", "rows": 0, "sha256": "0" * 64, "bytes": 0}]}
+    shards.write_manifest(tmp_path, shards.ModelManifest.model_validate(data))
+    text = (tmp_path / shards.MANIFEST).read_text()
+    assert text == yaml.safe_dump(data, sort_keys=False, allow_unicode=True) and "&id001" in text

@@ -26,7 +26,7 @@ from common.files import folder_lock  # noqa: E402
 from recon.train import checkpoint as ck  # noqa: E402
 from recon.nets import build_net  # noqa: E402
 from tests.cliharness import assert_refused, refusal_tests, run  # noqa: E402
-from tests.shardfixtures import make_fake_build  # noqa: E402
+from tests.shardfixtures import as_schema_1, make_fake_build  # noqa: E402
 
 RES = 32
 TINY = dict(n_down=3, base=4, max_channels=16, dropout_inner=1)
@@ -50,6 +50,7 @@ def _flip_byte(path: Path) -> None:
 def _cases(tmp: Path) -> dict:
     """name -> (args, culprit, paths that must not be left)."""
     data = make_fake_build(tmp / "data", n_models=3, views=2, res=RES)
+    old = as_schema_1(make_fake_build(tmp / "old", n_models=3, views=2, res=RES))
     afile = tmp / "afile.txt"
     afile.write_text("not a folder")
     nomanifest = tmp / "nomanifest"
@@ -110,6 +111,7 @@ def _cases(tmp: Path) -> dict:
         "train_data_missing": (["train", "coord", "--data", tmp / "nowhere", "--out", out], "nowhere", (out,)),
         "train_data_file": (["train", "coord", "--data", afile, "--out", out], str(afile), (out,)),
         "train_data_no_manifest": (["train", "coord", "--data", nomanifest, "--out", out], str(nomanifest), (out,)),
+        "train_data_schema_1": ([*t[:3], old, *t[4:]], "rebuild the folder: python -m datagen build fake", (out,)),
         "train_out_file": ([*t[:4], "--out", afile], str(afile), ()),
         "train_torn_config": ([*t[:4], "--out", torn, *t[6:]], str(torn / "config.json"), ()),
         "train_corrupt_last": ([*t[:4], "--out", badlast, *t[6:]], str(badlast / "checkpoints" / "last.ckpt"), ()),
@@ -128,6 +130,8 @@ def _cases(tmp: Path) -> dict:
         "stage2_U_huge": ([*s, "--U", "99"], "--U", (out,)),
         "stage2_batch_size_0": ([*s, "--batch-size", "0"], "--batch-size", (out,)),
         "stage2_rows_per_shard_0": ([*s, "--rows-per-shard", "0"], "--rows-per-shard", (out,)),
+        "stage2_data_schema_1": ([*s[:2], old, *s[3:]], "schema_version 1", (out,)),
+        "evaluate_data_schema_1": ([*ee[:2], old, *ee[3:]], "schema_version 1", (out,)),
         "stage2_out_file": ([*s[:7], "--out", afile, "--device", "cpu"], str(afile), ()),
         "stage2_out_is_data": ([*s[:7], "--out", data, "--device", "cpu"], str(data), ()),
         "stage2_locked": ([*s[:7], "--out", locked_s2, "--device", "cpu"], str(locked_s2),
@@ -171,11 +175,13 @@ CASE_NAMES = [
     "train_batch_size_0", "train_threads_negative", "train_save_every_negative", "train_log_every_negative",
     "train_epochs_0", "train_lr_0", "train_lr_nan",
     "train_n_down_too_deep", "train_n_down_for_data", "train_device_foo", "train_missing_option",
-    "train_data_missing", "train_data_file", "train_data_no_manifest", "train_out_file",
+    "train_data_missing", "train_data_file", "train_data_no_manifest", "train_data_schema_1",
+    "train_out_file",
     "train_torn_config", "train_corrupt_last", "train_last_not_a_state", "train_locked",
     "stage2_corrupt_good", "stage2_unknown_meta_key", "stage2_huge_net_meta", "stage2_mdcn_as_good",
     "stage2_missing_run", "stage2_unfinished_run", "stage2_device_foo", "stage2_U_0", "stage2_U_huge",
-    "stage2_batch_size_0", "stage2_rows_per_shard_0", "stage2_out_file", "stage2_out_is_data",
+    "stage2_batch_size_0", "stage2_rows_per_shard_0", "stage2_data_schema_1", "evaluate_data_schema_1",
+    "stage2_out_file", "stage2_out_is_data",
     "stage2_locked",
     "evaluate_out_file", "evaluate_limit_0", "evaluate_batch_size_0",
     "evaluate_view_negative", "evaluate_view_out_of_range", "evaluate_U_0", "evaluate_device_foo",
