@@ -141,6 +141,7 @@ class ModelManifest(_Manifest):
     degraded: list[KeyReason] = Field(default_factory=list)
     raycast_agreement: dict[str, Any] = Field(default_factory=dict)
     skipped: list[Skipped] = Field(default_factory=list)
+    pix3d_images: dict[str, Any] | None = None
 
     kind: Literal["model"] = "model"
 
