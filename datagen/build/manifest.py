@@ -12,7 +12,7 @@ from .workers import printable
 PACKAGE_VERSION = package_version()
 
 
-def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
+def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> shards.ModelManifest:
     """The manifest of ``plan`` (:class:`datagen.build.planning.BuildPlan`) with the shards ``done``
     (index -> info) and ``variant_info`` (:func:`datagen.mitsuba.variant_info`)."""
     failures = []
@@ -36,7 +36,7 @@ def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
         agg[k] = {"mean": float(sum(x["mean"] * x["n"] for x in lst) / n), "max": max(x["max"] for x in lst),
                   "min": min(x["min"] for x in lst), "n": n}
     K = camera.intrinsics(plan.render["resolution"])
-    return {
+    return shards.ModelManifest.model_validate({
         "schema_version": shards.SCHEMA_VERSION,
         "package_version": PACKAGE_VERSION,
         "name": plan.name,
@@ -61,7 +61,7 @@ def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
         "categories": plan.entry.get("categories", {}),
         "counts": counts,
         "mitsuba": variant_info,
-        # the HDF5 filters of the shards' array datasets (older builds: LZF, not recorded)
+        # the HDF5 filters of the shards' array datasets
         "compression": dict(shards.COMPRESSION),
         "shards_planned": len(plan.chunks()),
         "shards": [{k: done[i][k] for k in ("file", "rows", "sha256", "bytes")} for i in sorted(done)],
@@ -73,4 +73,4 @@ def make_manifest(plan, done: dict, variant_info: dict, complete: bool) -> dict:
         "skipped": [{"record": printable(str(w)), "reason": printable(str(r))} for w, r in plan.skipped],
         # Pix3D: the images kept per category, seen and unseen, beside the paper's totals
         **({"pix3d_images": kept_counts(plan.refs)} if plan.photo is not None else {}),
-    }
+    })
