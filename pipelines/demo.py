@@ -43,8 +43,9 @@ class DemoSize:
     """cap on optimizer steps of every training (smoke runs)."""
     predict_examples: int = 4
     eval_limit: int | None = None
-    icp_iterations: int = 50
-    """ICP iteration cap of the evaluation (the authors' 1000 costs minutes per method on a CPU)."""
+    icp_iterations: int = 20
+    """ICP iteration cap of the evaluation (the authors' 1000 costs minutes per method on a CPU; on
+    demo-val, 20 gave the ICP figures of 50 within 1% in half the evaluation time)."""
     coord_batch: int = 16
     completion_batch: int = 4
     net_size: dict | None = None

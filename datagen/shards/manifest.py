@@ -255,8 +255,8 @@ def _check_version(data: dict, path: Path) -> None:
     stage2 = data.get("stage2_schema_version")
     if version < SCHEMA_VERSION or (data.get("kind") == "stage2" and isinstance(stage2, int)
                                     and stage2 < STAGE2_SCHEMA_VERSION):
-        raise ShardError(f"{path}: schema_version {version} (shards written before the per-dataset checksums, "
-                         f"or LZF-compressed) is no longer read; rebuild the folder: "
+        raise ShardError(f"{path}: schema_version {version} is no longer read (this version reads "
+                         f"{SCHEMA_VERSION}); rebuild the folder: "
                          f"{rebuild_command(data, path.parent)}")
     if version > SCHEMA_VERSION:
         raise ShardError(f"{path}: schema_version {version} is newer than this package reads ({SCHEMA_VERSION}); "

@@ -86,8 +86,8 @@ def test_a_schema_1_build_is_refused_in_one_line(fake):
     with pytest.raises(shards.ShardError) as e:
         shards.read_manifest(fake)
     msg = str(e.value)
-    assert msg == (f"{fake / shards.MANIFEST}: schema_version 1 (shards written before the per-dataset checksums, "
-                   "or LZF-compressed) is no longer read; rebuild the folder: "
+    assert msg == (f"{fake / shards.MANIFEST}: schema_version 1 is no longer read (this version reads 2); "
+                   "rebuild the folder: "
                    "python -m datagen build fake --out NEW_FOLDER")
     assert verify(fake) == [msg]
     with pytest.raises(shards.ShardError, match="schema_version 1"):
