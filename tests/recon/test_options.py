@@ -115,19 +115,19 @@ def _plain(v):
 
 TRAIN_DEFAULTS = {"preset": "cpu-small", "net_size": None, "epochs": None, "decay_epochs": None, "lr": None,
                   "batch_size": None, "betas": (0.5, 0.999), "views": "all", "seed": 0, "device": "auto",
-                  "amp": False, "amp_dtype": "bfloat16", "workers": 0, "threads": 0, "resume": True,
+                  "amp": False, "channels_last": True, "amp_dtype": "bfloat16", "workers": 0, "threads": 0, "resume": True,
                   "log_every": 0, "save_every": 0, "max_steps": None, "max_epochs": None, "coord_loss": "masked",
                   "background_weight": 0.1, "mask_head": False, "evaluate": True, "eval_split": "test",
                   "quiet": False}
 
 TRAIN_ALL = ["--preset", "paper", "--epochs", "7", "--decay-epochs", "3", "--max-epochs", "2", "--max-steps", "9",
              "--batch-size", "8", "--lr", "0.5", "--n-down", "3", "--views", "one", "--seed", "11", "--device", "cpu",
-             "--amp", "--amp-dtype", "float16", "--workers", "2", "--threads", "3", "--no-resume", "--log-every",
+             "--amp", "--no-channels-last", "--amp-dtype", "float16", "--workers", "2", "--threads", "3", "--no-resume", "--log-every",
              "4", "--save-every", "5", "--coord-loss", "plain", "--background-weight", "0.5", "--mask-head",
              "--no-eval", "--eval-split", "val", "--quiet"]
 TRAIN_ALL_CONFIG = {"preset": "paper", "epochs": 7, "decay_epochs": 3, "max_epochs": 2, "max_steps": 9,
                     "batch_size": 8, "lr": 0.5, "views": "one", "seed": 11, "device": "cpu", "amp": True,
-                    "amp_dtype": "float16", "workers": 2, "threads": 3, "resume": False, "log_every": 4,
+                    "channels_last": False, "amp_dtype": "float16", "workers": 2, "threads": 3, "resume": False, "log_every": 4,
                     "save_every": 5, "coord_loss": "plain", "background_weight": 0.5, "mask_head": True,
                     "evaluate": False, "eval_split": "val", "quiet": True,
                     "net_size": {"n_down": 3, "base": 64, "max_channels": 512, "dropout_inner": 3}}
@@ -207,7 +207,7 @@ def test_inference_commands_pass_what_they_did_before(monkeypatch, module, fn, a
 #: the flags of each command (the former parsers' and ``--progress-every``)
 FLAGS = {
     "train": ["--data", "--out", "--preset", "--epochs", "--decay-epochs", "--max-epochs", "--max-steps",
-              "--batch-size", "--lr", "--n-down", "--base", "--views", "--seed", "--device", "--amp", "--amp-dtype",
+              "--batch-size", "--lr", "--n-down", "--base", "--views", "--seed", "--device", "--amp", "--no-channels-last", "--amp-dtype",
               "--workers", "--threads", "--resume", "--no-resume", "--log-every", "--save-every", "--coord-loss",
               "--background-weight", "--mask-head", "--no-eval", "--eval-split", "--quiet",
               "--progress-every"],
