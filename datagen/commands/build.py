@@ -5,24 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common.errors import ArgumentParser, InputError
+from common.errors import InputError
 from common.files import check_writable
-from common.options import add_options, from_args
-from datagen.commands.shared import add_caps, command_parser, run_cli
+from common.options import from_args
+from datagen.commands.shared import entry_points
 from datagen.settings import BuildCommand, BuildOptions
-
-
-def build_parser() -> ArgumentParser:
-    p = command_parser("build")
-    add_options(p, BuildCommand)
-    add_options(p, BuildOptions)
-    add_caps(p)
-    return p
-
-
-def main(argv=None, *, verbose: bool = False) -> int:
-    """Entry point of ``python -m datagen build``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv, verbose)
 
 
 def _run(args) -> int:
@@ -48,3 +35,6 @@ def _run(args) -> int:
     for d in degraded:
         print(f"  degraded {d['key']}: {d['reason']}")
     return 1 if m["failures"] else 0
+
+
+build_parser, main = entry_points("build", (BuildCommand, BuildOptions), _run, caps=True)

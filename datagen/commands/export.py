@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.errors import ArgumentParser, InputError
+from common.errors import InputError
 from common.files import check_folder, check_writable
-from common.options import add_options, option
-from datagen.commands.shared import command_parser, run_cli
+from common.options import option
+from datagen.commands.shared import entry_points
 
 
 @dataclass(kw_only=True)
@@ -16,17 +16,6 @@ class ExportCommand:
     dir: str = option(positional=True, help="a dataset folder")
     key: str = option(help="the sample to export")
     out: str = option(help="an empty or new folder for its files")
-
-
-def build_parser() -> ArgumentParser:
-    p = command_parser("export")
-    add_options(p, ExportCommand)
-    return p
-
-
-def main(argv=None, *, verbose: bool = False) -> int:
-    """Entry point of ``python -m datagen export``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv, verbose)
 
 
 def _run(args) -> int:
@@ -39,3 +28,6 @@ def _run(args) -> int:
     files = export(args.dir, args.key, args.out)
     print(f"wrote {len(files)} files to {args.out}")
     return 0
+
+
+build_parser, main = entry_points("export", (ExportCommand,), _run)

@@ -9,28 +9,13 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from common.errors import ArgumentParser, InputError
+from common.errors import InputError
 from common.files import check_owned_folder, check_writable, publish_folder, remove_owned_folder
-from common.options import add_options, from_args
-from datagen.commands.shared import add_caps, command_parser, run_cli
+from common.options import from_args
+from datagen.commands.shared import entry_points
 from datagen.settings import GTConfig, RenderCommand, RenderConfig
 
 log = logging.getLogger("datagen")
-
-
-def build_parser() -> ArgumentParser:
-    p = command_parser("render")
-    add_options(p, RenderCommand)
-    settings = p.add_argument_group("render settings (datagen.settings.RenderConfig, GTConfig)")
-    add_options(settings, RenderConfig)
-    add_options(settings, GTConfig)
-    add_caps(p)
-    return p
-
-
-def main(argv=None, *, verbose: bool = False) -> int:
-    """Entry point of ``python -m datagen render``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv, verbose)
 
 
 def _write_render_folder(folder: Path, row: dict, ref, cfg, variant: str, args, stats: dict, degraded) -> None:
@@ -131,3 +116,8 @@ def _run(args) -> int:
           f"view_depth off {a.get('off_fraction', float('nan')):.4f}, coord off {c.get('off_fraction', float('nan')):.4f}, "
           f"{stats['timings']['total']:.2f} s")
     return 0
+
+
+build_parser, main = entry_points(
+    "render", (RenderCommand,), _run, caps=True,
+    groups=(("render settings (datagen.settings.RenderConfig, GTConfig)", (RenderConfig, GTConfig)),))

@@ -50,3 +50,28 @@ def run_cli(build_parser: Callable[[], ArgumentParser], work: Callable, argv=Non
         return int(work(args) or 0)
 
     return run_command(body, argv)
+
+
+def entry_points(name: str, options: tuple, run: Callable, caps: bool = False, groups: tuple = ()):
+    """``(build_parser, main)`` of the command ``python -m datagen <name>``: its parser holds the
+    options of each dataclass of ``options``, then each ``(title, dataclasses)`` of ``groups`` as an
+    argument group, then the resource caps when ``caps``; ``main(argv=None, *, verbose=False)``
+    parses, runs ``run(args)`` and makes expected failures one line, exit status 2 (:func:`run_cli`)."""
+
+    def build_parser() -> ArgumentParser:
+        p = command_parser(name)
+        for cls in options:
+            add_options(p, cls)
+        for title, classes in groups:
+            group = p.add_argument_group(title)
+            for cls in classes:
+                add_options(group, cls)
+        if caps:
+            add_caps(p)
+        return p
+
+    def main(argv=None, *, verbose: bool = False) -> int:
+        return run_cli(build_parser, run, argv, verbose)
+
+    main.__doc__ = f"Entry point of ``{PROG} {name}``: expected failures are one line, exit status 2."
+    return build_parser, main

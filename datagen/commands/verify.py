@@ -5,10 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.errors import ArgumentParser
 from common.files import check_folder
-from common.options import add_options, option
-from datagen.commands.shared import command_parser, run_cli
+from common.options import option
+from datagen.commands.shared import entry_points
 
 
 @dataclass(kw_only=True)
@@ -16,17 +15,6 @@ class VerifyCommand:
     dir: str = option(positional=True, help="a dataset folder")
     no_checksums: bool = option(False, help=(
         "skip the whole-file sha256 (the per-dataset and per-attribute checksums are still checked)"))
-
-
-def build_parser() -> ArgumentParser:
-    p = command_parser("verify")
-    add_options(p, VerifyCommand)
-    return p
-
-
-def main(argv=None, *, verbose: bool = False) -> int:
-    """Entry point of ``python -m datagen verify``: expected failures are one line, exit status 2."""
-    return run_cli(build_parser, _run, argv, verbose)
 
 
 def _run(args) -> int:
@@ -41,3 +29,6 @@ def _run(args) -> int:
         return 1
     print(f"{args.dir}: OK")
     return 0
+
+
+build_parser, main = entry_points("verify", (VerifyCommand,), _run)

@@ -72,7 +72,7 @@ class TrainConfig:
     device: str = device_option("auto")
     amp: bool = option(False, marks=_RESUME, help="mixed precision with torch.autocast on CUDA (ignored on CPU)")
     channels_last: bool = option(True, flag="--no-channels-last", negate=True, help=(
-        "keep the net's weights and activations channels-last (NHWC): the same net, about 20% less "
+        "keep the net's weights and activations channels-last (NHWC): the same net, about 10% less "
         "time per CPU step of the completion nets (bench/train.py --layouts); off: NCHW"))
     amp_dtype: str = option("bfloat16", choices=("bfloat16", "float16"), marks=_RESUME,
                             help="autocast dtype (float16 with a GradScaler)")

@@ -51,15 +51,21 @@ def _kind(table: dict, method: str) -> str:
     return (table.get("mean_by_method") or {}).get(method, table["mean"])
 
 
-def test_shapenet_seen_means_are_over_models():
-    table = paper_numbers()["tab:shapenet-seen"]
-    assert table["mean"] == "models"
+def _check_columns(name: str, kind: str, n_columns: int, counts=None) -> tuple[dict, list]:
+    """Every mean row of the paper's table ``name`` (its kind of mean: ``kind``) recomputed from its
+    category rows within rounding; the table and its columns."""
+    table = paper_numbers()[name]
+    assert table["mean"] == kind
     cols = _columns(table["rows"], table["methods"])
-    assert len(cols) == 8
+    assert len(cols) == n_columns
     for m, k, values, printed in cols:
-        kind = _kind(table, m)
-        got = table_mean(values, kind, R2N2_TEST_COUNTS)
-        assert abs(got - printed) <= ROUNDING, (m, k, kind, got, printed)
+        got = table_mean(values, _kind(table, m), counts)
+        assert abs(got - printed) <= ROUNDING, (m, k, _kind(table, m), got, printed)
+    return table, cols
+
+
+def test_shapenet_seen_means_are_over_models():
+    table, cols = _check_columns("tab:shapenet-seen", "models", 8, R2N2_TEST_COUNTS)
     # the authors' and 3D-LMNet's means are not the means over categories (e.g. S_d+t 4.31 for 3.91)
     for m, k, values, printed in cols:
         if _kind(table, m) == "models":
@@ -81,13 +87,7 @@ def test_contribution_means_are_over_models():
 
 
 def test_shapenet_unseen_means_are_over_categories():
-    table = paper_numbers()["tab:shapenet-unseen"]
-    assert table["mean"] == "categories"
-    cols = _columns(table["rows"], table["methods"])
-    assert len(cols) == 6
-    for m, k, values, printed in cols:
-        got = table_mean(values, "categories")
-        assert abs(got - printed) <= ROUNDING, (m, k, got, printed)
+    _check_columns("tab:shapenet-unseen", "categories", 6)
 
 
 def fitted_pix3d_counts(group: str) -> dict[str, int]:
