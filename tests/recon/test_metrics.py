@@ -1,6 +1,8 @@
 """Chamfer, F-score and ICP against hand-computed values and brute-force references."""
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -170,3 +172,113 @@ def test_evaluate_cloud_scores_a_cloud_aligned_elsewhere():
     assert own["cd_icp"] != out["cd_icp"]
     assert metrics.evaluate_cloud(pred, dense, icp_iterations=30, aligned=aligned)["cd_icp"] == \
         pytest.approx(metrics.evaluate_cloud(pred, dense, icp_iterations=30)["cd_icp"])
+
+
+# --- the torch backend and the thread cap -------------------------------------------------------
+
+TOL = 1e-6
+#: A short ICP on a subsample (the sampling is exercised, the test stays fast).
+ICP_OPTIONS = {"icp_iterations": 15, "icp_sample": 1500}
+
+
+def _clouds():
+    """(name, pred, gt) pairs: random and structured clouds with rgb columns, and an empty prediction."""
+    rng = np.random.default_rng(20)
+    rand_p = np.hstack([rng.uniform(-0.5, 0.5, (2000, 3)), rng.uniform(0, 1, (2000, 3))])
+    rand_g = np.hstack([rng.normal(scale=0.2, size=(2000, 3)), rng.uniform(0, 1, (2000, 3))])
+    gt = lumpy_cloud(2500, 21)
+    pred = lumpy_cloud(2200, 22) @ rotation([1, 0, 2], 6).T + [0.02, -0.01, 0.0]
+    rgb = np.random.default_rng(23).uniform(0, 1, (2500, 3))
+    return [("random", rand_p, rand_g),
+            ("structured", np.hstack([pred, rgb[:2200]]), np.hstack([gt, rgb])),
+            ("empty", np.zeros((0, 6)), np.hstack([gt, rgb]))]
+
+
+def _assert_figures_close(a, b):
+    """Two evaluate_cloud dicts: the same keys, counts equal, every figure within TOL (nan alike)."""
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], float) and math.isnan(a[k]):
+            assert math.isnan(b[k]), k
+        else:
+            assert b[k] == pytest.approx(a[k], abs=TOL), k
+
+
+def _check_backend(device):
+    """Every function on torch ``device`` against the cKDTree path, within TOL."""
+    for name, pred, gt in _clouds():
+        if len(pred):
+            np.testing.assert_allclose(metrics.nn_distances(pred, gt, nn=device),
+                                       metrics.nn_distances(pred, gt), rtol=0, atol=TOL, err_msg=name)
+            for ref, got in zip(metrics.icp(pred, gt, max_iterations=15, sample=1500),
+                                metrics.icp(pred, gt, max_iterations=15, sample=1500, nn=device)):
+                np.testing.assert_allclose(got, ref, rtol=0, atol=TOL, err_msg=name)
+        for f in (metrics.chamfer, metrics.chamfer_squared):
+            ref, got = f(pred, gt), f(pred, gt, nn=device)
+            assert (math.isnan(ref) and math.isnan(got)) or got == pytest.approx(ref, abs=TOL), name
+        assert metrics.fscore(pred, gt, nn=device) == pytest.approx(metrics.fscore(pred, gt), abs=TOL)
+        _assert_figures_close(metrics.evaluate_cloud(pred, gt, **ICP_OPTIONS),
+                              metrics.evaluate_cloud(pred, gt, **ICP_OPTIONS, nn=device))
+        aligned = metrics.icp(pred, gt, max_iterations=10)[2]
+        _assert_figures_close(metrics.evaluate_cloud(pred, gt, aligned=aligned),
+                              metrics.evaluate_cloud(pred, gt, aligned=aligned, nn=device))
+
+
+def test_torch_cpu_matches_kdtree():
+    pytest.importorskip("torch")
+    _check_backend("cpu")
+
+
+def _cuda():
+    try:
+        import torch
+    except ImportError:
+        return False
+    return torch.cuda.is_available()
+
+
+@pytest.mark.skipif(not _cuda(), reason="no CUDA device")
+def test_torch_cuda_matches_kdtree():
+    _check_backend("cuda")
+
+
+def test_torch_chunks_agree(monkeypatch):
+    """Distance matrices split into many small chunks give the same distances."""
+    pytest.importorskip("torch")
+    _, pred, gt = _clouds()[1]
+    whole = metrics.nn_distances(pred, gt, nn="cpu")
+    monkeypatch.setattr(metrics, "TORCH_CHUNK_BYTES", 8 * len(gt) * 97)  # 97 rows a chunk
+    np.testing.assert_array_equal(metrics.nn_distances(pred, gt, nn="cpu"), whole)
+
+
+def test_set_threads_is_bit_identical():
+    for _, pred, gt in _clouds():
+        ref = metrics.evaluate_cloud(pred, gt, icp_iterations=20)
+        previous = metrics.set_threads(1)
+        try:
+            one = metrics.evaluate_cloud(pred, gt, icp_iterations=20)
+        finally:
+            assert metrics.set_threads(previous) == 1
+        assert one.keys() == ref.keys()
+        for k in ref:
+            assert one[k] == ref[k] or (math.isnan(one[k]) and math.isnan(ref[k])), k
+    assert metrics.set_threads(None) is None and metrics._workers == -1
+    with pytest.raises(ValueError, match="got 0"):
+        metrics.set_threads(0)
+
+
+@pytest.mark.parametrize("bad", ["gpu", "cuda:x", 0])
+def test_bad_nn_raises(bad):
+    with pytest.raises(ValueError, match=f"got {bad!r}"):
+        metrics.chamfer(GT, GT, nn=bad)
+    with pytest.raises(ValueError, match="gpu"):
+        metrics.evaluate_cloud(GT, GT, nn="gpu")
+    with pytest.raises(ValueError, match="gpu"):
+        metrics.icp(GT, GT, nn="gpu")
+
+
+def test_module_imports_without_torch():
+    """torch is imported by the torch backend only."""
+    code = "import sys; from recon.ops import metrics; metrics.chamfer([[0, 0, 0]], [[1, 0, 0]]); " \
+           "assert 'torch' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)
