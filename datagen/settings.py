@@ -29,6 +29,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 
 from common import limits
+from common.workers import backend_option, jobs_option, scheduler_option
 from common.camera import DEFAULT_ELEVATION_RANGE
 from common.errors import expected
 from .mitsuba.samplers import DEFAULT_SAMPLER, SAMPLERS, check_sampler
@@ -243,20 +244,6 @@ class RenderCommand:
         help="folder the model may read its MTL and textures from, and its key is relative to")
     strict_materials: bool = option(False, help=STRICT_MATERIALS_HELP)
     force: bool = option(False, help="replace an output folder that render wrote (refused for any other folder)")
-
-
-# the build workers' options, declared once for every command that builds (each says in
-# its own words what the workers do there)
-def jobs_option(default: int = 1, help: str = "worker processes"):
-    return option(default, range=(1, 1024), unit="processes", help=help)
-
-
-def backend_option(help: str = "how the workers run: joblib's loky or Dask"):
-    return option("loky", choices=("loky", "dask"), help=help)
-
-
-def scheduler_option(help: str = "address of a dask.distributed scheduler (tcp://host:8786)"):
-    return option(None, default_text="none: a local cluster", help=help)
 
 
 def limit_option(help: str = "at most N models per category"):

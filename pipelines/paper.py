@@ -31,7 +31,8 @@ from pathlib import Path
 
 from common.files import atomic_write
 from common.options import option
-from datagen.settings import backend_option, jobs_option, limit_option, scheduler_option
+from common.workers import backend_option, jobs_option, scheduler_option
+from datagen.settings import limit_option
 from recon.device import device_option
 
 from .comparison import comparison_markdown
@@ -51,8 +52,8 @@ class PaperConfig:
     shapenet: str = option(help="ShapeNetCore root (v1 or v2 layout)")
     out: str = option(help="output folder (A/, B/, C/, paper.md, state.json)")
     pix3d: str | None = option(None, default_text="no task C", help="Pix3D root (holding pix3d.json): adds task C")
-    jobs: int = jobs_option(help="parallel render workers of the builds")
-    backend: str = backend_option(help="how the build workers run: joblib's loky or Dask")
+    jobs: int = jobs_option(help="worker processes of the builds and evaluations")
+    backend: str = backend_option(help="how the build and evaluation workers run: joblib's loky or Dask")
     scheduler: str | None = scheduler_option(help="address of a dask.distributed scheduler (with --backend dask)")
     limit: int | None = limit_option(
         help="at most N models per category in every build (a stable subset), for trial runs")

@@ -187,6 +187,9 @@ class Evaluate(Step):
     options: dict = field(default_factory=dict)
     """further fields of :class:`recon.evaluation.scoring.EvaluateOptions` (limit, icp_iterations, filter_ablation)."""
     device: str = "cpu"
+    jobs: int = 1
+    backend: str = "loky"
+    scheduler: str | None = None
     optional: bool = False
     """skipped (and counted done) when ``data`` was not built."""
 
@@ -206,7 +209,8 @@ class Evaluate(Step):
             print(f"    {self.data} was not built (no models); skipped", flush=True)
             return
         evaluate(self.data, list(self.runs), self.out,
-                 EvaluateOptions(oracle=self.oracle, device=resolve_device(self.device), **self.options))
+                 EvaluateOptions(oracle=self.oracle, device=str(resolve_device(self.device)), jobs=self.jobs,
+                                 backend=self.backend, scheduler=self.scheduler, **self.options))
 
     def done(self) -> bool:
         return (self.out / "metrics.json").is_file() or self._skipped()
@@ -357,16 +361,17 @@ def task_steps(t: Task) -> list[Step]:
             add(Train, f"train-{kind}", f"train {kind.upper()} on the stage-2 views", kind=kind,
                 data=t.path / "stage2", run_folder=runs / kind, views="all", source=data,
                 config=lambda kind=kind: t.train_config(kind, "all", kind))
+    workers = dict(jobs=t.jobs, backend=t.backend, scheduler=t.scheduler)
     for d in t.datasets:
         suffix = d.sub[len("data"):]
         add(Evaluate, f"evaluate{suffix}", f"evaluate on the test split of {where}{d.sub}", data=t.path / d.sub,
             runs=nets, out=t.path / f"eval{suffix}", options=t.evaluate_options, device=t.device,
-            optional=bool(suffix))
+            optional=bool(suffix), **workers)
     for d in t.datasets:
         suffix = d.sub[len("data"):]
         add(Evaluate, f"oracle{suffix}", f"oracle (ground-truth views) on {where}{d.sub}", data=t.path / d.sub,
             runs=[], out=t.path / f"oracle{suffix}", options=t.oracle_options, device=t.device,
-            optional=bool(suffix))
+            optional=bool(suffix), **workers)
     add(Examples, "examples", f"example predictions into {where}predict", data=data, runs=nets,
         out=t.path / "predict", n=t.n_examples, device=t.device)
     add(Report, "report", f"write {where}report.md", folder=t.path, pipeline=t.root,

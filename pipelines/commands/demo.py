@@ -14,7 +14,7 @@ from pathlib import Path
 from common.errors import ArgumentParser, run_command, setup_logging
 from common.options import add_options, from_args, option
 from common.progress import LOGGER as PROGRESS_LOGGER
-from datagen.settings import backend_option, jobs_option
+from common.workers import backend_option, jobs_option
 
 from ..demo import SIZES, make_steps
 from ..steps import run_steps
@@ -36,8 +36,8 @@ class DemoOptions:
     fresh: bool = option(False, help="delete what an earlier run wrote into the output folder and start over "
                                      "(refused when the folder holds anything else)")
     size: str = option("demo", choices=sorted(SIZES), help="demo (the main job) or tiny (smoke test)")
-    jobs: int = jobs_option(2, help="build workers")
-    backend: str = backend_option(help="how the build workers run: joblib's loky or Dask")
+    jobs: int = jobs_option(2, help="build and evaluation workers")
+    backend: str = backend_option(help="how the build and evaluation workers run: joblib's loky or Dask")
     threads: int = option(0, range=(0, 1024), unit="threads",
                           help="torch CPU threads while training (0: torch's default; 1 helps on a busy machine)")
     only: str | None = option(None, metavar="STEP", default_text="every step", help="run only this step")

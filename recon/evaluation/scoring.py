@@ -48,21 +48,25 @@ out of the CD means, counted in ``n_empty``, and scores 0 in the F-score means.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
-from common.files import check_folder, check_writable
+from common import workers
+from common.files import check_folder, check_writable, folder_lock
 from common.options import option
 from common.progress import Progress, check_every, progress_option
-from recon.device import device_option
+from recon.device import device_option, resolve_device
+from recon.evaluation import records
 from recon.evaluation.means import mean_kind, r2n2_weights
-from recon.evaluation.report import GROUPS, aggregate, coord_summary, group_of, metric_names, write_report
-from recon.inference.reconstructor import InputError, Reconstructor, fusion_for_resolution, oracle as fuse_oracle
+from recon.evaluation.report import metric_names, write_report
+from recon.evaluation.tally import Scorer, Tally
+from recon.inference.reconstructor import InputError, Reconstructor
 from recon.ops import metrics
 from recon.ops.fusion import FusionConfig
 from recon.ops.geometry import u_option
@@ -108,9 +112,16 @@ class EvaluateOptions:
                                 help="what ICP aligns onto where a model has two ground-truth sets (Pix3D): "
                                      "'dense', once onto the dense set (40,000 points), that cloud scored "
                                      "against both (the authors' evaluation); 'scored', onto each set scored")
+    nn: str = option("auto", help="where the nearest neighbours of the metrics and ICP are found: 'kdtree' "
+                                  "(scipy's cKDTree on the CPU cores), a torch device (cpu, cuda, cuda:N; exact, "
+                                  "brute force), or 'auto': the nets' device when it is CUDA, else 'kdtree'")
     view: int = option(0, range=(0, 1023), help="input view of each model")
     device: str = device_option("cpu")
     batch_size: int = option(8, range=(1, 4096), unit="models", help="models per network call")
+    jobs: int = workers.jobs_option(help="worker processes the models are spread over (one thread each when more than one)")
+    backend: str = workers.backend_option()
+    scheduler: str | None = workers.scheduler_option(help="address of a dask.distributed scheduler whose workers "
+                                                          "evaluate (tcp://host:8786; with --backend dask)")
     U: int = u_option()
     scale_fusion: bool = option(True, flag="--no-fusion-scaling", negate=True,
                                 help="rescale the fusion filters' sizes from 256 x 256 to the data resolution "
@@ -130,7 +141,9 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
         data: model build folder (manifest.yaml + shards).
         runs: run folders (kinds read from their checkpoints; coord is required
             unless ``options.oracle``); any of coord, mdcn, mtdcn.
-        out: report folder for metrics.md / .csv / .json (created); None: write nothing.
+        out: report folder for metrics.md / .csv / .json and the per-model records (created; a
+            rerun into it scores only the models without a record,
+            :mod:`recon.evaluation.records`); None: write nothing.
         options: :class:`EvaluateOptions` (default ``EvaluateOptions()``): ``oracle`` also fuses
             the ground-truth views (method ``oracle``) and takes ``P_d_gt`` from the ground-truth
             coordinates; ``split``, ``limit`` (the first models only), ``view`` (the input view),
@@ -139,9 +152,10 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
             ``scale_fusion`` rescales to the data resolution
             (:func:`recon.inference.reconstructor.fusion_for_resolution`); ``filter_ablation``
             also fuses the ground-truth views with each filter combination of :data:`ABLATION`;
-            ``U``: sub-pixel buffer of the joint projection; ``progress``: a tqdm bar on a
-            terminal, else a log line every ``progress_every`` seconds
-            (:class:`common.progress.Progress`).
+            ``U``: sub-pixel buffer of the joint projection; ``jobs``, ``backend``,
+            ``scheduler``: where the batches of models run (:func:`common.workers.run_tasks`);
+            ``progress``: a tqdm bar on a terminal, else a log line every ``progress_every``
+            seconds (:class:`common.progress.Progress`).
 
     Returns:
         The report (the content of metrics.json): ``data``, ``runs``, ``settings``,
@@ -152,50 +166,124 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
     """
     o = EvaluateOptions() if options is None else options
     data, runs = _check_options(data, runs, out, o)
-    fusion = FusionConfig() if o.fusion is None else o.fusion
+    o = dataclasses.replace(o, fusion=FusionConfig() if o.fusion is None else o.fusion)
     progress_every = check_every(o.progress_every)
-    thresholds = tuple(float(t) for t in o.thresholds)
     rows, n = _model_rows(data, o.split, o.limit, o.view)
-    kw = dict(device=o.device, fusion=fusion, U=o.U, K=rows.K, extrinsics=rows.view_extrinsic,
+    kw = dict(device=o.device, fusion=o.fusion, U=o.U, K=rows.K, extrinsics=rows.view_extrinsic,
               scale_fusion=o.scale_fusion)
     rec = Reconstructor.from_runs(runs, **kw) if runs else Reconstructor(**kw)
     if runs and "coord" not in rec.nets:
         raise InputError("--runs", "the runs must include a coord (2D-3D) run")
-    methods = list(rec.methods) + (["oracle", "P_d_gt"] if o.oracle else [])
-    gt_points = _gt_points(rows.index)
-    ablation = [(name, dataclasses.replace(fusion, **chg)) for name, chg in ABLATION] if o.filter_ablation else []
+    o = dataclasses.replace(o, device=str(rec.device))
+    scorer = _scorer(rows, rec, o)
     manifest = rows.index.manifest
-    tally = _Tally([m for m in TABLE_ORDER if m in methods], gt_points, o.view, manifest.get("categories") or {},
-                   dict(icp=o.icp, thresholds=thresholds, icp_sample=o.icp_sample, icp_iterations=o.icp_iterations),
-                   coord_error=bool(runs) and rows.index.column_shape("coord") is not None
-                   and "points_1024" in gt_points,
-                   ablation=ablation, ablation_views=(rows.K, rows.view_extrinsic, o.scale_fusion),
-                   means=_mean_settings(manifest, o.split),
-                   icp_reference="points" if o.icp_reference == "dense" and len(gt_points) > 1 else None)
-    width, timing = _score_models(rows, n, tally.columns(o.oracle), o.batch_size, rec, tally, o.oracle,
-                                  (o.progress, progress_every))
+    tally = Tally(scorer, _mean_settings(manifest, o.split))
+    settings = _settings(o, scorer)
+    with contextlib.ExitStack() as stack:
+        if out is None:
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="evaluate-")))
+        else:
+            folder = Path(out) / records.FOLDER
+            stack.enter_context(folder_lock(out, "evaluation"))
+        store = records.RecordStore(folder)
+        depends = {k: v for k, v in settings.items() if k not in ("limit", "device")}
+        store.claim(records.settings_key(data, rec.runs, {**depends, "fusion": dataclasses.asdict(o.fusion)}))
+        records.remember(records.loaded_key(data, runs, o), rows, rec)
+        timing = _run(data, runs, o, scorer, store, n, len(rows), (o.progress, progress_every))
+        recs = [store.read(i) for i in range(n)]
+    for r in recs:
+        tally.add(r)
+    width = rows.read(0, ["rgb"])["rgb"].shape[2] if n else None
     report = {
         "data": str(data.resolve()),
         "runs": {k: str(Path(v).resolve()) for k, v in rec.runs.items()},
-        "settings": {"split": o.split, "view": o.view, "limit": o.limit, "icp": o.icp, "oracle": o.oracle,
-                     "icp_iterations": o.icp_iterations, "icp_sample": o.icp_sample,
-                     "icp_reference": o.icp_reference if len(gt_points) > 1 else "scored",
-                     "U": o.U, "device": str(rec.device), "scale_fusion": o.scale_fusion,
-                     "thresholds": list(thresholds), "batch_size": o.batch_size,
-                     "bn_mode": "eval (running statistics)"},
-        "fusion": dataclasses.asdict(fusion),
-        "fusion_effective": dataclasses.asdict(rec.fusion_config(width) if width else fusion),
+        "settings": settings,
+        "fusion": dataclasses.asdict(o.fusion),
+        "fusion_effective": dataclasses.asdict(rec.fusion_config(width) if width else o.fusion),
         "methods": tally.methods,
         "n_models": n,
         "models": tally.keys,
     }
-    names = metric_names(thresholds)
+    names = metric_names(scorer.metric_options["thresholds"])
     figures = tally.figures(names)
-    report.update(groups=figures.pop("groups"), gt_points=figures.pop("gt_points"), timing=timing, **figures)
+    report.update(groups=figures.pop("groups"), gt_points=figures.pop("gt_points"),
+                  timing={**timing, **_model_seconds(recs)}, **figures)
     if out is not None:
         write_report(report, tally.csv_records(), out, names)
     report["records"] = tally.records
     return report
+
+
+def _scorer(rows, rec: Reconstructor, o: EvaluateOptions) -> Scorer:
+    """How the models of ``rows`` are scored under the options ``o``."""
+    methods = list(rec.methods) + (["oracle", "P_d_gt"] if o.oracle else [])
+    gt_points = _gt_points(rows.index)
+    ablation = [(name, dataclasses.replace(o.fusion, **chg)) for name, chg in ABLATION] if o.filter_ablation else []
+    thresholds = tuple(float(t) for t in o.thresholds)
+    return Scorer(methods=[m for m in TABLE_ORDER if m in methods], gt_points=gt_points, view=o.view,
+                  cats=rows.index.manifest.get("categories") or {},
+                  metric_options=dict(icp=o.icp, thresholds=thresholds, icp_sample=o.icp_sample,
+                                      icp_iterations=o.icp_iterations, nn=_nn(o.nn, rec.device)),
+                  coord_error=bool(rec.nets) and rows.index.column_shape("coord") is not None
+                  and "points_1024" in gt_points,
+                  ablation=ablation, ablation_views=(rows.K, rows.view_extrinsic, o.scale_fusion),
+                  icp_reference="points" if o.icp_reference == "dense" and len(gt_points) > 1 else None)
+
+
+def _nn(nn: str, device) -> str | None:
+    """The ``nn`` of :func:`recon.ops.metrics.evaluate_cloud` for option ``--nn`` and the nets' ``device``."""
+    if nn == "auto":
+        return str(device) if getattr(device, "type", str(device).split(":")[0]) == "cuda" else None
+    if nn == "kdtree":
+        return None
+    return str(resolve_device(nn, "--nn"))
+
+
+def _settings(o: EvaluateOptions, scorer: Scorer) -> dict:
+    """The report's ``settings`` (all but ``limit`` and ``device`` are also what the records depend on)."""
+    return {"split": o.split, "view": o.view, "limit": o.limit, "icp": o.icp, "oracle": o.oracle,
+            "icp_iterations": o.icp_iterations, "icp_sample": o.icp_sample,
+            "icp_reference": o.icp_reference if len(scorer.gt_points) > 1 else "scored",
+            "U": o.U, "device": o.device, "scale_fusion": o.scale_fusion,
+            "thresholds": list(scorer.metric_options["thresholds"]), "batch_size": o.batch_size,
+            "nn": scorer.metric_options["nn"] or "kdtree",
+            "filter_ablation": o.filter_ablation, "bn_mode": "eval (running statistics)"}
+
+
+def _run(data, runs, o: EvaluateOptions, scorer: Scorer, store, n: int, n_rows: int, progress) -> dict:
+    """Score the first ``n`` models still without a record in ``store`` on the workers ``o``
+    says; return this run's wall time and models."""
+    done = store.done()
+    todo = [i for i in range(n) if i not in done]
+    nn_threads = None if o.backend == "loky" and o.jobs <= 1 else 1
+    tasks = [records.BatchTask(data=str(data), runs=runs, options=o, scorer=scorer, start=s, stop=e, todo=idx,
+                               records=str(store.folder), nn_threads=nn_threads)
+             for s, e, idx in records.aligned_batches(todo, o.batch_size, n_rows)]
+    if n - len(todo):
+        log.info("evaluate: %d of %d models already have a record in %s", n - len(todo), n, store.folder)
+    bar = Progress("evaluate", n, "model", enabled=o.progress and progress[0], every=progress[1], done=n - len(todo))
+    t0 = time.perf_counter()
+
+    def consume(results):
+        for r in results:
+            bar.update(r["scored"])
+
+    try:
+        workers.run_tasks(records.run_batch, tasks, consume, backend=o.backend, jobs=o.jobs, scheduler=o.scheduler,
+                          package="recon", error=lambda msg: InputError("--scheduler", msg))
+    finally:
+        bar.close()
+    return {"seconds": time.perf_counter() - t0, "models": len(todo), "jobs": o.jobs,
+            "backend": o.backend}
+
+
+def _model_seconds(recs: list[dict]) -> dict:
+    """Per-model times of the records (summed over every run that made them)."""
+    nets = sum(r["seconds"]["nets"] for r in recs)
+    met = sum(r["seconds"]["metrics"] for r in recs)
+    k = max(len(recs), 1)
+    return {"seconds_per_model": (nets + met) / k, "reconstruct_seconds_per_model": nets / k,
+            "metrics_seconds_per_model": met / k}
 
 
 def _check_options(data, runs, out, options: EvaluateOptions):
@@ -205,10 +293,14 @@ def _check_options(data, runs, out, options: EvaluateOptions):
         raise InputError(data, "has no manifest.yaml (not a built dataset)")
     if out is not None:
         check_writable(out)
-    for name in ("limit", "batch_size", "U", "icp_iterations", "icp_sample", "view"):
+    for name in ("limit", "batch_size", "U", "icp_iterations", "icp_sample", "view", "jobs"):
         v, lo = getattr(options, name), 0 if name == "view" else 1
         if v is not None and (int(v) != v or v < lo):
             raise InputError("--" + name.replace("_", "-"), f"must be an integer >= {lo}, got {v}")
+    if options.backend not in workers.BACKENDS:
+        raise InputError("--backend", f"unknown backend {options.backend!r} ({', '.join(workers.BACKENDS)})")
+    if options.scheduler and options.backend != "dask":
+        raise InputError("--scheduler", "needs --backend dask")
     runs = [str(r) for r in (runs or [])]
     if not runs and not options.oracle and not options.filter_ablation:
         raise InputError("--runs", "give --runs (at least a coord run) or --oracle")
@@ -245,143 +337,3 @@ def _gt_points(index) -> dict:
     counts = {"points": int(shape[0]) if shape else None}
     shape = index.column_shape("points_1024")
     return counts if shape is None else {"points_1024": int(shape[0]), **counts}
-
-
-def _score_models(rows, n: int, cols: list[str], batch_size: int, rec: Reconstructor, tally: _Tally,
-                  oracle: bool, progress: tuple[bool, float]) -> tuple[int | None, dict]:
-    """Reconstruct the first ``n`` models of ``rows`` in batches and score them into ``tally``;
-    return the views' width (None without models) and the report's ``timing``. ``progress``:
-    (shown, seconds between two lines) of :class:`common.progress.Progress`."""
-    view = tally.view
-    width = None
-    t_start = time.perf_counter()
-    t_nets = 0.0
-    bar = Progress("evaluate", n, "model", enabled=progress[0], every=progress[1])
-    for start in range(0, n, max(1, int(batch_size))):
-        items = [rows.read(i, cols) for i in range(start, min(n, start + batch_size))]
-        width = items[0]["rgb"].shape[2]
-        clouds = [dict() for _ in items]
-        if rec.nets:
-            t0 = time.perf_counter()
-            rgb = np.stack([it["rgb"][view] for it in items])
-            mask = np.stack([it["mask"][view] for it in items]).astype(bool)
-            for c, r in zip(clouds, rec.reconstruct_batch(rgb, mask)):
-                c.update({m: r[m] for m in rec.methods}, _coord=r["coord"])
-            t_nets += time.perf_counter() - t0
-        for c, it in zip(clouds, items):
-            if oracle:
-                c["oracle"] = rec.oracle(it["view_depth"], it["view_texture"])
-                c["P_d_gt"] = it["coord"][view].astype(np.float32)[it["coord_mask"][view].astype(bool)]
-            tally.add(it, c)
-        bar.update(len(items))
-    bar.close()
-    seconds = time.perf_counter() - t_start
-    return width, {"seconds": seconds, "models": n, "seconds_per_model": seconds / max(n, 1),
-                   "reconstruct_seconds_per_model": t_nets / max(n, 1),
-                   "metrics_seconds_per_model": (seconds - t_nets) / max(n, 1)}
-
-
-class _Tally:
-    """The per-model figures of an evaluation as they accumulate, and their summaries."""
-
-    def __init__(self, methods: list[str], gt_points: dict, view: int, cats, metric_options: dict,
-                 coord_error: bool, ablation: list, ablation_views: tuple, means: tuple = ({}, {}),
-                 icp_reference: str | None = None):
-        self.methods, self.gt_points, self.view, self.cats = methods, gt_points, view, cats
-        self.metric_options = metric_options       # keyword arguments of metrics.evaluate_cloud
-        self.coord_error = coord_error             # also score the predicted coordinates
-        self.ablation = ablation                   # [(name, FusionConfig)] fused from the ground-truth views
-        self.ablation_views = ablation_views       # (K, extrinsics, scale_fusion) of that fusion
-        self.means = means                         # (kinds, weights) of aggregate
-        self.icp_reference = icp_reference         # the ground-truth set ICP aligns onto (None: each scored)
-        self.keys: list[str] = []
-        self.records: list[dict] = []              # against ``points``, and the ablation's clouds
-        self.by_gt: dict[str, list[dict]] = {g: [] for g in gt_points}
-        self.coord_records: list[dict] = []
-        self.ablation_records: dict[str, list[dict]] = {name: [] for name, _ in ablation}
-
-    def columns(self, oracle: bool) -> list[str]:
-        """The model columns the scoring reads (``oracle``: the oracle's clouds are scored too)."""
-        cols = ["rgb", "mask"] + list(self.gt_points)
-        if self.coord_error and not oracle:
-            cols += ["coord", "coord_mask"]
-        if oracle or self.ablation:
-            cols += ["view_depth", "view_texture"]
-        if oracle:
-            cols += ["coord", "coord_mask"]
-        return cols
-
-    def add(self, it: dict, clouds: dict) -> None:
-        """Score one model's ``clouds`` (method -> cloud) against its ground truth ``it``."""
-        view = self.view
-        base = {"key": it["key"], "category": it["category"], "group": group_of(it["category"], self.cats),
-                "split": it["split"], "view": view}
-        self.keys.append(it["key"])
-        if self.coord_error and "_coord" in clouds:
-            both = it["coord_mask"][view].astype(bool) & it["mask"][view].astype(bool)
-            d = np.linalg.norm(clouds["_coord"].astype(np.float64) - it["coord"][view].astype(np.float64), axis=-1)
-            self.coord_records.append({**base, "coord_error": float(d[both].mean()) if both.any() else None,
-                                       "pixels": int(both.sum())})
-            base["coord_error"] = self.coord_records[-1]["coord_error"]
-        # The figures depend on the geometry only, so a cloud whose xyz was already
-        # evaluated for this model reuses them: S_d is S_d+t without colour, and the
-        # ablation's default filters give the oracle's cloud again.
-        done, aligned = [], []
-
-        def align(xyz):
-            """``xyz`` aligned once onto the reference set (the authors' evaluation), or None."""
-            if self.icp_reference is None or not self.metric_options["icp"] or not len(xyz):
-                return None
-            for x, a in aligned:
-                if x.shape == xyz.shape and np.array_equal(x, xyz):
-                    return a
-            o = self.metric_options
-            a = metrics.icp(xyz, it[self.icp_reference], max_iterations=o["icp_iterations"],
-                            sample=o["icp_sample"])[2]
-            aligned.append((xyz, a))
-            return a
-
-        def figures(cloud, gt_name="points"):
-            xyz = np.asarray(cloud)[:, :3]
-            for x, g, f in done:
-                if g == gt_name and x.shape == xyz.shape and np.array_equal(x, xyz):
-                    return f
-            f = metrics.evaluate_cloud(cloud, it[gt_name], aligned=align(xyz), **self.metric_options)
-            done.append((xyz, gt_name, f))
-            return f
-
-        for m in self.methods:
-            for g in self.gt_points:
-                r = {**base, "method": m, "gt_points": self.gt_points[g], **figures(clouds[m], g)}
-                self.by_gt[g].append(r)
-                if g == "points":
-                    self.records.append(r)
-        for name, cfg in self.ablation:
-            K, E, scale = self.ablation_views
-            eff = fusion_for_resolution(cfg, it["rgb"].shape[2]) if scale else cfg
-            fig = figures(fuse_oracle(it["view_depth"], it["view_texture"], K, E, eff))
-            self.ablation_records[name].append({**base, "method": name, **fig})
-            self.records.append({**base, "method": f"oracle/{name}", **fig})
-
-    def figures(self, names: list[str]) -> dict:
-        """The report's summaries: ``groups``, ``gt_points``, and ``groups_by_gt``,
-        ``coord_error``, ``filter_ablation`` where they apply."""
-        kinds, weights = self.means
-        out = {"groups": aggregate([r for r in self.records if r["method"] in self.methods], self.methods, names,
-                                   kinds, weights),
-               "gt_points": dict(self.gt_points)}
-        if len(self.gt_points) > 1:
-            out["groups_by_gt"] = {g: aggregate(self.by_gt[g], self.methods, names, kinds, weights)
-                                   for g in self.gt_points}
-        if self.coord_records:
-            out["coord_error"] = coord_summary(self.coord_records)
-        if self.ablation:
-            out["filter_ablation"] = {
-                name: {g: v["means"]["categories"][name]
-                       for g, v in aggregate(self.ablation_records[name], [name], names, {g: "categories" for g in GROUPS}).items()}
-                for name, _ in self.ablation}
-        return out
-
-    def csv_records(self) -> list[dict]:
-        """metrics.csv's rows: every (model, method) against each ground-truth point set."""
-        return self.by_gt["points_1024"] + self.records if len(self.gt_points) > 1 else self.records

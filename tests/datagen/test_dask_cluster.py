@@ -118,7 +118,7 @@ def test_a_worker_that_cannot_import_the_package_stops_the_build_in_one_line(tmp
 
 @pytest.mark.skipif(not DASK.exists(), reason=f"{DASK} (the dask command of this environment) is missing")
 def test_a_cluster_without_workers_stops_the_build_in_one_line(tmp_path, catalogue, monkeypatch):
-    import datagen.build.executors as build_module
+    import common.workers as build_module
 
     monkeypatch.setattr(build_module, "WORKER_WAIT", 2)
     address = f"tcp://127.0.0.1:{_port()}"
