@@ -41,6 +41,32 @@ def scheduler_option(help: str = "address of a dask.distributed scheduler (tcp:/
     return option(None, default_text="none: a local cluster", help=help)
 
 
+_LIBC = None
+
+
+def trim_heap() -> None:
+    """Hand freed heap pages back to the OS (glibc ``malloc_trim``; a no-op elsewhere).
+
+    A worker runs task after task, each allocating and freeing arrays of tens of MB; glibc
+    raises its mmap threshold after such frees and then serves them from the heap, where freed
+    pages stay resident. Trimming after each model keeps a long-running worker's RSS at its
+    working-set size (and under loky's leak guard, which restarts a worker whose RSS grew by
+    300 MB since its first task).
+    """
+    global _LIBC
+    if _LIBC is None:
+        try:
+            import ctypes
+
+            lib = ctypes.CDLL("libc.so.6")
+            lib.malloc_trim.argtypes = [ctypes.c_size_t]
+            _LIBC = lib
+        except (OSError, AttributeError):
+            _LIBC = False
+    if _LIBC:
+        _LIBC.malloc_trim(0)
+
+
 def _probe(package: str) -> str:
     """What each worker of an external cluster evaluates first: ``package``'s version, or the error
     of importing it (a string run through the builtin ``eval``, which every worker can unpickle: a
@@ -107,11 +133,17 @@ def _run_loky(fn, tasks: list, jobs: int, recycle: int | None, consume) -> None:
         return
     from joblib.externals.loky import get_reusable_executor
 
+    # the workers go when the tasks are done (or every `recycle` tasks each): idle ones would keep
+    # their memory while the next step runs, and another command's pool would restart them
     step = _step(jobs, recycle, len(tasks))
-    for i in range(0, len(tasks), step):
-        with parallel_config(backend="loky", n_jobs=jobs):
-            consume(Parallel(return_as="generator_unordered")(delayed(fn)(t) for t in tasks[i:i + step]))
-        if i + step < len(tasks):
+    try:
+        for i in range(0, len(tasks), step):
+            with parallel_config(backend="loky", n_jobs=jobs):
+                consume(Parallel(return_as="generator_unordered")(delayed(fn)(t) for t in tasks[i:i + step]))
+            if i + step < len(tasks):
+                get_reusable_executor().shutdown(wait=True, kill_workers=True)
+    finally:
+        if tasks:
             get_reusable_executor().shutdown(wait=True, kill_workers=True)
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from common import camera
 from common.errors import InputError
+from common.workers import trim_heap
 from .. import shards
 from ..render import add_check_columns, model_seed, render_model
 from ..settings import RenderConfig
@@ -82,31 +83,6 @@ def shard_attrs(cfg: RenderConfig, variant: str) -> dict:
         "resolution": int(cfg.resolution),
         "mitsuba_variant": variant,
     }
-
-
-_LIBC = None
-
-
-def trim_heap() -> None:
-    """Hand freed heap pages back to the OS (glibc ``malloc_trim``; a no-op elsewhere).
-
-    A worker renders model after model, each allocating and freeing arrays of tens
-    of MB; glibc raises its mmap threshold after such frees and then serves them
-    from the heap, where freed pages stay resident. Trimming after every model
-    keeps a long-running worker's RSS at its working-set size.
-    """
-    global _LIBC
-    if _LIBC is None:
-        try:
-            import ctypes
-
-            lib = ctypes.CDLL("libc.so.6")
-            lib.malloc_trim.argtypes = [ctypes.c_size_t]
-            _LIBC = lib
-        except (OSError, AttributeError):
-            _LIBC = False
-    if _LIBC:
-        _LIBC.malloc_trim(0)
 
 
 def render_rows(refs, cfg: RenderConfig, build_seed: int, on_model=None, strict_materials: bool = False,

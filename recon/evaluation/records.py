@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ import numpy as np
 from common.errors import InputError
 from common.files import atomic_json
 from common.plain import to_plain
+from common.workers import trim_heap
 
 #: the records' folder in a report folder
 FOLDER = "records"
@@ -158,18 +160,20 @@ def _load(task: BatchTask):
 def _threads(nn_threads: int | None):
     """torch on one thread while the block runs (a convolution's last bits depend on its threads:
     one thread in every process keeps the figures the same for any number of processes), the
-    nearest-neighbour queries on ``nn_threads`` (theirs do not)."""
+    nearest-neighbour queries on ``nn_threads`` (None: as they are; their figures do not depend on it)."""
     import torch
 
     from recon.ops import metrics
 
-    before = torch.get_num_threads(), metrics.set_threads(nn_threads)
+    torch_threads = torch.get_num_threads()
+    nn_before = metrics.set_threads(nn_threads) if nn_threads else None
     torch.set_num_threads(1)
     try:
         yield
     finally:
-        torch.set_num_threads(before[0])
-        metrics.set_threads(before[1])
+        torch.set_num_threads(torch_threads)
+        if nn_threads:
+            metrics.set_threads(nn_before)
 
 
 def run_batch(task: BatchTask) -> dict:
@@ -178,7 +182,7 @@ def run_batch(task: BatchTask) -> dict:
     store = RecordStore(task.records)
     todo = [i for i in task.todo if not store.has(i)]
     if not todo:
-        return {"scored": 0, "nets_seconds": 0.0, "metrics_seconds": 0.0}
+        return {"scored": 0, "nets_seconds": 0.0, "metrics_seconds": 0.0, "worker": os.getpid()}
     with _threads(task.nn_threads):
         return _score_batch(task, store, todo)
 
@@ -207,4 +211,6 @@ def _score_batch(task: BatchTask, store: RecordStore, todo: list[int]) -> dict:
         seconds = time.perf_counter() - t1
         t_metrics += seconds
         store.write(i, {**record, "index": i, "seconds": {"nets": nets, "metrics": seconds}})
-    return {"scored": len(todo), "nets_seconds": nets * len(todo), "metrics_seconds": t_metrics}
+        trim_heap()
+    return {"scored": len(todo), "nets_seconds": nets * len(todo), "metrics_seconds": t_metrics,
+            "worker": os.getpid()}

@@ -264,8 +264,11 @@ def _run(data, runs, o: EvaluateOptions, scorer: Scorer, store, n: int, n_rows: 
     bar = Progress("evaluate", n, "model", enabled=o.progress and progress[0], every=progress[1], done=n - len(todo))
     t0 = time.perf_counter()
 
+    pids = set()
+
     def consume(results):
         for r in results:
+            pids.add(r["worker"])
             bar.update(r["scored"])
 
     try:
@@ -273,7 +276,7 @@ def _run(data, runs, o: EvaluateOptions, scorer: Scorer, store, n: int, n_rows: 
                           package="recon", error=lambda msg: InputError("--scheduler", msg))
     finally:
         bar.close()
-    return {"seconds": time.perf_counter() - t0, "models": len(todo), "jobs": o.jobs,
+    return {"seconds": time.perf_counter() - t0, "models": len(todo), "jobs": o.jobs, "worker_processes": len(pids),
             "backend": o.backend}
 
 

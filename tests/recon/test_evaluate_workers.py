@@ -69,6 +69,7 @@ def test_two_processes_give_the_tables_of_one(smoke, runs, single, tmp_path, bac
     out = tmp_path / backend
     report = evaluate(smoke, runs, out, EvaluateOptions(**OPTIONS, jobs=2, backend=backend))
     assert report["timing"]["jobs"] == 2 and report["timing"]["models"] == report["n_models"] == 8
+    assert report["timing"]["worker_processes"] <= 2  # kept, not restarted between batches
     assert sorted(records.RecordStore(out / records.FOLDER).done()) == list(range(8))
     assert_same_tables(single, out)
 
@@ -165,3 +166,18 @@ def test_external_scheduler_with_a_killed_worker_gives_the_same_tables(smoke, ru
     finally:
         for p in reversed(procs):
             dask_cluster._stop(p)
+
+
+def test_nearest_neighbours_on_torch_give_the_cKDTree_figures(smoke, tmp_path):
+    opts = dict(oracle=True, split="all", limit=2, icp_iterations=30, progress=False)
+    kd = evaluate(smoke, [], tmp_path / "kd", EvaluateOptions(**opts))
+    th = evaluate(smoke, [], tmp_path / "torch", EvaluateOptions(**opts, nn="cpu"))
+    assert kd["settings"]["nn"] == "kdtree" and th["settings"]["nn"] == "cpu"
+    assert len(kd["records"]) == len(th["records"]) > 0
+    for a, b in zip(kd["records"], th["records"]):
+        assert a.keys() == b.keys()
+        for k, v in a.items():
+            if isinstance(v, float):
+                assert v == pytest.approx(b[k], abs=1e-6, nan_ok=True), (a["key"], a["method"], k)
+            else:
+                assert v == b[k]
