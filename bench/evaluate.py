@@ -18,7 +18,9 @@ Each runs ``--repeat`` times, alternating (the machine may be shared: the fastes
 counts). Prints models per minute of each, the seconds per model in the nets and in the metrics, the
 scaling efficiency rate(2 workers) / (2 rate(1 worker)), whether the two reports' tables are
 identical, the paper's evaluation projected on 32 cores and on a GPU node (nets on the GPU,
-metrics on its ``--gpu-node-cores`` cores), and last ``ratio=<the scaling efficiency>``.
+metrics on its ``--gpu-node-cores`` cores; ``--paper-nets``: also with the paper-size nets'
+forward time, measured here on one thread, instead of the demo's), and last
+``ratio=<the scaling efficiency>``.
 """
 
 from __future__ import annotations
@@ -90,14 +92,33 @@ def _tables(out: Path) -> tuple:
     return (out / "metrics.csv").read_text(), body
 
 
-def project(one: dict, efficiency: float, gpu_cores: int) -> list[str]:
-    """The paper's evaluation time from the one-worker seconds per model."""
+def paper_nets_seconds(res: int) -> float:
+    """Forward seconds of the paper-size coord, MDCN and MTDCN nets for one model (one input
+    view, its 8 views), on one torch thread (:func:`pipelines.plan.measure_nets`)."""
+    import torch
+
+    from pipelines.plan import measure_nets
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        m = measure_nets({}, res, steps=1, batch={"coord": 1, "mdcn": 1, "mtdcn": 1})
+    finally:
+        torch.set_num_threads(before)
+    return sum(v["forward_seconds_per_item"] for v in m.values())
+
+
+def project(one: dict, efficiency: float, gpu_cores: int, nets: float | None = None) -> list[str]:
+    """The paper's evaluation time from the one-worker seconds per model (``nets``: the nets'
+    seconds per model instead of the measured ones)."""
     from common.format import duration
 
     items = sum(PAPER_ITEMS.values())
-    per = 60.0 / one["per_minute"]
+    net_s = one["nets"] if nets is None else nets
+    per = net_s + one["metrics"]
     lines = [f"paper's evaluation: {items:,} items ({', '.join(f'{v:,} {k}' for k, v in PAPER_ITEMS.items())}) "
-             f"x {per:.2f} s per item on one core ({one['nets']:.2f} s nets, {one['metrics']:.2f} s metrics)"]
+             f"x {per:.2f} s per item on one core ({net_s:.2f} s nets"
+             f"{' of the paper size' if nets is not None else ''}, {one['metrics']:.2f} s metrics)"]
     for cores in (2, 32):
         lines.append(f"  {cores} cores ({cores} workers, efficiency {efficiency:.2f}): "
                      f"{duration(items * per / (cores * efficiency))}")
@@ -116,6 +137,8 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=None, help="a built folder at the runs' resolution instead of the bench's build")
     ap.add_argument("--icp-iterations", type=int, default=20, help="as the demo (pipelines/demo.py)")
     ap.add_argument("--gpu-node-cores", type=int, default=16)
+    ap.add_argument("--paper-nets", action="store_true",
+                    help="also project with the paper-size nets' forward time (measured on one thread)")
     ap.add_argument("--repeat", type=int, default=2, help="tries of each, alternating; the fastest of each counts")
     ap.add_argument("--keep", default=None, help="keep the build, runs and reports in this folder")
     args = ap.parse_args(argv)
@@ -145,9 +168,15 @@ def main(argv=None) -> int:
         for jobs, r in rates.items():
             print(f"{jobs} worker{'s' if jobs > 1 else ''}, the fastest of {args.repeat}: {r['per_minute']:.1f} models/min")
         efficiency = rates[2]["per_minute"] / (2 * rates[1]["per_minute"])
+        work = (rates[1]["nets"] + rates[1]["metrics"]) / (rates[2]["nets"] + rates[2]["metrics"])
+        print(f"seconds of work per model, 1 worker / 2 workers: {work:.3f} (what two processes cost each other; "
+              "the rest of the efficiency is the workers' start and the parent's share)")
         print(f"scaling efficiency 1 -> 2 workers: {efficiency:.3f}; tables identical: {same}")
         for line in project(rates[1], efficiency, args.gpu_node_cores):
             print(line)
+        if args.paper_nets:
+            for line in project(rates[1], efficiency, args.gpu_node_cores, paper_nets_seconds(args.res)):
+                print(line)
         print(f"ratio={efficiency:.4f}")
     finally:
         if not args.keep:
