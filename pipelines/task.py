@@ -218,9 +218,11 @@ class Evaluate(Step):
     def estimate(self, measured: Measured) -> Estimate:
         n_test = _n_test(measured, self.data)
         per = measured.oracle_seconds if self.oracle else measured.eval_seconds
-        return Estimate(n_test, n_test * per, 0.0, f"{n_test} test models x {per:.3g} s" + (
+        workers = max(1, int(self.jobs)) if self.backend == "loky" or not self.scheduler else 1
+        return Estimate(n_test, n_test * per / workers, 0.0, f"{n_test} test models x {per:.3g} s" + (
             " (fusion, 2 metric sets with ICP)" if self.oracle else
-            " (nets, projection, 2 fusions, 4 metric sets with ICP)"))
+            " (nets, projection, 2 fusions, 4 metric sets with ICP)")
+            + (f" / {workers} workers" if workers > 1 else ""))
 
 
 @dataclass(kw_only=True)
