@@ -13,7 +13,8 @@ skips steps already recorded as done, and on a failure says which step failed
 and the command that resumes: a step that fails on bad input (an expected failure,
 :data:`common.errors.EXPECTED`) raises :class:`StepFailed`, one line and exit
 status 2 through :func:`common.errors.run_command`; any other exception is a bug
-and keeps its traceback. ``fresh`` first deletes what the pipeline wrote into
+and keeps its traceback. Each step runs in a forked process of its own (:func:`run_isolated`),
+so that the pipeline's peak memory is its largest step's, not the sum of what all left behind. ``fresh`` first deletes what the pipeline wrote into
 ``OUT``, and only that (:func:`common.files.remove_owned_folder`).
 """
 
@@ -98,6 +99,63 @@ class StepFailed(InputError):
     """A step that failed on bad input: ``error: <the step's error>: step <name> failed; ...`` (exit 2)."""
 
 
+class StepCrashed(RuntimeError):
+    """A step's process ended without a word (killed, or out of memory)."""
+
+
+def run_isolated(step: Step) -> None:
+    """``step.run()`` in a forked process of its own, whose memory goes when the step ends: the
+    steps share nothing but their files, and one process for all of them would keep each one's
+    memory (the pipeline's peak was the sum of what the steps left behind, not the largest step).
+    An exception of the step is raised here again (where it is not an expected failure, with the
+    traceback of the step's process as a note)."""
+    import multiprocessing
+    import traceback
+
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+
+    def child():
+        recv.close()
+        try:
+            step.run()
+            send.send(None)
+        except BaseException as e:  # noqa: BLE001 - every failure goes back to the pipeline
+            if not isinstance(e, (KeyboardInterrupt, OSError, *EXPECTED)):
+                e.add_note("the traceback in the step's process:\n" + traceback.format_exc().rstrip())
+            try:
+                send.send(e)
+            except Exception:  # an exception that does not pickle: its text
+                send.send(RuntimeError(f"{type(e).__name__}: {e}"))
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    proc = ctx.Process(target=child, name=f"step {step.name}")
+    proc.start()
+    send.close()
+    try:
+        try:
+            error = recv.recv()
+        except EOFError:
+            error = StepCrashed(f"the process of step {step.name!r} ended without a result "
+                                f"(killed, or out of memory?)")
+        proc.join()
+    except BaseException:
+        proc.join(timeout=30)
+        if proc.is_alive():
+            proc.terminate()
+        raise
+    finally:
+        recv.close()
+    if isinstance(error, StepCrashed) and proc.exitcode:
+        error = StepCrashed(f"{error} exit status {proc.exitcode}")
+    if error is not None:
+        raise error
+
+
 def check_steps(steps: list[Step], only: str | None = None, start: str | None = None) -> None:
     """``--only`` / ``--from`` must name steps; InputError naming the option."""
     names = [s.name for s in steps]
@@ -144,7 +202,7 @@ def _run_locked(steps, out, resume_command, names, only, start) -> dict:
         state["steps"][step.name] = {"status": "running"}
         save_state(out, state)
         try:
-            step.run()
+            run_isolated(step)
         except KeyboardInterrupt:
             state["steps"][step.name] = {"status": "interrupted", "seconds": time.perf_counter() - t}
             save_state(out, state)
