@@ -169,13 +169,16 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
     o = dataclasses.replace(o, fusion=FusionConfig() if o.fusion is None else o.fusion)
     progress_every = check_every(o.progress_every)
     rows, n = _model_rows(data, o.split, o.limit, o.view)
-    kw = dict(device=o.device, fusion=o.fusion, U=o.U, K=rows.K, extrinsics=rows.view_extrinsic,
-              scale_fusion=o.scale_fusion)
+    # on an external cluster the nets run on the workers' devices (--device names theirs): here
+    # they are only loaded, on the CPU, to check the runs
+    remote = o.backend == "dask" and bool(o.scheduler)
+    kw = dict(device="cpu" if remote else o.device, fusion=o.fusion, U=o.U, K=rows.K,
+              extrinsics=rows.view_extrinsic, scale_fusion=o.scale_fusion)
     rec = Reconstructor.from_runs(runs, **kw) if runs else Reconstructor(**kw)
     if runs and "coord" not in rec.nets:
         raise InputError("--runs", "the runs must include a coord (2D-3D) run")
-    o = dataclasses.replace(o, device=str(rec.device))
-    scorer = _scorer(rows, rec, o)
+    o = dataclasses.replace(o, device=str(o.device) if remote else str(rec.device))
+    scorer = _scorer(rows, rec, o, remote)
     manifest = rows.index.manifest
     tally = Tally(scorer, _mean_settings(manifest, o.split))
     settings = _settings(o, scorer)
@@ -188,7 +191,8 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
         store = records.RecordStore(folder)
         depends = {k: v for k, v in settings.items() if k not in ("limit", "device")}
         store.claim(records.settings_key(data, rec.runs, {**depends, "fusion": dataclasses.asdict(o.fusion)}))
-        records.remember(records.loaded_key(data, runs, o), rows, rec)
+        if not remote:
+            records.remember(records.loaded_key(data, runs, o), rows, rec)
         timing = _run(data, runs, o, scorer, store, n, len(rows), (o.progress, progress_every))
         recs = [store.read(i) for i in range(n)]
     for r in recs:
@@ -214,8 +218,9 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
     return report
 
 
-def _scorer(rows, rec: Reconstructor, o: EvaluateOptions) -> Scorer:
-    """How the models of ``rows`` are scored under the options ``o``."""
+def _scorer(rows, rec: Reconstructor, o: EvaluateOptions, remote: bool = False) -> Scorer:
+    """How the models of ``rows`` are scored under the options ``o`` (``remote``: on an external
+    cluster's workers, where ``--nn`` names their device)."""
     methods = list(rec.methods) + (["oracle", "P_d_gt"] if o.oracle else [])
     gt_points = _gt_points(rows.index)
     ablation = [(name, dataclasses.replace(o.fusion, **chg)) for name, chg in ABLATION] if o.filter_ablation else []
@@ -223,20 +228,22 @@ def _scorer(rows, rec: Reconstructor, o: EvaluateOptions) -> Scorer:
     return Scorer(methods=[m for m in TABLE_ORDER if m in methods], gt_points=gt_points, view=o.view,
                   cats=rows.index.manifest.get("categories") or {},
                   metric_options=dict(icp=o.icp, thresholds=thresholds, icp_sample=o.icp_sample,
-                                      icp_iterations=o.icp_iterations, nn=_nn(o.nn, rec.device)),
+                                      icp_iterations=o.icp_iterations,
+                                      nn=_nn(o.nn, o.device if remote else rec.device, check=not remote)),
                   coord_error=bool(rec.nets) and rows.index.column_shape("coord") is not None
                   and "points_1024" in gt_points,
                   ablation=ablation, ablation_views=(rows.K, rows.view_extrinsic, o.scale_fusion),
                   icp_reference="points" if o.icp_reference == "dense" and len(gt_points) > 1 else None)
 
 
-def _nn(nn: str, device) -> str | None:
-    """The ``nn`` of :func:`recon.ops.metrics.evaluate_cloud` for option ``--nn`` and the nets' ``device``."""
+def _nn(nn: str, device, check: bool = True) -> str | None:
+    """The ``nn`` of :func:`recon.ops.metrics.evaluate_cloud` for option ``--nn`` and the nets'
+    ``device`` (``check``: the device must be here)."""
     if nn == "auto":
-        return str(device) if getattr(device, "type", str(device).split(":")[0]) == "cuda" else None
+        return str(device) if str(device).split(":")[0] == "cuda" else None
     if nn == "kdtree":
         return None
-    return str(resolve_device(nn, "--nn"))
+    return str(resolve_device(nn, "--nn")) if check else nn
 
 
 def _settings(o: EvaluateOptions, scorer: Scorer) -> dict:
