@@ -103,15 +103,33 @@ class StepCrashed(RuntimeError):
     """A step's process ended without a word (killed, or out of memory)."""
 
 
+def openmp_started() -> str | None:
+    """What may have started a GNU OpenMP thread pool in this process (torch once imported, numba
+    once its parallel kernels ran), or None: libgomp kills a forked child that then uses OpenMP
+    ("fork() called from a process already using GNU OpenMP"), so after that (a program that ran
+    the nets itself, a test session) the steps run in this process."""
+    if "torch" in sys.modules:
+        return "torch is loaded"
+    parallel = sys.modules.get("numba.np.ufunc.parallel")
+    if parallel is not None and getattr(parallel, "_is_initialized", True):
+        return "numba's threads are running"
+    return None
+
+
 def run_isolated(step: Step) -> None:
     """``step.run()`` in a forked process of its own, whose memory goes when the step ends: the
     steps share nothing but their files, and one process for all of them would keep each one's
     memory (the pipeline's peak was the sum of what the steps left behind, not the largest step).
     An exception of the step is raised here again (where it is not an expected failure, with the
-    traceback of the step's process as a note)."""
+    traceback of the step's process as a note). Where :func:`openmp_started`, the step runs here."""
     import multiprocessing
     import traceback
 
+    why = openmp_started()
+    if why:
+        log.debug("step %s runs in this process (%s)", step.name, why)
+        step.run()
+        return
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
 
