@@ -16,7 +16,6 @@ however the models are spread over processes and reruns; :func:`run_batch` is wh
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import time
@@ -36,22 +35,14 @@ FOLDER = "records"
 SETTINGS = "settings.json"
 
 
-def file_digest(path) -> str:
-    """sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def settings_key(data: Path, runs: dict, settings: dict) -> dict:
     """What the records of an evaluation depend on: the data folder's manifest (its digest), each
     run's checkpoint (kind -> digest) and ``settings`` (split, view, fusion, ICP, ...)."""
+    from datagen.shards import MANIFEST, sha256_file
     from recon.train.runs import check_run
 
-    return {"data_manifest": file_digest(Path(data) / "manifest.yaml"),
-            "runs": {kind: file_digest(check_run(run)) for kind, run in sorted(runs.items())},
+    return {"data_manifest": sha256_file(Path(data) / MANIFEST),
+            "runs": {kind: sha256_file(check_run(run)) for kind, run in sorted(runs.items())},
             **to_plain(settings, unknown="str")}
 
 
@@ -65,10 +56,9 @@ class RecordStore:
     def __init__(self, folder):
         self.folder = Path(folder)
 
-    def claim(self, key: dict) -> int:
-        """Take the folder for records made with ``key`` (:func:`settings_key`); return how many
-        records it already holds. Raises InputError naming the folder and the settings that differ
-        when its records were made with others."""
+    def claim(self, key: dict) -> None:
+        """Take the folder for records made with ``key`` (:func:`settings_key`). Raises InputError
+        naming the folder and the settings that differ when its records were made with others."""
         path = self.folder / SETTINGS
         self.folder.mkdir(parents=True, exist_ok=True)
         key = json.loads(json.dumps(key))
@@ -83,7 +73,6 @@ class RecordStore:
                                               "evaluate into another --out, or remove the folder to start over")
         else:
             atomic_json(path, key)
-        return len(self.done())
 
     def path(self, index: int) -> Path:
         return self.folder / f"{index:07d}.json"
@@ -141,18 +130,24 @@ def remember(key: tuple, rows, rec) -> None:
     _LOADED[key] = (rows, rec)
 
 
+def reconstructor(rows, runs, options, device):
+    """The Reconstructor of ``runs`` (none: the oracle's only) for the models ``rows`` under the
+    evaluation's ``options``, its nets on ``device``: the parent's and every worker's."""
+    from recon.inference.reconstructor import Reconstructor
+
+    kw = dict(device=device, fusion=options.fusion, U=options.U, K=rows.K, extrinsics=rows.view_extrinsic,
+              scale_fusion=options.scale_fusion)
+    return Reconstructor.from_runs(runs, **kw) if runs else Reconstructor(**kw)
+
+
 def _load(task: BatchTask):
     key = loaded_key(task.data, task.runs, task.options)
     if key not in _LOADED:
         from recon.data.datasets import ModelRows
-        from recon.inference.reconstructor import Reconstructor
-        from recon.ops.fusion import FusionConfig
 
         o = task.options
         rows = ModelRows(task.data, None if o.split == "all" else o.split)
-        kw = dict(device=o.device, fusion=FusionConfig() if o.fusion is None else o.fusion, U=o.U, K=rows.K,
-                  extrinsics=rows.view_extrinsic, scale_fusion=o.scale_fusion)
-        remember(key, rows, Reconstructor.from_runs(task.runs, **kw) if task.runs else Reconstructor(**kw))
+        remember(key, rows, reconstructor(rows, task.runs, o, o.device))
     return _LOADED[key]
 
 

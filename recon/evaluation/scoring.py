@@ -172,9 +172,7 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
     # on an external cluster the nets run on the workers' devices (--device names theirs): here
     # they are only loaded, on the CPU, to check the runs
     remote = o.backend == "dask" and bool(o.scheduler)
-    kw = dict(device="cpu" if remote else o.device, fusion=o.fusion, U=o.U, K=rows.K,
-              extrinsics=rows.view_extrinsic, scale_fusion=o.scale_fusion)
-    rec = Reconstructor.from_runs(runs, **kw) if runs else Reconstructor(**kw)
+    rec = records.reconstructor(rows, runs, o, "cpu" if remote else o.device)
     if runs and "coord" not in rec.nets:
         raise InputError("--runs", "the runs must include a coord (2D-3D) run")
     o = dataclasses.replace(o, device=str(o.device) if remote else str(rec.device))
@@ -197,7 +195,7 @@ def evaluate(data, runs=(), out=None, options: EvaluateOptions | None = None) ->
         recs = [store.read(i) for i in range(n)]
     for r in recs:
         tally.add(r)
-    width = rows.read(0, ["rgb"])["rgb"].shape[2] if n else None
+    width = rows.index.column_shape("rgb")[2] if n else None
     report = {
         "data": str(data.resolve()),
         "runs": {k: str(Path(v).resolve()) for k, v in rec.runs.items()},
