@@ -52,11 +52,15 @@ class DemoSize:
     """``build_net`` size of every net (None: the cpu-small preset fitted to the data)."""
     mask_head: bool = False
     """completion nets with a mask channel (``TrainConfig.mask_head``)."""
+    mdcn_ema: float = 0.0
+    """MDCN's weights averaged with this decay per step (``TrainConfig.ema``; 0: the last step's)."""
 
 
 SIZES = {
-    # MTDCN gives S_d+t its colours only (its geometry is MDCN's): one epoch, MDCN the larger share
-    "demo": DemoSize(dataset="demo", coord_epochs=18, completion_epochs=7, mtdcn_epochs=1, mask_head=True),
+    # MTDCN gives S_d+t its colours only (its geometry is MDCN's): one epoch, MDCN the larger share;
+    # MDCN's moving average of the weights (0.999: about one epoch) was chosen on demo-val (README)
+    "demo": DemoSize(dataset="demo", coord_epochs=18, completion_epochs=7, mtdcn_epochs=1, mask_head=True,
+                     mdcn_ema=0.999),
     "tiny": DemoSize(dataset="smoke", coord_epochs=20, completion_epochs=60, max_steps=None, predict_examples=2,
                      eval_limit=4, coord_batch=4, completion_batch=2, mask_head=True,
                      net_size={"n_down": 5, "base": 8, "max_channels": 32, "dropout_inner": 1}),
@@ -91,7 +95,8 @@ def demo_task(out: Path, size: DemoSize, jobs: int, backend: str, threads: int =
                            decay_epochs=max(epochs // 2, 0),
                            batch_size=size.coord_batch if kind == "coord" else size.completion_batch, views=views,
                            seed=1 if role == "bad" else 0, device="auto", max_steps=size.max_steps,
-                           threads=threads, mask_head=size.mask_head and kind != "coord")
+                           threads=threads, mask_head=size.mask_head and kind != "coord",
+                           ema=size.mdcn_ema if kind == "mdcn" else 0.0)
 
     evaluate = {"limit": size.eval_limit, "icp_iterations": size.icp_iterations}
     return Task(root=out, folder="", label="", datasets=[Dataset("data", size.dataset)], train_config=train_config,

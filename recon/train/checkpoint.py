@@ -121,12 +121,15 @@ def _read_header(path: Path) -> tuple[dict, int]:
             if head == OLD_MAGIC:
                 raise CheckpointError(f"{path}: a checkpoint of the first densepc format ({OLD_MAGIC.decode()}), "
                                       "which is no longer read; train the run again (train --no-resume starts its folder over)")
-            if head[:1] == b"\x80" or head[:2] == b"PK":
+            # a header length whose low byte is 0x80 is a checkpoint's: the pickle / zip test comes after
+            # the length's own (a torch.save file's first 8 bytes read as a length far too large for the file)
+            (hlen,) = struct.unpack("<Q", head) if len(head) == 8 else (None,)
+            if (hlen is None or hlen > _MAX_HEADER or 8 + hlen > size) and (
+                    head[:1] == b"\x80" or head[:2] == b"PK"):
                 raise CheckpointError(f"{path}: not a checkpoint of this format: the magic bytes {head[:2]!r} "
                                       "of a pickle / torch.save file, which is not loaded")
-            if len(head) < 8:
+            if hlen is None:
                 raise CheckpointError(f"{path}: truncated checkpoint ({size} bytes)")
-            (hlen,) = struct.unpack("<Q", head)
             if hlen > _MAX_HEADER:
                 raise CheckpointError(f"{path}: not a checkpoint of this format (not a safetensors file: "
                                       f"first bytes {head!r})")

@@ -65,6 +65,10 @@ class TrainConfig:
                                     marks=_RESUME,
                                     help="global batch size (items: images for coord, 8-view sets for mdcn/mtdcn)")
     betas: tuple[float, float] = option((0.5, 0.999), cli=False, marks=_RESUME, help="Adam betas (the paper's)")
+    ema: float = option(0.0, range=(0, 0.99999), marks=_RESUME,
+                        help="decay per step of an exponential moving average of the weights and batch-norm "
+                             "statistics (torch.optim.swa_utils.AveragedModel), which the test loss and "
+                             "model.ckpt then use (0: off, the last step's weights)")
     views: str = option("all", choices=("all", "one"), marks=_RESUME,
                         help="coord: all input views of each object are items, or one (the first) per object")
     seed: int = option(0, range=(0, 2**63 - 1), marks=_RESUME,
@@ -147,6 +151,8 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
         raise InputError("--decay-epochs", f"must be in [0, epochs={c.epochs}], got {c.decay_epochs}")
     if not c.lr > 0:
         raise InputError("--lr", f"lr must be > 0, got {c.lr}")
+    if not 0 <= c.ema < 1:
+        raise InputError("--ema", f"must be in [0, 1), got {c.ema}")
     if c.views not in ("all", "one"):
         raise InputError("--views", f"must be 'all' or 'one', got {c.views!r}")
     if c.mask_head and kind == "coord":

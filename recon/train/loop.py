@@ -226,6 +226,11 @@ class _Trainer:
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, betas=cfg.betas, fused=True)
         self.sched = torch.optim.lr_scheduler.LambdaLR(
             self.opt, lambda e: lr_factor(e, cfg.epochs, cfg.decay_epochs))
+        # the moving average of the weights (and of the batch-norm statistics), which evaluation and
+        # model.ckpt use: it smooths the last steps' noise out of the result
+        self.ema = torch.optim.swa_utils.AveragedModel(
+            self.model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(cfg.ema),
+            use_buffers=True) if cfg.ema else None
         self.scaler = torch.amp.GradScaler("cuda") if s.use_amp and cfg.amp_dtype == "float16" else None
         self.amp_dtype = getattr(torch, cfg.amp_dtype)
         self.pos = _Position()
@@ -243,6 +248,8 @@ class _Trainer:
         state_t, state_m, p, last = self.state_t, self.state_m, self.pos, self.s.last_path
         try:
             self.model.load_state_dict(ck.tensors_to_state_dict(state_t, "model."))
+            if self.ema is not None:
+                self.ema.load_state_dict(ck.tensors_to_state_dict(state_t, "ema."))
             self.opt.load_state_dict(ck.tensors_to_optimizer(state_t, state_m["optimizer"], "optim."))
             _match_layouts(self.opt)
             self.sched.load_state_dict(state_m["scheduler"])
@@ -297,6 +304,8 @@ class _Trainer:
         for r, (t_r, _) in enumerate(rngs[1:], 1):
             rng_t = {**rng_t, **{f"rank{r}.{k}": v for k, v in t_r.items()}}
         tensors = {**ck.state_dict_to_tensors(self.model.state_dict(), "model."), **opt_t, **rng_t}
+        if self.ema is not None:
+            tensors.update(ck.state_dict_to_tensors(self.ema.state_dict(), "ema."))
         meta = {"kind": s.kind, "net": s.spec, "resolution": list(s.resolution), "epoch": ep, "batch": bdone,
                 "step": p.step, "elapsed": self.seconds(), "accum": p.acc, "loss_rows": len(p.rows),
                 "optimizer": {**opt_m, "lr": cfg.lr, "betas": list(cfg.betas)},
@@ -390,6 +399,8 @@ class _Trainer:
         else:
             loss.backward()
             self.opt.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.model)
         lv = float(loss.detach())
         if not math.isfinite(lv):
             raise FloatingPointError(f"train: loss became {lv} at epoch {p.epoch + 1}, step {p.step + 1}")
@@ -421,7 +432,8 @@ class _Trainer:
         self.sched.step()
         p.epoch += 1
         p.batch = 0
-        self.last_eval = evaluate(self.s.kind, self.net, self.test_loader, cfg, self.device, dist) \
+        self.last_eval = evaluate(self.s.kind, self.net if self.ema is None else self.ema.module, self.test_loader,
+                                  cfg, self.device, dist) \
             if self.test_loader is not None else {}
         p.rows.append({"scope": "epoch", "epoch": p.epoch, "step": p.step, "lr": self.lr_now,
                        "train_loss": self.train_loss, "test_loss": self.last_eval.get("test_loss", ""),
@@ -440,7 +452,8 @@ class _Trainer:
         model_path = None
         if finished and self.dist.main:
             model_path = s.out / "model.ckpt"
-            ck.save_checkpoint(model_path, ck.state_dict_to_tensors(self.model.state_dict(), "model."),
+            final = self.model if self.ema is None else self.ema.module
+            ck.save_checkpoint(model_path, ck.state_dict_to_tensors(final.state_dict(), "model."),
                                {"kind": s.kind, "net": s.spec, "resolution": list(s.resolution),
                                 "epoch": p.epoch, "step": p.step,
                                 "config": dataclasses.asdict(s.cfg) | {"betas": list(s.cfg.betas)},

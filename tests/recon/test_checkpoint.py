@@ -275,3 +275,23 @@ def test_bad_inputs_to_save(tmp_path):
     with pytest.raises(TypeError, match="unsupported dtype"):
         ck.save_checkpoint(tmp_path / "a.ckpt", {"c": torch.zeros(2, dtype=torch.complex64)}, {})
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("start", [b"\x80", b"PK"])
+def test_a_header_length_that_starts_like_a_pickle_or_zip_loads(tmp_path, start):
+    """A checkpoint's first bytes are its header length: 0x80 there (a pickle's first byte) or
+    'PK' (a zip's, a header of 19,280 bytes) is a checkpoint like any other, not a torch.save file."""
+    path = tmp_path / "m.ckpt"
+    t = {"w": torch.arange(6, dtype=torch.float32)}
+    ck.save_checkpoint(path, t, {"note": ""})
+    base = int.from_bytes(path.read_bytes()[:8], "little")
+    want = int.from_bytes(start, "little")
+    target = want if want > base else base + (want - base) % 256
+    for pad in range(target - base - 8, target - base + 8):  # the header is padded to 8 bytes
+        ck.save_checkpoint(path, t, {"note": "x" * pad})
+        if path.read_bytes().startswith(start):
+            break
+    else:
+        pytest.fail(f"no padding gave a header length starting with {start!r}")
+    got, meta = ck.load_checkpoint(path)
+    assert torch.equal(got["w"], t["w"]) and meta["note"] == "x" * pad

@@ -11,8 +11,9 @@ import types
 
 import pytest
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import DataLoader, Dataset
 
+from common.errors import InputError
 from recon.train import checkpoint as ck
 from recon.train.config import TrainConfig, resolve_config
 from recon.train.loop import train
@@ -220,22 +221,23 @@ def test_run_folder_and_load_run(tmp_path, coord_data):
     assert ev["test_loss"] == pytest.approx(float(ep[-1]["test_loss"]), rel=1e-6)
 
 
-def test_resume_is_bit_exact(tmp_path, coord_data):
+@pytest.mark.parametrize("ema", [0.0, 0.6])
+def test_resume_is_bit_exact(tmp_path, coord_data, ema):
     full = tmp_path / "full"
-    train("coord", coord_data, full, _cfg())
+    train("coord", coord_data, full, _cfg(ema=ema))
     # 'killed' after epoch 1, then the same command again
     part = tmp_path / "part"
-    r1 = train("coord", coord_data, part, _cfg(max_epochs=1))
+    r1 = train("coord", coord_data, part, _cfg(max_epochs=1, ema=ema))
     assert not r1["finished"] and r1["epochs_done"] == 1 and not (part / "model.ckpt").exists()
-    r2 = train("coord", coord_data, part, _cfg())
+    r2 = train("coord", coord_data, part, _cfg(ema=ema))
     assert r2["finished"] and r2["step"] == 6
     # stopped in the middle of epoch 2 (step 5 of 6) by max_steps, then continued
     mid = tmp_path / "mid"
-    r3 = train("coord", coord_data, mid, _cfg(max_steps=5))
+    r3 = train("coord", coord_data, mid, _cfg(max_steps=5, ema=ema))
     assert r3["finished"] and r3["step"] == 5
     _, m = ck.load_checkpoint(mid / "checkpoints" / "last.ckpt")
     assert (m["epoch"], m["batch"]) == (1, 2)
-    train("coord", coord_data, mid, _cfg())
+    train("coord", coord_data, mid, _cfg(ema=ema))
     want = _weights(full)
     for run in (part, mid):
         got = _weights(run)
@@ -248,6 +250,40 @@ def test_resume_is_bit_exact(tmp_path, coord_data):
     other = tmp_path / "other"
     train("coord", coord_data, other, _cfg(seed=4))
     assert not all(torch.equal(_weights(other)[k], want[k]) for k in want)
+
+
+def test_ema_weights_are_the_moving_average(tmp_path, coord_data):
+    """With --ema d, model.ckpt holds d * w1 + (1 - d) * w2 after two steps whose weights are w1, w2
+    (the average does not change the path: the runs without it give w1 and w2), batch-norm
+    statistics included; the test loss is the averaged net's."""
+    w1 = _weights(_run(tmp_path / "w1", coord_data, _cfg(max_steps=1)))
+    w2 = _weights(_run(tmp_path / "w2", coord_data, _cfg(max_steps=2)))
+    d = 0.75
+    avg = _weights(_run(tmp_path / "avg", coord_data, _cfg(max_steps=2, ema=d)))
+    assert set(avg) == set(w2)
+    floats = [k for k in w2 if w2[k].is_floating_point()]
+    assert any("running_mean" in k for k in floats)
+    for k in floats:
+        torch.testing.assert_close(avg[k], d * w1[k] + (1 - d) * w2[k], rtol=1e-6, atol=1e-7)
+    assert any(not torch.equal(avg[k], w2[k]) for k in floats)
+    # the training path is the same: last.ckpt's own weights are w2
+    t, _ = ck.load_checkpoint(tmp_path / "avg" / "checkpoints" / "last.ckpt")
+    for k in floats:
+        assert torch.equal(t[k], w2[k]), k
+    # a full schedule: the epoch's test loss is that of the weights model.ckpt holds
+    run = tmp_path / "full"
+    res = train("coord", coord_data, run, _cfg(ema=0.5))
+    model, _ = load_run(run, "cpu")
+    got = evaluate("coord", model, DataLoader(coord_data["test"], batch_size=4), resolve_config("coord", _cfg()),
+                   torch.device("cpu"))
+    assert got["test_loss"] == pytest.approx(res["test_loss"], rel=1e-5)
+    with pytest.raises(InputError, match="--ema"):
+        resolve_config("coord", _cfg(ema=1.0))
+
+
+def _run(out, data, cfg):
+    train("coord", data, out, cfg)
+    return out
 
 
 def test_resume_refuses_other_settings(tmp_path, coord_data):
