@@ -82,8 +82,9 @@ def timed_evaluation(data: Path, runs: list[str], out: Path, jobs: int, icp_iter
         metrics.set_threads(before)
     n = report["n_models"]
     t = report["timing"]
-    return {"models": n, "wall": wall, "processes": t["worker_processes"], "per_minute": 60.0 * n / wall, "nets": t["reconstruct_seconds_per_model"],
-            "metrics": t["metrics_seconds_per_model"]}
+    return {"models": n, "wall": wall, "processes": t["worker_processes"], "per_minute": 60.0 * n / wall,
+            "nets": t["reconstruct_seconds_per_model"], "metrics": t["metrics_seconds_per_model"],
+            "start": t["worker_start_seconds"], "tail": t["worker_tail_seconds"], "before": wall - t["seconds"]}
 
 
 def _tables(out: Path) -> tuple:
@@ -139,7 +140,7 @@ def main(argv=None) -> int:
     ap.add_argument("--gpu-node-cores", type=int, default=16)
     ap.add_argument("--paper-nets", action="store_true",
                     help="also project with the paper-size nets' forward time (measured on one thread)")
-    ap.add_argument("--repeat", type=int, default=2, help="tries of each, alternating; the fastest of each counts")
+    ap.add_argument("--repeat", type=int, default=3, help="tries of each, alternating; the fastest of each counts")
     ap.add_argument("--keep", default=None, help="keep the build, runs and reports in this folder")
     args = ap.parse_args(argv)
     tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench-evaluate-"))
@@ -163,7 +164,9 @@ def main(argv=None) -> int:
                     rates[jobs] = r
                 print(f"  try {rep + 1}: "f"{jobs} worker{'s' if jobs > 1 else ''} (one thread each): {r['models']} models in "
                       f"{r['wall']:.1f} s, {r['per_minute']:.1f} models/min (per model: nets {r['nets']:.2f} s, "
-                      f"metrics {r['metrics']:.2f} s; {r['processes']} worker process(es) ran its batches)", flush=True)
+                      f"metrics {r['metrics']:.2f} s; {r['processes']} worker process(es) ran its batches; the "
+                      f"parent's preparation {r['before']:.1f} s, then per worker {r['start']:.1f} s until its first "
+                      f"task and {r['tail']:.1f} s after its last)", flush=True)
             same = same and _tables(tmp / "report-1") == _tables(tmp / "report-2")
         for jobs, r in rates.items():
             print(f"{jobs} worker{'s' if jobs > 1 else ''}, the fastest of {args.repeat}: {r['per_minute']:.1f} models/min")

@@ -173,13 +173,17 @@ def _threads(nn_threads: int | None):
 
 def run_batch(task: BatchTask) -> dict:
     """Reconstruct the models ``task.start .. task.stop - 1`` and score and record those of
-    ``task.todo`` still without a record; return ``{"scored", "nets_seconds", "metrics_seconds"}``."""
+    ``task.todo`` still without a record; return ``{"scored", "nets_seconds", "metrics_seconds", "worker"}``
+    (its process id) and the wall-clock ``began`` / ``ended`` of the task."""
+    began = time.time()
     store = RecordStore(task.records)
     todo = [i for i in task.todo if not store.has(i)]
     if not todo:
-        return {"scored": 0, "nets_seconds": 0.0, "metrics_seconds": 0.0, "worker": os.getpid()}
-    with _threads(task.nn_threads):
-        return _score_batch(task, store, todo)
+        out = {"scored": 0, "nets_seconds": 0.0, "metrics_seconds": 0.0, "worker": os.getpid()}
+    else:
+        with _threads(task.nn_threads):
+            out = _score_batch(task, store, todo)
+    return {**out, "began": began, "ended": time.time()}
 
 
 def _score_batch(task: BatchTask, store: RecordStore, todo: list[int]) -> dict:

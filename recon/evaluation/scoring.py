@@ -269,11 +269,13 @@ def _run(data, runs, o: EvaluateOptions, scorer: Scorer, store, n: int, n_rows: 
     bar = Progress("evaluate", n, "model", enabled=o.progress and progress[0], every=progress[1], done=n - len(todo))
     t0 = time.perf_counter()
 
-    pids = set()
+    start = time.time()
+    spans: dict = {}  # worker -> [start of its first task, end of its last] (wall clock)
 
     def consume(results):
         for r in results:
-            pids.add(r["worker"])
+            span = spans.setdefault(r["worker"], [r["began"], r["ended"]])
+            span[0], span[1] = min(span[0], r["began"]), max(span[1], r["ended"])
             bar.update(r["scored"])
 
     try:
@@ -281,8 +283,20 @@ def _run(data, runs, o: EvaluateOptions, scorer: Scorer, store, n: int, n_rows: 
                           package="recon", error=lambda msg: InputError("--scheduler", msg))
     finally:
         bar.close()
-    return {"seconds": time.perf_counter() - t0, "models": len(todo), "jobs": o.jobs, "worker_processes": len(pids),
-            "backend": o.backend}
+    end = time.time()
+    return {"seconds": time.perf_counter() - t0, "models": len(todo), "jobs": o.jobs, "worker_processes": len(spans),
+            "backend": o.backend, **_idle(spans, start, end)}
+
+
+def _idle(spans: dict, start: float, end: float) -> dict:
+    """Where the workers' time went besides their tasks: the mean seconds from the start until a
+    worker began its first task (its start-up: the process and its imports; the data and the nets
+    load in that task)
+    and from its last task's end until the end (the last batches' tail and the pool's shutdown)."""
+    if not spans:
+        return {"worker_start_seconds": 0.0, "worker_tail_seconds": 0.0}
+    return {"worker_start_seconds": sum(b - start for b, _ in spans.values()) / len(spans),
+            "worker_tail_seconds": sum(end - e for _, e in spans.values()) / len(spans)}
 
 
 def _model_seconds(recs: list[dict]) -> dict:
