@@ -7,15 +7,15 @@ demo's three nets (its ``cpu-small`` preset at that resolution, trained ``--step
 they predict masks and clouds of the usual sizes; ``--runs`` takes trained ones instead), then
 ``recon evaluate`` of the nets with ICP as the demo runs it (``--icp-iterations``):
 
-* one process, torch and the nearest-neighbour queries on one thread (one core's work);
+* one process, torch, numba's loops and the nearest-neighbour queries on one thread (one core's work);
 * ``--jobs 2`` (two loky processes, one thread each), which also starts the workers and loads
   the nets in each (counted: it is what a user waits for).
 
 Both evaluate the same first models, a whole number of ``--batch-size`` batches for each of the two
 workers (a last, shorter batch would measure the split of the work, not its scaling).
 
-Each runs ``--repeat`` times, alternating (the machine may be shared: the fastest try of each
-counts). Prints models per minute of each, the seconds per model in the nets and in the metrics, the
+Each runs ``--repeat`` times, alternating, each time in a new interpreter (the machine may be
+shared: the fastest try of each counts). Prints models per minute of each, the seconds per model in the nets and in the metrics, the
 scaling efficiency rate(2 workers) / (2 rate(1 worker)), whether the two reports' tables are
 identical, the paper's evaluation projected on 32 cores and on a GPU node (nets on the GPU,
 metrics on its ``--gpu-node-cores`` cores; ``--paper-nets``: also with the paper-size nets'
@@ -27,7 +27,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -87,6 +90,27 @@ def timed_evaluation(data: Path, runs: list[str], out: Path, jobs: int, icp_iter
             "start": t["worker_start_seconds"], "tail": t["worker_tail_seconds"], "before": wall - t["seconds"]}
 
 
+def timed_in_fresh_process(data: Path, runs: list[str], out: Path, jobs: int, icp_iterations: int, batch: int,
+                           limit: int) -> dict:
+    """:func:`timed_evaluation` in a new interpreter, for either number of workers: every try starts
+    from the same state (a fresh process, as the workers are), not after the tries before it."""
+    args = {"data": str(data), "runs": list(runs), "out": str(out), "jobs": jobs, "icp_iterations": icp_iterations,
+            "batch": batch, "limit": limit}
+    # one thread for numba's parallel loops (the joint projection) and OpenMP in this process too, as
+    # joblib gives its workers (cores // workers): one core's work for the one-process figure
+    env = {**os.environ, **{k: "1" for k in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                                             "OPENBLAS_NUM_THREADS")}}
+    proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", json.dumps(args)],
+                          capture_output=True, text=True, env=env)
+    lines = [x for x in proc.stdout.splitlines() if x.startswith(_RESULT)]
+    if proc.returncode or not lines:
+        raise SystemExit(f"the evaluation with {jobs} worker(s) failed:\n{proc.stderr[-3000:]}")
+    return json.loads(lines[-1][len(_RESULT):])
+
+
+_RESULT = "RESULT "
+
+
 def _tables(out: Path) -> tuple:
     body = json.loads((out / "metrics.json").read_text())
     body.pop("timing")
@@ -142,7 +166,14 @@ def main(argv=None) -> int:
                     help="also project with the paper-size nets' forward time (measured on one thread)")
     ap.add_argument("--repeat", type=int, default=3, help="tries of each, alternating; the fastest of each counts")
     ap.add_argument("--keep", default=None, help="keep the build, runs and reports in this folder")
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # one timed evaluation (JSON arguments)
     args = ap.parse_args(argv)
+    if args.one:
+        a = json.loads(args.one)
+        r = timed_evaluation(Path(a["data"]), a["runs"], Path(a["out"]), a["jobs"], a["icp_iterations"], a["batch"],
+                             a["limit"])
+        print(_RESULT + json.dumps(r), flush=True)
+        return 0
     tmp = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench-evaluate-"))
     tmp.mkdir(parents=True, exist_ok=True)
     try:
@@ -159,7 +190,7 @@ def main(argv=None) -> int:
             for jobs in (1, 2):
                 out = tmp / f"report-{jobs}"
                 shutil.rmtree(out, ignore_errors=True)
-                r = timed_evaluation(data, runs, out, jobs, args.icp_iterations, args.batch_size, limit)
+                r = timed_in_fresh_process(data, runs, out, jobs, args.icp_iterations, args.batch_size, limit)
                 if jobs not in rates or r["wall"] < rates[jobs]["wall"]:
                     rates[jobs] = r
                 print(f"  try {rep + 1}: "f"{jobs} worker{'s' if jobs > 1 else ''} (one thread each): {r['models']} models in "
