@@ -291,8 +291,8 @@ def _run(data, runs, o: EvaluateOptions, scorer: Scorer, store, n: int, n_rows: 
 def _idle(spans: dict, start: float, end: float) -> dict:
     """Where the workers' time went besides their tasks: the mean seconds from the start until a
     worker began its first task (its start-up: the process and its imports; the data and the nets
-    load in that task)
-    and from its last task's end until the end (the last batches' tail and the pool's shutdown)."""
+    load in that task) and from its last task's end until the end (the last batches' tail and the
+    pool's shutdown)."""
     if not spans:
         return {"worker_start_seconds": 0.0, "worker_tail_seconds": 0.0}
     return {"worker_start_seconds": sum(b - start for b, _ in spans.values()) / len(spans),

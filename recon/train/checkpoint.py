@@ -121,8 +121,8 @@ def _read_header(path: Path) -> tuple[dict, int]:
             if head == OLD_MAGIC:
                 raise CheckpointError(f"{path}: a checkpoint of the first densepc format ({OLD_MAGIC.decode()}), "
                                       "which is no longer read; train the run again (train --no-resume starts its folder over)")
-            # a header length whose low byte is 0x80 is a checkpoint's: the pickle / zip test comes after
-            # the length's own (a torch.save file's first 8 bytes read as a length far too large for the file)
+            # a checkpoint's header length may start with 0x80 or 'PK' too: the file is taken for a pickle
+            # or zip only when its first 8 bytes are no header length that fits the file
             (hlen,) = struct.unpack("<Q", head) if len(head) == 8 else (None,)
             if (hlen is None or hlen > _MAX_HEADER or 8 + hlen > size) and (
                     head[:1] == b"\x80" or head[:2] == b"PK"):

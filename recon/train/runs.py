@@ -76,10 +76,16 @@ def _stored_config(path: Path) -> dict:
     return stored
 
 
+#: the settings younger than the run folder format: a run made before one was added had its default
+_ADDED = ("ema",)
+
+
 def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None:
     now = dataclasses.asdict(cfg)
     now["betas"] = list(cfg.betas)
-    old = stored.get("config", {})
+    # a setting added after the run was made is the default it had then (e.g. ema: 0, off)
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING}
+    old = {**{k: defaults[k] for k in _ADDED if k in defaults}, **stored.get("config", {})}
     bad = [k for k in marked(TrainConfig, "resume_check") if json.dumps(old.get(k)) != json.dumps(now.get(k))]
     if stored.get("kind") != kind:
         bad.insert(0, "kind")

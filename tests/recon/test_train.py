@@ -286,6 +286,19 @@ def _run(out, data, cfg):
     return out
 
 
+def test_a_run_made_before_ema_existed_resumes(tmp_path, coord_data):
+    """A run folder whose config.json has no ``ema`` (made before the option existed) was made
+    without the average: it resumes as such, and is refused with one."""
+    run = tmp_path / "r"
+    train("coord", coord_data, run, _cfg(max_epochs=1))
+    stored = json.loads((run / "config.json").read_text())
+    del stored["config"]["ema"]
+    (run / "config.json").write_text(json.dumps(stored))
+    with pytest.raises(InputError, match="ema"):
+        train("coord", coord_data, run, _cfg(ema=0.5))
+    assert train("coord", coord_data, run, _cfg())["finished"]
+
+
 def test_resume_refuses_other_settings(tmp_path, coord_data):
     run = tmp_path / "r"
     train("coord", coord_data, run, _cfg(max_epochs=1))
