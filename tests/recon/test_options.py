@@ -114,7 +114,7 @@ def _plain(v):
 
 
 TRAIN_DEFAULTS = {"preset": "cpu-small", "net_size": None, "epochs": None, "decay_epochs": None, "lr": None,
-                  "batch_size": None, "betas": (0.5, 0.999), "views": "all", "seed": 0, "device": "auto",
+                  "batch_size": None, "betas": (0.5, 0.999), "ema": 0.0, "views": "all", "seed": 0, "device": "auto",
                   "amp": False, "channels_last": True, "amp_dtype": "bfloat16", "workers": 0, "threads": 0, "resume": True,
                   "log_every": 0, "save_every": 0, "max_steps": None, "max_epochs": None, "coord_loss": "masked",
                   "background_weight": 0.1, "mask_head": False, "evaluate": True, "eval_split": "test",
@@ -209,7 +209,7 @@ def test_inference_commands_pass_what_they_did_before(monkeypatch, module, fn, a
 #: the flags of each command (the former parsers' and ``--progress-every``)
 FLAGS = {
     "train": ["--data", "--out", "--preset", "--epochs", "--decay-epochs", "--max-epochs", "--max-steps",
-              "--batch-size", "--lr", "--n-down", "--base", "--views", "--seed", "--device", "--amp", "--no-channels-last", "--amp-dtype",
+              "--batch-size", "--lr", "--ema", "--n-down", "--base", "--views", "--seed", "--device", "--amp", "--no-channels-last", "--amp-dtype",
               "--workers", "--threads", "--resume", "--no-resume", "--log-every", "--save-every", "--coord-loss",
               "--background-weight", "--mask-head", "--no-eval", "--eval-split", "--quiet",
               "--progress-every"],
@@ -255,7 +255,7 @@ def test_help_lists_every_flag_with_its_default_and_unit(command, capsys):
 def test_the_resume_check_covers_the_settings_it_did():
     assert set(marked(TrainConfig, "resume_check")) == {
         "preset", "net_size", "epochs", "decay_epochs", "lr", "batch_size", "betas", "views", "seed", "coord_loss",
-        "background_weight", "amp", "amp_dtype", "mask_head"}
+        "background_weight", "amp", "amp_dtype", "mask_head", "ema"}
 
 
 @pytest.mark.parametrize("options, fn, command", [
