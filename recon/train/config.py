@@ -8,7 +8,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from common.errors import InputError
-from common.options import flag_of, option
+from common.options import check_values, flag_of, option
 from common.progress import check_every, progress_option
 from recon.device import device_option, resolve_device
 from recon.nets import NET_KINDS, NET_SIZES, check_size
@@ -151,8 +151,7 @@ def resolve_config(kind: str, config: TrainConfig, resolution: tuple[int, int] |
         raise InputError("--decay-epochs", f"must be in [0, epochs={c.epochs}], got {c.decay_epochs}")
     if not c.lr > 0:
         raise InputError("--lr", f"lr must be > 0, got {c.lr}")
-    if not 0 <= c.ema < 1:
-        raise InputError("--ema", f"must be in [0, 1), got {c.ema}")
+    check_values(TrainConfig, ema=c.ema)  # its declared range (the command line checks it the same way)
     if c.views not in ("all", "one"):
         raise InputError("--views", f"must be 'all' or 'one', got {c.views!r}")
     if c.mask_head and kind == "coord":

@@ -84,8 +84,8 @@ def _check_resume(stored: dict, kind: str, cfg: TrainConfig, path: Path) -> None
     now = dataclasses.asdict(cfg)
     now["betas"] = list(cfg.betas)
     # a setting added after the run was made is the default it had then (e.g. ema: 0, off)
-    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.default is not dataclasses.MISSING}
-    old = {**{k: defaults[k] for k in _ADDED if k in defaults}, **stored.get("config", {})}
+    added = {f.name: f.default for f in dataclasses.fields(TrainConfig) if f.name in _ADDED}
+    old = {**added, **stored.get("config", {})}
     bad = [k for k in marked(TrainConfig, "resume_check") if json.dumps(old.get(k)) != json.dumps(now.get(k))]
     if stored.get("kind") != kind:
         bad.insert(0, "kind")
